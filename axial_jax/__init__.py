@@ -1,0 +1,1 @@
+"""axial_jax: needle-tissue identification and axial compensation on MuJoCo MJX."""

@@ -1,0 +1,51 @@
+"""The ``axial-jax`` command line. Bad input: one line on stderr, exit status 2."""
+
+import argparse
+import importlib
+import os
+import sys
+
+from axial_jax.errors import InputError
+
+COMMANDS = ("simulate", "identify")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def _cache():
+    """A persistent JAX compilation cache, so repeated runs skip most compiles."""
+    import jax
+
+    path = os.environ.get("AXIAL_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax"))
+    if path:
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="axial-jax", description=__doc__.split(".")[0] + ": needle-tissue identification "
+                "and axial compensation (units: mm, s, N).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in COMMANDS:
+        importlib.import_module(f"axial_jax.commands.{name}").register(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = parser().parse_args(argv)
+        _cache()
+        return args.func(args) or 0
+    except InputError as e:
+        print(f"axial-jax: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("axial-jax: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""``axial-jax simulate``: a reference puncture trace from the twin, as CSV."""
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from axial_jax import drive, twin
+from axial_jax.commands import common
+from axial_jax.errors import InputError
+from axial_jax.tissue import Tissue
+
+
+def add_protocol(p):
+    """The puncture protocol flags, shared with identify."""
+    p.add_argument("--depth", type=float, default=None, metavar="MM",
+                   help="insertion depth past the tissue surface, mm (default 60)")
+    p.add_argument("--velocity", type=float, default=None, metavar="MM_S",
+                   help="insertion velocity, mm/s (default 12.3)")
+    p.add_argument("--rotation", action=argparse.BooleanOptionalAction, default=None,
+                   help="sinusoidal rotation puncture (default) or direct puncture (--no-rotation); "
+                        "rotation f = 1.32 Hz, peak-to-peak angle 202.88 deg")
+
+
+PROTOCOL_FLAGS = {"depth": "depth_mm", "velocity": "velocity_mm_s", "rotation": "rotation"}
+
+
+def protocol(args, toml):
+    base = common.build(drive.Protocol, drive.Protocol(), toml.get("protocol", {}), "protocol")
+    return common.build(drive.Protocol, base, common.overrides(args, PROTOCOL_FLAGS), "protocol")
+
+
+def register(sub):
+    p = sub.add_parser("simulate", help="simulate a reference puncture (CSV: t_s,x_mm,force_N,deformation_mm,...)",
+                       description="Simulate one puncture of the twin and write what a rig would record.")
+    p.add_argument("--k", type=float, default=None, metavar="N_PER_MM",
+                   help="tissue elastic coefficient k, N/mm (default: the scene's, 2.165)")
+    p.add_argument("--c", type=float, default=None, metavar="NS_PER_MM",
+                   help="tissue damping coefficient c, N·s/mm (default: the scene's, 0.754)")
+    add_protocol(p)
+    p.add_argument("--noise", type=float, default=0.0, metavar="N",
+                   help="force-sensor noise standard deviation, N (default 0)")
+    p.add_argument("--deformation-noise", type=float, default=0.0, metavar="MM",
+                   help="deformation-measurement noise standard deviation, mm (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    common.add_scene(p)
+    p.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV path")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    for name in ("noise", "deformation_noise"):
+        value = getattr(args, name)
+        if not 0 <= value < float("inf"):
+            raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    toml = common.load_toml(args.config)
+    scene, cfg = common.scene_and_config(args, toml)
+    tissue = common.build(Tissue, cfg.tissue, common.overrides(args, {"k": "k_N_per_mm", "c": "c_Ns_per_mm"}),
+                          "tissue")
+    cfg = dataclasses.replace(cfg, tissue=tissue)
+    ref = twin.simulate(scene, cfg, protocol(args, toml), args.noise, args.deformation_noise, args.seed)
+    ref.write_csv(Path(args.out))
+    print(f"wrote {args.out}: {len(ref.t_s)} samples, final deformation {ref.deformation_mm[-1]:.3f} mm, "
+          f"peak force {ref.force_N.max():.3f} N")
+    return 0

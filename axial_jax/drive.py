@@ -1,0 +1,146 @@
+"""The feed drive and the insertion protocol (paper Eq. 8, Fig. 5).
+
+The outer needle is fed by a two-phase stepper on a lead screw. A commanded
+displacement becomes a pulse train of ``p·φ/(360·β)`` mm a pulse; the rotor
+follows the commanded angle through ``G(s) = ωn²/(s² + 2ζωn·s + ωn²)`` and the
+nut moves ``p·θm/2π``. In the scene that lag is the feed's position actuator
+(gains ``M·ωn²`` and ``2ζωn·M`` on the carriage's effective mass M), so the
+load of the tissue on the needle acts on it as a disturbance. An incremental PID
+on the linear displacement sensor corrects the feedforward command:
+
+    Δu(k) = Kp[e(k) − e(k−1)] + Ki·e(k) + Kd[e(k) − 2e(k−1) + e(k−2)]
+    command(k) = x0(k) + u(k)
+
+A fractional lead error scales the nut's travel per commanded pulse.
+"""
+
+from dataclasses import dataclass
+from math import ceil, pi
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax.errors import InputError
+
+
+def _check(name, value, low=0.0, strict=True):
+    ok = (value > low if strict else value >= low) and value < float("inf")
+    if not ok:
+        bound = ">" if strict else ">="
+        raise InputError(f"{name} must be a finite number {bound} {low}, got {value}")
+
+
+@dataclass(frozen=True)
+class Drive:
+    """Stepper motor, lead screw and feed PID.
+
+    Attributes:
+      pitch_mm: lead-screw pitch p, mm per revolution.
+      step_angle_deg: full-step angle φ, degrees.
+      microsteps: microstep subdivision β.
+      natural_frequency_hz: ωn/2π of the rotor's second-order lag (ours).
+      damping_ratio: ζ of the rotor's second-order lag (ours).
+      pid_kp, pid_ki, pid_kd: incremental PID gains on the displacement error (ours).
+      rotation_bandwidth_hz: natural frequency of the needle-rotation servo (ours).
+    """
+
+    pitch_mm: float = 2.0
+    step_angle_deg: float = 1.8
+    microsteps: int = 16
+    natural_frequency_hz: float = 50.0
+    damping_ratio: float = 0.7
+    pid_kp: float = 0.3
+    pid_ki: float = 0.05
+    pid_kd: float = 0.0
+    rotation_bandwidth_hz: float = 30.0
+
+    def __post_init__(self):
+        for name in ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
+                     "rotation_bandwidth_hz"):
+            _check(name, getattr(self, name))
+        if not (isinstance(self.microsteps, int) and self.microsteps > 0):
+            raise InputError(f"microsteps must be a positive integer, got {self.microsteps}")
+        for name in ("pid_kp", "pid_ki", "pid_kd"):
+            _check(name, getattr(self, name), strict=False)
+
+    @property
+    def pulse_mm(self) -> float:
+        """Feed travel per pulse, p·φ/(360·β)."""
+        return self.pitch_mm * self.step_angle_deg / (360.0 * self.microsteps)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """One puncture: feed to a depth at a constant velocity, optionally rotating, then stop.
+
+    Attributes:
+      depth_mm: insertion depth of the tip past the tissue surface's rest position.
+      velocity_mm_s: insertion velocity.
+      rotation: sinusoidal rotation puncture (True) or direct puncture (False).
+      rotation_frequency_hz: f of the rotation θ(t) = (A/2)·sin(2πft).
+      rotation_angle_deg: A, read as the peak-to-peak angle (ours).
+      dwell_s: time simulated after the stop, for the tissue to relax (ours).
+    """
+
+    depth_mm: float = 60.0
+    velocity_mm_s: float = 12.3
+    rotation: bool = True
+    rotation_frequency_hz: float = 1.32
+    rotation_angle_deg: float = 202.88
+    dwell_s: float = 1.5
+
+    def __post_init__(self):
+        _check("depth_mm", self.depth_mm)
+        _check("velocity_mm_s", self.velocity_mm_s)
+        _check("rotation_frequency_hz", self.rotation_frequency_hz)
+        _check("rotation_angle_deg", self.rotation_angle_deg, strict=False)
+        _check("dwell_s", self.dwell_s, strict=False)
+
+
+class Command(NamedTuple):
+    """Per-step commanded needle motion, SI."""
+
+    t: np.ndarray  # (T,) time, s
+    x: np.ndarray  # (T,) feed displacement x0(t), m
+    theta: np.ndarray  # (T,) needle rotation angle, rad
+
+
+def command(protocol: Protocol, gap_mm: float, dt: float) -> Command:
+    """The commanded motion: ramp over gap + depth at the velocity, hold, rotate while moving."""
+    travel = (gap_mm + protocol.depth_mm) * 1e-3
+    t_stop = travel / (protocol.velocity_mm_s * 1e-3)
+    n = int(ceil((t_stop + protocol.dwell_s) / dt)) + 1
+    t = np.arange(n) * dt
+    x = np.minimum(t * protocol.velocity_mm_s * 1e-3, travel)
+    if protocol.rotation:
+        amplitude = 0.5 * np.deg2rad(protocol.rotation_angle_deg)
+        theta = amplitude * np.sin(2 * pi * protocol.rotation_frequency_hz * np.minimum(t, t_stop))
+    else:
+        theta = np.zeros(n)
+    return Command(t, x, theta)
+
+
+class PID(NamedTuple):
+    """Incremental PID state: output u and the last two errors."""
+
+    u: jnp.ndarray
+    e1: jnp.ndarray
+    e2: jnp.ndarray
+
+
+def pid_init(dtype=jnp.float32) -> PID:
+    zero = jnp.zeros((), dtype)
+    return PID(zero, zero, zero)
+
+
+def pid_step(drive: Drive, s: PID, e) -> PID:
+    """One incremental PID update on the error e."""
+    du = drive.pid_kp * (e - s.e1) + drive.pid_ki * e + drive.pid_kd * (e - 2 * s.e1 + s.e2)
+    return PID(s.u + du, e, s.e1)
+
+
+def motor_target(drive: Drive, command_m, lead_error):
+    """Where the nut goes for a commanded position: whole pulses, scaled by the lead error."""
+    pulse = drive.pulse_mm * 1e-3
+    return jnp.round(command_m / pulse) * pulse * (1 + lead_error)

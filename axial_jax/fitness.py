@@ -1,0 +1,63 @@
+"""The identification objective (paper Eq. 15), accumulated inside the rollout.
+
+``J = ∫ w(t)·( |ΔF(t)|/F_s + |Δε(t)|/ε_s ) dt`` over the force and deformation
+deviations from the reference, with ``w(t) = t`` (ITAE, the paper's "absolute
+time integral performance index"), ``w = 1`` (IAE), or squared deviations (ISE,
+``∫ (ΔF/F_s)² + (Δε/ε_s)² dt``). Accumulating one step at a time keeps memory
+O(batch), never O(batch × steps).
+"""
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+
+from axial_jax.errors import InputError
+
+KINDS = ("itae", "iae", "ise")
+
+
+@dataclass(frozen=True)
+class Objective:
+    """Which deviations count, and how.
+
+    Attributes:
+      kind: "itae" (default), "iae" or "ise".
+      force_scale_N: F_s, the force deviation that counts as one unit (ours).
+      deformation_scale_mm: ε_s, the deformation deviation that counts as one unit (ours).
+      use_force: include the force term.
+      use_deformation: include the deformation term (needs a measured deformation).
+    """
+
+    kind: str = "itae"
+    force_scale_N: float = 1.0
+    deformation_scale_mm: float = 1.0
+    use_force: bool = True
+    use_deformation: bool = True
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise InputError(f"objective kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        for name in ("force_scale_N", "deformation_scale_mm"):
+            value = getattr(self, name)
+            if not 0 < value < float("inf"):
+                raise InputError(f"{name} must be a positive finite number, got {value}")
+        if not (self.use_force or self.use_deformation):
+            raise InputError("the objective needs at least one of the force and deformation terms")
+
+
+def increment(objective: Objective, t, force_error_N, deformation_error_m, dt):
+    """One step's contribution to J."""
+    ef = force_error_N / objective.force_scale_N
+    ed = deformation_error_m * 1e3 / objective.deformation_scale_mm
+    if objective.kind == "ise":
+        ef, ed = jnp.square(ef), jnp.square(ed)
+    else:
+        ef, ed = jnp.abs(ef), jnp.abs(ed)
+    term = ef * objective.use_force + ed * objective.use_deformation
+    weight = t if objective.kind == "itae" else 1.0
+    return weight * term * dt
+
+
+def sanitize(j):
+    """A NaN or infinite fitness (a diverged rollout) becomes +inf, so it never wins."""
+    return jnp.where(jnp.isfinite(j), j, jnp.inf)

@@ -1,0 +1,110 @@
+"""Measured puncture signals: a rig's recording or a twin's, and their CSV form.
+
+Columns (header required): ``t_s, x_mm, force_N`` and, optionally,
+``deformation_mm`` (tissue deformation, e.g. from vision or laser ranging),
+``theta_deg`` (needle rotation) and ``target_mm`` (target displacement).
+"""
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from axial_jax import atomic
+from axial_jax.errors import InputError
+from axial_jax.rollout import Signals
+
+REQUIRED = ("t_s", "x_mm", "force_N")
+OPTIONAL = ("deformation_mm", "theta_deg", "target_mm")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A puncture recording in mm·s·N; optional channels are None when not measured."""
+
+    t_s: np.ndarray
+    x_mm: np.ndarray
+    force_N: np.ndarray
+    deformation_mm: Optional[np.ndarray] = None
+    theta_deg: Optional[np.ndarray] = None
+    target_mm: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        n = len(self.t_s)
+        if n < 2:
+            raise InputError(f"reference needs at least two samples, got {n}")
+        for name in REQUIRED + OPTIONAL:
+            a = getattr(self, name)
+            if a is None:
+                continue
+            if len(a) != n:
+                raise InputError(f"reference column {name} has {len(a)} samples, t_s has {n}")
+            bad = ~np.isfinite(a)
+            if bad.any():
+                raise InputError(f"reference column {name} has a non-finite value at row {int(np.argmax(bad)) + 1}")
+        steps = np.diff(self.t_s)
+        if (steps <= 0).any():
+            raise InputError(f"reference time t_s is not strictly increasing at row {int(np.argmax(steps <= 0)) + 2}")
+
+    @property
+    def has_deformation(self) -> bool:
+        return self.deformation_mm is not None
+
+    @property
+    def columns(self):
+        return tuple(n for n in REQUIRED + OPTIONAL if getattr(self, n) is not None)
+
+    def signals(self, dt: float) -> Signals:
+        """The recording resampled (linearly) onto a simulation grid from t = 0, in SI.
+
+        The needle starts at rest where the recording starts; the grid ends at the
+        recording's last sample.
+        """
+        t = np.arange(int(math.floor(self.t_s[-1] / dt + 1e-9)) + 1) * dt
+        at = lambda a: np.interp(t, self.t_s, a) if a is not None else np.zeros_like(t)
+        theta = np.deg2rad(at(self.theta_deg))
+        deformation = at(self.deformation_mm) * 1e-3
+        return Signals(t, at(self.x_mm) * 1e-3, theta, at(self.force_N), deformation)
+
+    def write_csv(self, path):
+        """Write atomically, with a header; floats to 9 significant digits."""
+        names = self.columns
+        with atomic.writing(path, "w") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(names)
+            for row in zip(*(getattr(self, n) for n in names)):
+                w.writerow([f"{v:.9g}" for v in row])
+
+
+def read_csv(path) -> Reference:
+    """Read and validate a reference CSV; any problem is an :class:`InputError`."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise InputError(f"reference file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read reference {path}: {e}") from None
+    if not rows:
+        raise InputError(f"reference {path} is empty")
+    header = [h.strip() for h in rows[0]]
+    for name in REQUIRED:
+        if name not in header:
+            raise InputError(f"reference {path} has no column {name!r} (header: {','.join(header)})")
+    data = {}
+    for name in REQUIRED + OPTIONAL:
+        if name not in header:
+            continue
+        i = header.index(name)
+        values = []
+        for r, row in enumerate(rows[1:], start=2):
+            try:
+                values.append(float(row[i]))
+            except (IndexError, ValueError):
+                raise InputError(f"reference {path} row {r}: column {name} is not a number") from None
+        data[name] = np.asarray(values)
+    return Reference(**data)

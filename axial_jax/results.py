@@ -1,0 +1,75 @@
+"""Result directories: JSON with the full configuration and versions, arrays, figures.
+
+Everything is staged and moved into place only when complete (:mod:`axial_jax.atomic`),
+so a failed run leaves no half-written result behind.
+"""
+
+import dataclasses
+import json
+import math
+import platform
+from importlib import metadata
+
+import numpy as np
+
+from axial_jax import atomic
+
+PACKAGES = ("axial_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "optax")
+
+
+def versions() -> dict:
+    """Versions of Python and of the packages that produce a result."""
+    out = {"python": platform.python_version()}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def device() -> str:
+    """The default JAX device, e.g. 'cpu' or 'NVIDIA H100 80GB HBM3 (gpu)'."""
+    import jax
+
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", "") or ""
+    return f"{kind} ({d.platform})" if kind and kind.lower() != d.platform else d.platform
+
+
+def jsonable(obj):
+    """Dataclasses, tuples, numpy scalars and arrays as plain JSON values (NaN/inf as null)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def write(out_dir, result: dict, arrays: dict = None, figures: dict = None):
+    """Write ``result.json`` (+ ``history.npz``-style arrays and PNG figures) atomically.
+
+    Args:
+      out_dir: the result directory.
+      result: the JSON object; ``versions`` is added if missing.
+      arrays: {file name: {array name: array}} saved with ``np.savez``.
+      figures: {file name: matplotlib figure} saved as PNG.
+    """
+    result = dict(result)
+    result.setdefault("versions", versions())
+    with atomic.directory(out_dir) as stage:
+        for name, content in (arrays or {}).items():
+            np.savez(stage / name, **content)
+        for name, fig in (figures or {}).items():
+            fig.savefig(stage / name, dpi=120, bbox_inches="tight")
+        (stage / "result.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")

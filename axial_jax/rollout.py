@@ -1,0 +1,198 @@
+"""Batched puncture rollouts: MJX steps with the needle-tissue interaction in the loop.
+
+One puncture is a ``lax.scan`` over timesteps. Each step reads the needle's and
+tissue's state, advances the interaction (:mod:`axial_jax.interaction`), sets the
+feed command (PID + stepper, :mod:`axial_jax.drive`) or prescribes the recorded
+needle motion, applies the interaction forces to the needle and tissue bodies,
+runs MuJoCo's forward dynamics with the force sensor, and integrates. A batch of
+rollouts is a ``vmap`` over per-rollout :class:`~axial_jax.interaction.Params`
+and an ``mjx.Model`` whose Kelvin fields (tissue joint stiffness and damping)
+carry the batch axis, given by explicit ``in_axes``.
+
+An engine has two calls: :meth:`traces` (full per-step signals, O(batch × steps)
+memory, for references and plots) and :meth:`fitness` (the objective accumulated
+inside the scan, O(batch) memory, for the optimizer). Other engines (a native
+MuJoCo CPU engine) implement the same two calls.
+"""
+
+from typing import NamedTuple, Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from axial_jax import drive as drive_lib
+from axial_jax import fitness as fitness_lib
+from axial_jax import interaction
+from axial_jax.drive import Drive
+from axial_jax.scene import Scene
+
+
+class Signals(NamedTuple):
+    """Per-step inputs shared by a batch (SI), on the simulation's time grid."""
+
+    t: np.ndarray  # (T,) time, s
+    x: np.ndarray  # (T,) feed displacement: commanded (servo) or prescribed (recorded), m
+    theta: np.ndarray  # (T,) needle rotation angle, commanded or prescribed, rad
+    force: np.ndarray  # (T,) reference axial force, N (zeros when there is none)
+    deformation: np.ndarray  # (T,) reference tissue deformation, m (zeros when there is none)
+
+
+def signals_from_command(cmd: drive_lib.Command) -> Signals:
+    """Signals of a commanded puncture with no reference to compare against."""
+    zeros = np.zeros_like(cmd.t)
+    return Signals(cmd.t, cmd.x, cmd.theta, zeros, zeros)
+
+
+class Trace(NamedTuple):
+    """Per-step outputs of a batch of rollouts, (B, T) each, in mm·s·N."""
+
+    t_s: np.ndarray
+    x_mm: np.ndarray  # linear displacement sensor (feed)
+    force_N: np.ndarray  # six-axis sensor, axial, positive when the tissue resists insertion
+    deformation_mm: np.ndarray  # tissue deformation
+    target_mm: np.ndarray  # target point displacement
+    theta_deg: np.ndarray  # needle rotation angle
+    ruptured: np.ndarray  # surface punctured (bool)
+    inserted_mm: np.ndarray  # inserted length carrying friction
+
+
+class Engine(Protocol):
+    """What the identification and the experiments need of a rollout engine."""
+
+    def traces(self, params: interaction.Params, signals: Signals, prescribed: bool = False) -> Trace: ...
+
+    def fitness(self, params: interaction.Params, signals: Signals, objective: fitness_lib.Objective,
+                prescribed: bool = True) -> jnp.ndarray: ...
+
+
+def batch_size(params: interaction.Params) -> int:
+    """The batch size of a params pytree (1 if every leaf is a scalar)."""
+    return max([int(np.size(leaf)) for leaf in params])
+
+
+def broadcast(params: interaction.Params, n: int) -> interaction.Params:
+    """Every leaf as a (n,) vector."""
+    return interaction.Params(*(jnp.broadcast_to(jnp.asarray(v), (n,)) for v in params))
+
+
+def _neighbours(a):
+    """(previous, current, next) samples of a per-step signal, held at both ends.
+
+    A prescribed motion takes its velocity from the backward difference and its
+    acceleration from the central second difference: exactly what the
+    semi-implicit Euler step of a recorded rollout produced.
+    """
+    a = np.asarray(a)
+    return np.append(a[:1], a[:-1]), a, np.append(a[1:], a[-1:])
+
+
+class MjxEngine:
+    """Rollouts on MuJoCo MJX, jitted and vmapped over the batch."""
+
+    name = "mjx"
+
+    def __init__(self, scene: Scene, drive: Drive = Drive()):
+        self.scene = scene
+        self.drive = drive
+        self.mx = mjx.put_model(scene.tuned_model(drive))
+        self.d0 = mjx.make_data(self.mx)
+        self._compiled = {}
+
+    def _model(self, k, c):
+        """The batched model (Kelvin fields per rollout) and its in_axes."""
+        s = self.scene
+        stiffness = jnp.broadcast_to(self.mx.jnt_stiffness, (k.shape[0], self.mx.njnt))
+        damping = jnp.broadcast_to(self.mx.dof_damping, (k.shape[0], self.mx.nv))
+        stiffness = stiffness.at[:, s.joint["tissue"]].set(k.astype(stiffness.dtype))
+        damping = damping.at[:, s.dof["tissue"]].set(c.astype(damping.dtype))
+        model = self.mx.tree_replace({"jnt_stiffness": stiffness, "dof_damping": damping})
+        in_axes = jax.tree_util.tree_map(lambda _: None, self.mx)
+        in_axes = in_axes.tree_replace({"jnt_stiffness": 0, "dof_damping": 0})
+        return model, in_axes
+
+    def _rollout(self, m, p, xs, objective, prescribed, record):
+        """One puncture; returns the accumulated objective and (if record) per-step outputs."""
+        s, dt = self.scene, self.scene.dt
+        fq, fv = s.qpos["feed"], s.dof["feed"]
+        rq, rv = s.qpos["rotation"], s.dof["rotation"]
+        tq, tv = s.qpos["tissue"], s.dof["tissue"]
+        needle, tissue = s.body["outer_needle"], s.body["tissue"]
+        lo, hi = s.feed_range
+        sens = s.sensor
+        dtype = self.d0.qpos.dtype
+
+        def step(carry, inp):
+            d, ist, pid, j = carry
+            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref = inp
+            if prescribed:
+                d = d.replace(
+                    qpos=d.qpos.at[fq].set(x).at[rq].set(th),
+                    qvel=d.qvel.at[fv].set((x - x_prev) / dt).at[rv].set((th - th_prev) / dt),
+                )
+                target = x
+            else:
+                pid = drive_lib.pid_step(self.drive, pid, x - d.qpos[fq])
+                target = drive_lib.motor_target(self.drive, jnp.clip(x + pid.u, lo, hi), p.lead_error)
+            depth = s.tip0 + d.qpos[fq] - s.surface0 - d.qpos[tq]
+            ist, frc = interaction.step(p, ist, depth, d.qvel[fv] - d.qvel[tv], d.qvel[rv],
+                                        s.needle_radius, dt)
+            xfrc = jnp.zeros_like(d.xfrc_applied)
+            xfrc = xfrc.at[needle, 0].set(frc.axial).at[needle, 3].set(frc.torque)
+            xfrc = xfrc.at[tissue, 0].set(interaction.tissue_force(frc, d.qvel[tv]))
+            ctrl = d.ctrl.at[s.actuator["feed_motor"]].set(target).at[s.actuator["rotation_motor"]].set(th)
+            d = d.replace(ctrl=ctrl.astype(dtype), xfrc_applied=xfrc.astype(dtype))
+            m_step = m.replace(dof_damping=m.dof_damping.at[tv].add(frc.damping.astype(dtype)))
+            d = mjx.forward(m_step, d)
+            if prescribed:
+                d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
+                              .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
+            d = mjx.sensor_acc(m_step, d)
+            force = d.sensordata[sens["hub_force"]]
+            eps = d.sensordata[sens["deformation"]]
+            j = j + fitness_lib.increment(objective, t, force - f_ref, eps - e_ref, dt)
+            out = None
+            if record:
+                out = (d.sensordata[sens["displacement"]], force, eps,
+                       d.sensordata[sens["target"]] - s.target0, d.qpos[rq], ist.ruptured, frc.inserted)
+            d = mjx.euler(m_step, d)
+            return (d, ist, pid, j), out
+
+        carry = (self.d0, interaction.init(dtype), drive_lib.pid_init(dtype), jnp.zeros((), dtype))
+        (_, _, _, j), out = jax.lax.scan(step, carry, xs)
+        return fitness_lib.sanitize(j), out
+
+    def inputs(self, signals: Signals):
+        """The scan inputs of a batch: signals on the device, with their neighbours."""
+        dtype = self.d0.qpos.dtype
+        return tuple(jnp.asarray(a, dtype) for a in (signals.t, *_neighbours(signals.x),
+                                                     *_neighbours(signals.theta), signals.force,
+                                                     signals.deformation))
+
+    def batch(self, params, xs, objective, prescribed, record):
+        """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable."""
+        dtype = self.d0.qpos.dtype
+        params = interaction.Params(*(jnp.asarray(v, dtype) for v in params))
+        model, in_axes = self._model(params.k, params.c)
+        one = lambda m, p: self._rollout(m, p, xs, objective, prescribed, record)
+        return jax.vmap(one, in_axes=(in_axes, 0))(model, params)
+
+    def _run(self, params, signals, objective, prescribed, record):
+        key = (objective, prescribed, record)
+        if key not in self._compiled:
+            self._compiled[key] = jax.jit(lambda p, xs: self.batch(p, xs, objective, prescribed, record))
+        params = broadcast(params, batch_size(params))
+        return self._compiled[key](params, self.inputs(signals))
+
+    def fitness(self, params, signals, objective, prescribed=True):
+        """The objective of each rollout of the batch, (B,)."""
+        j, _ = self._run(params, signals, objective, prescribed, record=False)
+        return j
+
+    def traces(self, params, signals, prescribed=False) -> Trace:
+        """Per-step sensor outputs of each rollout of the batch."""
+        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, record=True)
+        x, force, eps, target, theta, ruptured, inserted = (np.asarray(a) for a in out)
+        t = np.broadcast_to(np.asarray(signals.t), x.shape)
+        return Trace(t, x * 1e3, force, eps * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3)

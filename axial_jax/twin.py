@@ -1,0 +1,31 @@
+"""The digital twin as a source of references: a simulated puncture with sensor noise."""
+
+import numpy as np
+
+from axial_jax import drive, interaction, rollout
+from axial_jax.reference import Reference
+from axial_jax.scene import Config, Scene
+
+
+def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise_N=0.0,
+             deformation_noise_mm=0.0, seed=0, engine=None) -> Reference:
+    """One puncture of the twin as a rig would record it.
+
+    Gaussian noise (standard deviations in N and mm, seeded) is added to the force
+    and deformation channels; displacement, rotation and target are exact.
+    """
+    engine = engine or rollout.MjxEngine(scene, config.drive)
+    params = interaction.make_params(config.tissue, config.friction)
+    cmd = drive.command(protocol, scene.gap_mm, scene.dt)
+    tr = engine.traces(params, rollout.signals_from_command(cmd))
+    rng = np.random.default_rng(seed)
+    force = tr.force_N[0] + rng.normal(0.0, force_noise_N, tr.force_N.shape[1])
+    deformation = tr.deformation_mm[0] + rng.normal(0.0, deformation_noise_mm, tr.t_s.shape[1])
+    return Reference(
+        t_s=tr.t_s[0].astype(float),
+        x_mm=tr.x_mm[0].astype(float),
+        force_N=force,
+        deformation_mm=deformation,
+        theta_deg=tr.theta_deg[0].astype(float),
+        target_mm=tr.target_mm[0].astype(float),
+    )
