@@ -56,12 +56,35 @@ class Trace(NamedTuple):
     theta_deg: np.ndarray  # needle rotation angle
     ruptured: np.ndarray  # surface punctured (bool)
     inserted_mm: np.ndarray  # inserted length carrying friction
+    controller: object = None  # per-step controller state (leaves (B, T, ...)), if a controller ran
+
+
+class Measurement(NamedTuple):
+    """What the rig's sensors read at the end of the previous step (SI)."""
+
+    x: jnp.ndarray  # linear displacement sensor, m
+    force: jnp.ndarray  # six-axis sensor, axial, N (positive when the tissue resists insertion)
+    deformation: jnp.ndarray  # tissue deformation, m
+
+
+class Controller(Protocol):
+    """A feed controller in the loop of a servo rollout (e.g. axial compensation).
+
+    Hashable (it is a static argument of the compiled rollout); its state is a
+    pytree carried through the scan and recorded per step in ``Trace.controller``.
+    """
+
+    def init(self, dtype): ...
+
+    def command(self, state, t, x_command, measured: Measurement):
+        """(new state, feed command in m) from the planned command x0(t) and the sensors."""
 
 
 class Engine(Protocol):
     """What the identification and the experiments need of a rollout engine."""
 
-    def traces(self, params: interaction.Params, signals: Signals, prescribed: bool = False) -> Trace: ...
+    def traces(self, params: interaction.Params, signals: Signals, prescribed: bool = False,
+               controller: Controller = None) -> Trace: ...
 
     def fitness(self, params: interaction.Params, signals: Signals, objective: fitness_lib.Objective,
                 prescribed: bool = True) -> jnp.ndarray: ...
@@ -85,7 +108,8 @@ def _neighbours(a):
     semi-implicit Euler step of a recorded rollout produced.
     """
     a = np.asarray(a)
-    return np.append(a[:1], a[:-1]), a, np.append(a[1:], a[-1:])
+    return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
+            np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))
 
 
 class MjxEngine:
@@ -112,7 +136,7 @@ class MjxEngine:
         in_axes = in_axes.tree_replace({"jnt_stiffness": 0, "dof_damping": 0})
         return model, in_axes
 
-    def _rollout(self, m, p, xs, objective, prescribed, record):
+    def _rollout(self, m, p, xs, objective, prescribed, record, controller):
         """One puncture; returns the accumulated objective and (if record) per-step outputs."""
         s, dt = self.scene, self.scene.dt
         fq, fv = s.qpos["feed"], s.dof["feed"]
@@ -124,7 +148,7 @@ class MjxEngine:
         dtype = self.d0.qpos.dtype
 
         def step(carry, inp):
-            d, ist, pid, j = carry
+            d, ist, pid, cst, meas, j = carry
             t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref = inp
             if prescribed:
                 d = d.replace(
@@ -133,6 +157,8 @@ class MjxEngine:
                 )
                 target = x
             else:
+                if controller is not None:
+                    cst, x = controller.command(cst, t, x, meas)
                 pid = drive_lib.pid_step(self.drive, pid, x - d.qpos[fq])
                 target = drive_lib.motor_target(self.drive, jnp.clip(x + pid.u, lo, hi), p.lead_error)
             depth = s.tip0 + d.qpos[fq] - s.surface0 - d.qpos[tq]
@@ -149,50 +175,59 @@ class MjxEngine:
                 d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
                               .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
             d = mjx.sensor_acc(m_step, d)
-            force = d.sensordata[sens["hub_force"]]
-            eps = d.sensordata[sens["deformation"]]
-            j = j + fitness_lib.increment(objective, t, force - f_ref, eps - e_ref, dt)
+            meas = Measurement(d.sensordata[sens["displacement"]], d.sensordata[sens["hub_force"]],
+                               d.sensordata[sens["deformation"]])
+            j = j + fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, dt)
             out = None
             if record:
-                out = (d.sensordata[sens["displacement"]], force, eps,
-                       d.sensordata[sens["target"]] - s.target0, d.qpos[rq], ist.ruptured, frc.inserted)
+                out = (meas.x, meas.force, meas.deformation, d.sensordata[sens["target"]] - s.target0,
+                       d.qpos[rq], ist.ruptured, frc.inserted, cst)
             d = mjx.euler(m_step, d)
-            return (d, ist, pid, j), out
+            return (d, ist, pid, cst, meas, j), out
 
-        carry = (self.d0, interaction.init(dtype), drive_lib.pid_init(dtype), jnp.zeros((), dtype))
-        (_, _, _, j), out = jax.lax.scan(step, carry, xs)
+        zero = jnp.zeros((), dtype)
+        cst = controller.init(dtype) if controller is not None else zero
+        carry = (self.d0, interaction.init(dtype), drive_lib.pid_init(dtype), cst, Measurement(zero, zero, zero),
+                 zero)
+        (*_, j), out = jax.lax.scan(step, carry, xs)
         return fitness_lib.sanitize(j), out
 
     def inputs(self, signals: Signals):
-        """The scan inputs of a batch: signals on the device, with their neighbours."""
+        """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
         dtype = self.d0.qpos.dtype
-        return tuple(jnp.asarray(a, dtype) for a in (signals.t, *_neighbours(signals.x),
-                                                     *_neighbours(signals.theta), signals.force,
-                                                     signals.deformation))
+        arrays = (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force,
+                  signals.deformation)
+        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
+        return tuple(jnp.asarray(np.broadcast_to(a, shape), dtype) for a in arrays)
 
-    def batch(self, params, xs, objective, prescribed, record):
+    def batch(self, params, xs, objective, prescribed, record, controller=None):
         """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable."""
         dtype = self.d0.qpos.dtype
         params = interaction.Params(*(jnp.asarray(v, dtype) for v in params))
         model, in_axes = self._model(params.k, params.c)
-        one = lambda m, p: self._rollout(m, p, xs, objective, prescribed, record)
-        return jax.vmap(one, in_axes=(in_axes, 0))(model, params)
+        one = lambda m, p, xs: self._rollout(m, p, xs, objective, prescribed, record, controller)
+        xs_axis = 0 if xs[0].ndim == 2 else None
+        return jax.vmap(one, in_axes=(in_axes, 0, xs_axis))(model, params, xs)
 
-    def _run(self, params, signals, objective, prescribed, record):
-        key = (objective, prescribed, record)
+    def _run(self, params, signals, objective, prescribed, record, controller=None):
+        key = (objective, prescribed, record, controller)
         if key not in self._compiled:
-            self._compiled[key] = jax.jit(lambda p, xs: self.batch(p, xs, objective, prescribed, record))
-        params = broadcast(params, batch_size(params))
-        return self._compiled[key](params, self.inputs(signals))
+            self._compiled[key] = jax.jit(
+                lambda p, xs: self.batch(p, xs, objective, prescribed, record, controller))
+        xs = self.inputs(signals)
+        n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
+        return self._compiled[key](broadcast(params, n), xs)
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""
         j, _ = self._run(params, signals, objective, prescribed, record=False)
         return j
 
-    def traces(self, params, signals, prescribed=False) -> Trace:
+    def traces(self, params, signals, prescribed=False, controller=None) -> Trace:
         """Per-step sensor outputs of each rollout of the batch."""
-        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, record=True)
-        x, force, eps, target, theta, ruptured, inserted = (np.asarray(a) for a in out)
+        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller)
+        *arrays, cst = out
+        x, force, eps, target, theta, ruptured, inserted = (np.asarray(a) for a in arrays)
         t = np.broadcast_to(np.asarray(signals.t), x.shape)
-        return Trace(t, x * 1e3, force, eps * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3)
+        return Trace(t, x * 1e3, force, eps * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3,
+                     jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)

@@ -1,0 +1,32 @@
+"""Shared fixtures: one scene and one engine per test process, so compiles are reused."""
+
+import os
+
+import jax
+import pytest
+
+from axial_jax.drive import Protocol
+from axial_jax.rollout import MjxEngine
+from axial_jax.scene import Scene
+
+if os.environ.get("AXIAL_JAX_CACHE"):
+    jax.config.update("jax_compilation_cache_dir", os.environ["AXIAL_JAX_CACHE"])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+SHORT = Protocol(depth_mm=10.0, velocity_mm_s=12.3, rotation=True, dwell_s=0.5)
+"""A short puncture (about 2.9 s of simulated time) for tests."""
+
+
+@pytest.fixture(scope="session")
+def scene():
+    return Scene()
+
+
+@pytest.fixture(scope="session")
+def scene_config(scene):
+    return scene.default_config()
+
+
+@pytest.fixture(scope="session")
+def engine(scene, scene_config):
+    return MjxEngine(scene, scene_config.drive)
