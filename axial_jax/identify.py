@@ -120,17 +120,36 @@ def check_reference(reference: Reference, scene: Scene):
         )
 
 
-def fitness_function(engine, signals, objective, base: interaction.Params):
-    """(N, 2) candidates (k N/mm, c N·s/mm) -> (N,) fitness, one batched rollout; jittable."""
-    xs = engine.inputs(signals)
+@dataclass(frozen=True)
+class CandidateFitness:
+    """(N, 2) candidates (k N/mm, c N·s/mm), scan inputs, base params -> (N,) fitness.
 
-    def fitness_fn(candidates):
-        n = candidates.shape[0]
-        params = rollout.broadcast(base, n)._replace(k=candidates[:, 0] * 1e3, c=candidates[:, 1] * 1e3)
-        j, _ = engine.batch(params, xs, objective, prescribed=True, record=False)
+    Hashable by (engine, objective), so every identification on one engine with the
+    same shapes reuses one compiled step whatever its reference.
+    """
+
+    engine: object
+    objective: Objective
+
+    def __call__(self, candidates, xs, base):
+        params = rollout.broadcast(base, candidates.shape[0])
+        params = params._replace(k=candidates[:, 0] * 1e3, c=candidates[:, 1] * 1e3)
+        j, _ = self.engine.batch(params, xs, self.objective, prescribed=True, record=False)
         return j
 
-    return fitness_fn
+
+_COMPILED = {}
+
+
+def _compiled_step(fitness_fn, pso_config, states, xs, base):
+    """The compiled swarm step for these shapes, and its compile time (0 when cached)."""
+    key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape, xs[0].shape)
+    if key in _COMPILED:
+        return _COMPILED[key], 0.0
+    start = time.perf_counter()
+    step = jax.jit(pso_lib.make_step(fitness_fn, pso_config))
+    _COMPILED[key] = step.lower(states, xs, base).compile()
+    return _COMPILED[key], time.perf_counter() - start
 
 
 def identify(reference: Reference, scene: Scene, scene_config: Config, config: IdentifyConfig,
@@ -149,20 +168,17 @@ def identify(reference: Reference, scene: Scene, scene_config: Config, config: I
     engine = engine or rollout.MjxEngine(scene, scene_config.drive)
     signals = reference.signals(scene.dt)
     base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    fitness_fn = fitness_function(engine, signals, objective, base)
-    step = pso_lib.make_step(fitness_fn, config.pso)
-
+    xs = engine.inputs(signals)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), config.repeats)
     lower, upper = (jnp.asarray(b, jnp.float32) for b in (config.bounds.lower, config.bounds.upper))
     states = jax.vmap(lambda key: pso_lib.init(key, lower, upper, config.pso))(keys)
 
     start = time.perf_counter()
-    compiled = jax.jit(step).lower(states).compile()
-    compile_s = time.perf_counter() - start
+    step, compile_s = _compiled_step(CandidateFitness(engine, objective), config.pso, states, xs, base)
     history = []
     bar = tqdm(total=config.pso.max_iterations, desc="identify", unit="it", disable=not progress)
     while not bool(np.all(np.asarray(states.converged) | (np.asarray(states.iteration) >= config.pso.max_iterations))):
-        states = compiled(states)
+        states = step(states, xs, base)
         history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
         bar.update(1)
         bar.set_postfix(best=f"{float(history[-1][0].min()):.4g}")

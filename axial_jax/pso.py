@@ -232,11 +232,15 @@ def tell(state, candidates, fitness, config):
     return jax.tree.map(lambda old, new: jnp.where(finished, old, new), frozen, told)
 
 
-def _step(fitness_fn, config, states):
-    """One ask -> evaluate -> tell over stacked swarms, one batched evaluation."""
+def _step(fitness_fn, config, states, *args):
+    """One ask -> evaluate -> tell over stacked swarms, one batched evaluation.
+
+    ``args`` (arrays) are passed on to ``fitness_fn(candidates, *args)``, so data
+    such as a reference can change without a recompile.
+    """
     candidates, states = jax.vmap(functools.partial(ask, config=config))(states)
     repeats, m, dims = candidates.shape
-    fitness = fitness_fn(candidates.reshape(repeats * m, dims)).reshape(repeats, m)
+    fitness = fitness_fn(candidates.reshape(repeats * m, dims), *args).reshape(repeats, m)
     return jax.vmap(functools.partial(tell, config=config))(states, candidates, fitness)
 
 
@@ -244,11 +248,12 @@ _step_jit = jax.jit(_step, static_argnums=(0, 1))
 
 
 def make_step(fitness_fn, config):
-    """The jitted step ``states -> states`` over stacked swarms (leading axis R),
-    for a caller running its own host loop (progress bar, history).
+    """The jitted step ``(states, *args) -> states`` over stacked swarms (leading
+    axis R), for a caller running its own host loop (progress bar, history).
 
-    ``fitness_fn`` maps (N, S) -> (N,) and is called once per step on all R*m
-    candidates. Compilations are cached per (fitness_fn, config, shapes).
+    ``fitness_fn(candidates, *args)`` maps (N, S) -> (N,) and is called once per
+    step on all R*m candidates. Compilations are cached per (fitness_fn, config,
+    shapes), so pass an equal (hashable) fitness_fn to reuse one.
     """
     return functools.partial(_step_jit, fitness_fn, config)
 

@@ -43,7 +43,7 @@ def bundled_path(name: str = BUNDLED) -> Path:
 def _id(model, kind, name):
     i = mujoco.mj_name2id(model, kind, name)
     if i < 0:
-        raise InputError(f"scene has no {kind.name[5:].lower()} named {name!r}")
+        raise InputError(f"scene has no {kind.name[6:].lower()} named {name!r}")
     return i
 
 
