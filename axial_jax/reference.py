@@ -44,10 +44,10 @@ class Reference:
                 raise InputError(f"reference column {name} has {len(a)} samples, t_s has {n}")
             bad = ~np.isfinite(a)
             if bad.any():
-                raise InputError(f"reference column {name} has a non-finite value at row {int(np.argmax(bad)) + 1}")
+                raise InputError(f"reference column {name} has a non-finite value at sample {int(np.argmax(bad)) + 1}")
         steps = np.diff(self.t_s)
         if (steps <= 0).any():
-            raise InputError(f"reference time t_s is not strictly increasing at row {int(np.argmax(steps <= 0)) + 2}")
+            raise InputError(f"reference time t_s is not strictly increasing at sample {int(np.argmax(steps <= 0)) + 2}")
 
     @property
     def has_deformation(self) -> bool:
@@ -105,6 +105,6 @@ def read_csv(path) -> Reference:
             try:
                 values.append(float(row[i]))
             except (IndexError, ValueError):
-                raise InputError(f"reference {path} row {r}: column {name} is not a number") from None
+                raise InputError(f"reference {path} line {r}: column {name} is not a number") from None
         data[name] = np.asarray(values)
     return Reference(**data)

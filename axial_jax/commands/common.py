@@ -1,5 +1,6 @@
 """What the subcommands share: TOML configuration, the scene flag, overrides."""
 
+import argparse
 import dataclasses
 import tomllib
 from pathlib import Path
@@ -65,7 +66,7 @@ def positive_int(text):
     try:
         value = int(text)
     except ValueError:
-        raise InputError(f"expected a positive integer, got {text!r}") from None
+        value = 0
     if value < 1:
-        raise InputError(f"expected a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value

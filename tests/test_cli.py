@@ -1,0 +1,141 @@
+"""The command line end to end, and every kind of bad input: exit 2, one line, nothing written."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from axial_jax import cli
+from axial_jax.reference import read_csv
+
+SMALL = ["--particles", "12", "--repeats", "2", "--iterations", "3", "--quiet"]
+
+
+@pytest.fixture(scope="module")
+def reference_csv(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ref") / "ref.csv"
+    code = cli.main(["simulate", "--depth", "10", "--noise", "0.01", "--deformation-noise", "0.005",
+                     "--seed", "4", "--out", str(path)])
+    assert code == 0
+    return path
+
+
+def test_simulate_writes_the_documented_columns(reference_csv):
+    header = reference_csv.read_text().splitlines()[0].split(",")
+    assert header[:4] == ["t_s", "x_mm", "force_N", "deformation_mm"]
+    assert {"theta_deg", "target_mm"} <= set(header)
+    ref = read_csv(reference_csv)
+    assert ref.x_mm[-1] == pytest.approx(30.0, abs=0.01)  # 20 mm gap + 10 mm depth
+    assert ref.force_N.max() > 1.0 and ref.deformation_mm[-1] > 0
+
+
+def test_identify_end_to_end(reference_csv, tmp_path):
+    out = tmp_path / "run"
+    assert cli.main(["identify", "--reference", str(reference_csv), "--out", str(out), *SMALL]) == 0
+    result = json.loads((out / "result.json").read_text())
+    for key in ("k_N_per_mm", "c_Ns_per_mm", "k_std_N_per_mm", "c_std_Ns_per_mm", "repeats", "wall_s",
+                "rollout_steps", "rollout_steps_per_s", "device", "config", "versions"):
+        assert key in result
+    assert len(result["repeats"]) == 2
+    assert set(result["repeats"][0]) == {"k_N_per_mm", "c_Ns_per_mm", "fitness", "iterations", "converged"}
+    assert 1.612 <= result["k_N_per_mm"] <= 3.164 and 0.1 <= result["c_Ns_per_mm"] <= 2.0
+    assert result["config"]["pso"]["n_particles"] == 12 and result["versions"]["mujoco"]
+    history = np.load(out / "history.npz")
+    assert history["best_fitness"].shape == (3, 2)
+    for fig in ("convergence.png", "trajectories.png", "scatter.png"):
+        assert (out / fig).stat().st_size > 1000
+
+
+def _bad(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    code = cli.main([*argv, "--out", str(out)] if argv[0] == "identify" else argv)
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and err.startswith("axial-jax: error:") and message in err
+    assert not out.exists()
+
+
+def _csv(tmp_path, text, name="bad.csv"):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+GOOD_ROWS = "t_s,x_mm,force_N,deformation_mm\n0,0,0,0\n0.001,0.01,0,0\n"
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", "not found"),
+    ("column", "no column 'force_N'"),
+    ("nan", "x_mm has a non-finite value at sample 2"),
+    ("inf", "non-finite value"),
+    ("time", "not strictly increasing at sample 3"),
+    ("one", "at least two samples"),
+    ("text", "is not a number"),
+])
+def test_bad_reference(tmp_path, capsys, case, message):
+    files = {
+        "missing": str(tmp_path / "nope.csv"),
+        "column": _csv(tmp_path, name="column.csv", text="t_s,x_mm\n0,0\n1,1\n"),
+        "nan": _csv(tmp_path, name="nan.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,nan,0\n"),
+        "inf": _csv(tmp_path, name="inf.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,0,inf\n"),
+        "time": _csv(tmp_path, name="time.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,0,0\n0.001,0,0\n"),
+        "one": _csv(tmp_path, name="one.csv", text="t_s,x_mm,force_N\n0,0,0\n"),
+        "text": _csv(tmp_path, name="text.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,abc,0\n"),
+    }
+    _bad(tmp_path, capsys, ["identify", "--reference", files[case]], message)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--particles", "0"], "positive integer"),
+    (["--repeats", "-3"], "positive integer"),
+    (["--iterations", "x"], "positive integer"),
+    (["--levy-beta", "2.5"], "levy_beta"),
+    (["--levy-beta", "0"], "levy_beta"),
+    (["--scene", "/no/such/scene.xml"], "scene file not found"),
+    (["--seed", "-1"], "seed"),
+])
+def test_bad_flags(tmp_path, capsys, flags, message):
+    _bad(tmp_path, capsys, ["identify", "--reference", _csv(tmp_path, GOOD_ROWS), *flags], message)
+
+
+@pytest.mark.parametrize("toml, message", [
+    ("[bounds]\nk_N_per_mm = [3.0, 2.0]\n", "0 < low < high"),
+    ("[bounds]\nc_Ns_per_mm = [0.0, 2.0]\n", "0 < low < high"),
+    ("[pso]\nswarm = 3\n", "unknown config key 'swarm'"),
+    ("[nonsense]\nx = 1\n", "unknown config section"),
+    ("[pso\n", "not valid TOML"),
+])
+def test_bad_config(tmp_path, capsys, toml, message):
+    config = _csv(tmp_path, toml, "config.toml")
+    _bad(tmp_path, capsys, ["identify", "--reference", _csv(tmp_path, GOOD_ROWS), "--config", config], message)
+
+
+def test_toml_values_apply_and_flags_override(tmp_path):
+    from argparse import Namespace
+
+    from axial_jax.commands.identify import configure
+
+    toml = {"repeats": 4, "pso": {"n_particles": 20, "levy_beta": 1.5}, "bounds": {"c_Ns_per_mm": [0.2, 1.5]}}
+    args = Namespace(particles=8, iterations=None, fit_target=None, levy_beta=None, levy_alpha0=None,
+                     objective="iae", repeats=None, seed=None)
+    config = configure(args, toml)
+    assert config.repeats == 4 and config.pso.n_particles == 8 and config.pso.levy_beta == 1.5
+    assert config.bounds.c_Ns_per_mm == (0.2, 1.5) and config.objective.kind == "iae"
+
+
+def test_bad_simulate_noise(tmp_path, capsys):
+    out = tmp_path / "ref.csv"
+    assert cli.main(["simulate", "--noise", "-1", "--out", str(out)]) == 2
+    assert "--noise" in capsys.readouterr().err and not out.exists()
+
+
+def test_no_traceback_from_the_installed_entry_point(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "axial_jax.cli", "identify", "--reference",
+                           str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[-1].startswith("axial-jax: error: reference file not found")
+    assert "Traceback" not in proc.stderr
