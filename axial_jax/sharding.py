@@ -1,0 +1,73 @@
+"""Laying a batch of independent rollouts over several devices.
+
+A 1-D ``Mesh`` over the batch axis; the vmapped rollout runs under ``shard_map``
+with the batched inputs split over the devices and the shared ones replicated.
+A batch that does not divide by the device count is padded with copies of its
+first entry and the padding is dropped from the outputs, so callers never see it.
+Rollouts are independent, so no collective runs and every device computes the
+same per-rollout program it would alone.
+
+Past one machine: call ``jax.distributed.initialize()`` in every process first
+(``axial-jax --distributed ...``); ``jax.devices()`` then spans all hosts and the
+same mesh covers them, with JAX's own multi-controller runtime.
+"""
+
+import math
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+from axial_jax.errors import InputError
+
+AXIS = "batch"
+
+
+def mesh(devices=None) -> Mesh:
+    """A batch mesh over ``devices``: None for all, an int n for the first n, or a list of devices."""
+    available = jax.devices()
+    if devices is None:
+        chosen = available
+    elif isinstance(devices, int):
+        if not 1 <= devices <= len(available):
+            raise InputError(f"devices must be in [1, {len(available)}] here, got {devices}")
+        chosen = available[:devices]
+    else:
+        chosen = list(devices)
+    return Mesh(np.array(chosen), (AXIS,))
+
+
+def _leaves_axes(axes, tree):
+    """Per-leaf batch axis (0 or None) of ``tree`` for a vmap-style ``in_axes`` prefix."""
+    if axes is None or isinstance(axes, int):
+        return jax.tree_util.tree_map(lambda _: axes, tree)
+    return jax.tree_util.tree_map(lambda a, sub: _leaves_axes(a, sub), axes, tree,
+                                  is_leaf=lambda x: x is None or isinstance(x, int))
+
+
+def over_batch(batch_mesh: Mesh, fn, args, in_axes, size: int):
+    """``fn(*args)`` (a vmap over ``in_axes`` of a batch of ``size``) laid out over ``batch_mesh``.
+
+    Outputs must carry the batch on axis 0. With one device this is ``fn(*args)``.
+    """
+    n = batch_mesh.devices.size
+    if n == 1:
+        return fn(*args)
+    padded = int(math.ceil(size / n)) * n
+    axes = tuple(_leaves_axes(a, x) for a, x in zip(in_axes, args))
+
+    def pad(x, axis):
+        if axis is None or padded == size:
+            return x
+        return jax.numpy.concatenate([x, jax.numpy.repeat(x[:1], padded - size, axis=0)], axis=0)
+
+    def spec(axis):
+        return PartitionSpec(AXIS) if axis == 0 else PartitionSpec()
+
+    is_axis = lambda x: x is None or isinstance(x, int)
+    args = tuple(jax.tree_util.tree_map(lambda a, leaf: pad(leaf, a), a, x, is_leaf=is_axis)
+                 for a, x in zip(axes, args))
+    in_specs = tuple(jax.tree_util.tree_map(spec, a, is_leaf=is_axis) for a in axes)
+    out = jax.shard_map(fn, mesh=batch_mesh, in_specs=in_specs, out_specs=PartitionSpec(AXIS),
+                        check_vma=False)(*args)
+    return jax.tree_util.tree_map(lambda y: y[:size], out)
