@@ -65,6 +65,10 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None):
       arrays: {file name: {array name: array}} saved with ``np.savez``.
       figures: {file name: matplotlib figure} saved as PNG.
     """
+    import jax
+
+    if jax.process_index() != 0:  # multi-host: one writer
+        return
     result = dict(result)
     result.setdefault("versions", versions())
     with atomic.directory(out_dir) as stage:

@@ -1,0 +1,45 @@
+"""Run in a subprocess with 4 host devices: sharded rollouts and identification vs one device."""
+
+import json
+import sys
+
+import jax
+import numpy as np
+
+from axial_jax import drive, fitness, identify, interaction, pso, rollout, twin
+from axial_jax.scene import Scene
+
+
+def main():
+    scene = Scene()
+    cfg = scene.default_config()
+    protocol = drive.Protocol(depth_mm=5.0, dwell_s=0.2)
+    one = rollout.MjxEngine(scene, cfg.drive, devices=1)
+    four = rollout.MjxEngine(scene, cfg.drive, devices=4)
+    ref = twin.simulate(scene, cfg, protocol, 0.01, 0.005, seed=2, engine=one)
+    signals = ref.signals(scene.dt)
+    base = interaction.make_params(cfg.tissue, cfg.friction)
+    n = 7  # not a multiple of the device count
+    params = rollout.broadcast(base, n)._replace(k=np.linspace(1.7e3, 2.9e3, n), c=np.linspace(200, 1800, n))
+    j1 = np.asarray(one.fitness(params, signals, fitness.Objective()))
+    j4 = np.asarray(four.fitness(params, signals, fitness.Objective()))
+    cmd = drive.command(protocol, scene.gap_mm, scene.dt)
+    t1 = one.traces(params, rollout.signals_from_command(cmd))
+    t4 = four.traces(params, rollout.signals_from_command(cmd))
+    config = identify.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
+    r1 = identify.identify(ref, scene, cfg, config, engine=one, progress=False)
+    r4 = identify.identify(ref, scene, cfg, config, engine=four, progress=False)
+    json.dump({
+        "devices": len(jax.devices()),
+        "fitness_max_rel_diff": float(np.max(np.abs(j1 - j4) / np.abs(j1))),
+        "fitness_bitwise": bool(np.array_equal(j1, j4)),
+        "force_max_abs_diff_N": float(np.max(np.abs(t1.force_N - t4.force_N))),
+        "traces_bitwise": bool(np.array_equal(t1.force_N, t4.force_N)),
+        "k_max_abs_diff": float(np.max(np.abs(r1.k_N_per_mm - r4.k_N_per_mm))),
+        "c_max_abs_diff": float(np.max(np.abs(r1.c_Ns_per_mm - r4.c_Ns_per_mm))),
+        "shapes": [list(j4.shape), list(t4.force_N.shape)],
+    }, sys.stdout)
+
+
+if __name__ == "__main__":
+    main()
