@@ -31,18 +31,22 @@
     <!-- tissue rupture (end of extrusion) when the tip force reaches this, N -->
     <numeric name="puncture_force" data="1.5"/>
     <!-- cutting force at the tip while the needle advances in the tissue, N -->
-    <numeric name="cutting_force" data="0.5"/>
+    <numeric name="cutting_force" data="0.25"/>
     <!-- local stiffness of the tissue ahead of the tip, N/m (ours) -->
     <numeric name="tip_stiffness" data="5000"/>
-    <!-- LuGre friction per unit inserted length: Coulomb and stiction levels, N/m -->
-    <numeric name="friction_coulomb" data="45"/>
-    <numeric name="friction_static" data="75"/>
-    <!-- Stribeck velocity, m/s -->
-    <numeric name="stribeck_velocity" data="0.010"/>
-    <!-- bristle stiffness, bristle damping, viscous coefficient, per unit length: N/m^2, N*s/m^2, N*s/m^2 -->
-    <numeric name="bristle_stiffness" data="5e5"/>
-    <numeric name="bristle_damping" data="200"/>
-    <numeric name="viscous_friction" data="1630"/>
+    <!-- LuGre friction per unit inserted length (calibrated to the paper's velocity study, Figs. 10-12;
+         derivations in axial_jax/friction.py, Friction). Coulomb and stiction levels, N/m:
+         stiction = mu*p_n*pi*D with mu = 0.34, p_n = 170 kPa, D = 1.27 mm -->
+    <numeric name="friction_coulomb" data="30"/>
+    <numeric name="friction_static" data="230"/>
+    <!-- Stribeck velocity, m/s: v_opt/vs = 2 puts the optimum on the curve's stiff tail -->
+    <numeric name="stribeck_velocity" data="0.0062"/>
+    <!-- bristle stiffness, bristle damping, viscous coefficient, per unit length: N/m^2, N*s/m^2, N*s/m^2.
+         sigma0, sigma1 explicit at dt = 1 ms: at 80 mm in c = 100 N*s/m, l*sigma0*dt/c = l*sigma1/c = 0.08;
+         sigma2 (implicit) sets the optimum velocity, 12.5 mm/s at 50 mm -->
+    <numeric name="bristle_stiffness" data="1e5"/>
+    <numeric name="bristle_damping" data="100"/>
+    <numeric name="viscous_friction" data="6000"/>
   </custom>
 
   <default>

@@ -69,8 +69,11 @@ def test_float32_rollout_agrees_with_float64(scene, scene_config, servo):
     finally:
         jax.config.update("jax_enable_x64", False)
     scale = np.abs(tr64.force_N).max()
-    assert np.abs(tr32.force_N - tr64.force_N).max() < 2e-3 * scale
-    assert np.abs(tr32.deformation_mm - tr64.deformation_mm).max() < 2e-3 * np.abs(tr64.deformation_mm).max()
+    error = tr32.force_N - tr64.force_N
+    # Rounding moves an occasional stepper pulse by a step, a brief force spike of a few mN.
+    assert np.sqrt(np.mean(np.square(error))) < 1e-3 * scale
+    assert np.abs(error).max() < 5e-3 * scale
+    assert np.abs(tr32.deformation_mm - tr64.deformation_mm).max() < 1e-4 * np.abs(tr64.deformation_mm).max()
 
 
 def test_fitness_memory_does_not_grow_with_rollout_length(engine, scene, scene_config):

@@ -35,7 +35,7 @@ def test_creep_limits():
     assert np.isclose(tissue.Tissue().time_constant_s, 0.754 / 2.165)
 
 
-def _held(vel, steps=3000, dt=1e-3):
+def _held(vel, steps=30000, dt=1e-3):
     """LuGre force per length after sliding at a constant velocity for a while."""
     fc, fs, vs, s0, s1, s2 = friction.Friction().si()
 
