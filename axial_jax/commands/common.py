@@ -51,6 +51,11 @@ def add_scene(parser):
                         help="TOML configuration; flags override its values")
 
 
+def add_devices(parser):
+    parser.add_argument("--devices", type=positive_int, default=None, metavar="N",
+                        help="lay the rollout batch over the first N devices (default: all visible devices)")
+
+
 def scene_and_config(args, toml: dict):
     """The scene and its physical configuration, with [tissue], [friction], [drive] from TOML applied."""
     scene = Scene(args.scene)

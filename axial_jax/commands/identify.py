@@ -6,8 +6,9 @@ from pathlib import Path
 import numpy as np
 
 from axial_jax import identify as identify_lib
-from axial_jax import plots, pso, results, twin
+from axial_jax import plots, polish, pso, results, rollout, twin
 from axial_jax.commands import common
+from axial_jax.commands import tissue as tissue_identify
 from axial_jax.commands.simulate import add_protocol, protocol
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
@@ -42,10 +43,17 @@ def register(sub):
                    help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
     add_protocol(p)
+    tissue_identify.add_arguments(p)
     common.add_scene(p)
+    common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/identify",
                    help="result directory (default results/identify)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--polish", action="store_true",
+                   help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
+                        "and report 95%% intervals of k (N/mm) and c (N·s/mm) (default off)")
+    p.add_argument("--polish-steps", type=common.positive_int, default=None,
+                   help="L-BFGS iterations of --polish (default 10)")
     p.set_defaults(func=run)
 
 
@@ -71,6 +79,9 @@ def run(args):
             raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
     config = configure(args, toml)
     scene, scene_cfg = common.scene_and_config(args, toml)
+    engine = rollout.MjxEngine(scene, scene_cfg.drive, devices=args.devices)
+    if args.tissue is not None:
+        return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
     if args.reference is not None:
         reference = read_csv(args.reference)
         source = {"file": str(Path(args.reference).resolve())}
@@ -79,10 +90,10 @@ def run(args):
         truth = dict(PAPER_TRUTH, **toml.get("truth", {}))
         tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
         prot = protocol(args, toml)
-        reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot)
+        reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, engine=engine)
         source = {"twin": {"protocol": prot, "truth": truth}}
 
-    result = identify_lib.identify(reference, scene, scene_cfg, config, progress=not args.quiet)
+    result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     per_repeat = [
         {"k_N_per_mm": k, "c_Ns_per_mm": c, "fitness": f, "iterations": i, "converged": v}
         for k, c, f, i, v in zip(result.k_N_per_mm, result.c_Ns_per_mm, result.fitness, result.iterations,
@@ -110,6 +121,9 @@ def run(args):
     if truth:
         out["k_error_percent"] = 100 * (result.k_mean / truth["k_N_per_mm"] - 1)
         out["c_error_percent"] = 100 * (result.c_mean / truth["c_Ns_per_mm"] - 1)
+    if args.polish:
+        polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))
+        out.update(polish.after_swarm(engine, reference, scene_cfg, config, result, polish_cfg, truth))
     figures = {
         "convergence.png": plots.convergence(result.history_fitness),
         "trajectories.png": plots.trajectories(result.history_k, result.history_c, truth),

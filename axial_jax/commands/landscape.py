@@ -1,0 +1,107 @@
+"""``axial-jax landscape``: the identification fitness over a (k, c) grid, as one batch."""
+
+import dataclasses
+from pathlib import Path
+
+from axial_jax import interaction, results, rollout, twin
+from axial_jax import landscape as landscape_lib
+from axial_jax.commands import common
+from axial_jax.commands.identify import PAPER_TRUTH
+from axial_jax.commands.simulate import add_protocol, protocol
+from axial_jax.errors import InputError
+from axial_jax.fitness import Objective
+from axial_jax.identify import Bounds, check_reference
+from axial_jax.plots import close
+from axial_jax.reference import read_csv
+from axial_jax.tissue import Tissue
+
+
+def register(sub):
+    p = sub.add_parser("landscape", help="fitness over a (k, c) grid: which combination the data fix",
+                       description="Evaluate the identification fitness at every point of a grid over the "
+                       "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
+                       "against a twin reference with the paper's values.")
+    p.add_argument("--reference", metavar="FILE.csv", default=None,
+                   help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg]; "
+                        "default: a twin reference with the paper's values")
+    p.add_argument("--grid-k", type=common.positive_int, default=41, metavar="N",
+                   help="grid points along k (N/mm), >= 2 (default 41)")
+    p.add_argument("--grid-c", type=common.positive_int, default=41, metavar="N",
+                   help="grid points along c (N·s/mm), >= 2 (default 41)")
+    p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
+                   help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
+    p.add_argument("--noise", type=float, default=0.0, metavar="N",
+                   help="twin reference only: force-sensor noise standard deviation, N (default 0)")
+    p.add_argument("--deformation-noise", type=float, default=0.0, metavar="MM",
+                   help="twin reference only: deformation noise standard deviation, mm (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the twin's sensor noise (default 0)")
+    add_protocol(p)
+    common.add_scene(p)
+    p.add_argument("--out", metavar="DIR", default="results/landscape",
+                   help="result directory (default results/landscape)")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    for name in ("noise", "deformation_noise"):
+        value = getattr(args, name)
+        if not 0 <= value < float("inf"):
+            raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    for flag in ("grid_k", "grid_c"):
+        if getattr(args, flag) < 2:
+            raise InputError(f"--{flag.replace('_', '-')} must be >= 2, got {getattr(args, flag)}")
+    toml = common.load_toml(args.config)
+    known = {"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"}
+    for key, value in toml.items():
+        if isinstance(value, dict) and key not in known:
+            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
+    objective = common.build(Objective, Objective(), toml.get("objective", {}), "objective")
+    objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
+    bounds = common.build(Bounds, Bounds(), toml.get("bounds", {}), "bounds")
+    scene, scene_cfg = common.scene_and_config(args, toml)
+    if args.reference is not None:
+        reference = read_csv(args.reference)
+        source = {"file": str(Path(args.reference).resolve())}
+        truth = None
+    else:
+        truth = dict(PAPER_TRUTH, **toml.get("truth", {}))
+        tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
+        prot = protocol(args, toml)
+        seed = args.seed or 0
+        reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, args.noise,
+                                  args.deformation_noise, seed)
+        source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": args.noise,
+                           "deformation_noise_mm": args.deformation_noise, "seed": seed}}
+    check_reference(reference, scene)
+    if not reference.has_deformation:
+        objective = dataclasses.replace(objective, use_deformation=False)
+    engine = rollout.MjxEngine(scene, scene_cfg.drive)
+    xs = engine.inputs(reference.signals(scene.dt))
+    base = interaction.make_params(scene_cfg.tissue, scene_cfg.friction)
+    land = landscape_lib.grid(engine, xs, base, objective, bounds, args.grid_k, args.grid_c)
+    k, c, j = land.minimum
+    out = {
+        "min_k_N_per_mm": k,
+        "min_c_Ns_per_mm": c,
+        "min_fitness": j,
+        "grid_k": args.grid_k,
+        "grid_c": args.grid_c,
+        "rollouts": args.grid_k * args.grid_c,
+        "objective": objective,
+        "bounds": bounds,
+        "device": results.device(),
+        "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
+        "scene": {"path": str(scene.path), "config": scene_cfg},
+    }
+    figures = {"landscape.png": landscape_lib.figure(land, truth)}
+    arrays = {"landscape.npz": {"k_N_per_mm": land.k_N_per_mm, "c_Ns_per_mm": land.c_Ns_per_mm,
+                                "fitness": land.fitness}}
+    results.write(args.out, out, arrays, figures)
+    close(figures)
+    if not args.quiet:
+        print(f"grid minimum k = {k:.4f} N/mm, c = {c:.4f} N·s/mm, J = {j:.4g} "
+              f"over {args.grid_k}x{args.grid_c} -> {args.out}/result.json")
+    return 0

@@ -1,0 +1,65 @@
+"""The identifiability map: the fitness over a (k, c) grid, evaluated as one batch.
+
+Every grid point is one rollout of the twin driven by the reference's motion, and
+the whole grid is one vmapped batch. Where the valley of low fitness is long, the
+data fix only the combination of k and c along it.
+"""
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax.errors import InputError
+from axial_jax.fitness import Objective
+from axial_jax.identify import Bounds, CandidateFitness
+from axial_jax.plots import plt
+
+
+class Landscape(NamedTuple):
+    """Fitness on a grid (mm·s·N)."""
+
+    k_N_per_mm: np.ndarray  # (n_k,)
+    c_Ns_per_mm: np.ndarray  # (n_c,)
+    fitness: np.ndarray  # (n_c, n_k); +inf where a rollout diverged
+
+    @property
+    def minimum(self):
+        """(k N/mm, c N·s/mm, fitness) of the grid's lowest point."""
+        i, j = np.unravel_index(np.argmin(self.fitness), self.fitness.shape)
+        return float(self.k_N_per_mm[j]), float(self.c_Ns_per_mm[i]), float(self.fitness[i, j])
+
+
+def grid(engine, xs, base, objective: Objective, bounds: Bounds = None, n_k: int = 41, n_c: int = 41):
+    """The objective at every point of an n_k × n_c grid over the box (default: the search box), one batch."""
+    bounds = bounds or Bounds()
+    for name, n in (("n_k", n_k), ("n_c", n_c)):
+        if not isinstance(n, int) or isinstance(n, bool) or n < 2:
+            raise InputError(f"landscape {name} must be an integer >= 2, got {n!r}")
+    k = np.linspace(*bounds.k_N_per_mm, n_k)
+    c = np.linspace(*bounds.c_Ns_per_mm, n_c)
+    kk, cc = np.meshgrid(k, c)
+    candidates = jnp.asarray(np.stack([kk.ravel(), cc.ravel()], axis=1), xs[0].dtype)
+    j = CandidateFitness(engine, objective)(candidates, xs, base)
+    return Landscape(k, c, np.asarray(j, float).reshape(n_c, n_k))
+
+
+def figure(land: Landscape, truth=None, estimate=None, title="Fitness landscape"):
+    """Filled contours of log10 fitness with the grid minimum (and truth, estimate) marked."""
+    fig, ax = plt.subplots(figsize=(6, 4.8))
+    finite = np.isfinite(land.fitness) & (land.fitness > 0)
+    floor = land.fitness[finite].min() if finite.any() else 1.0
+    level = np.log10(np.where(finite, land.fitness, np.nan).clip(floor))
+    cs = ax.contourf(land.k_N_per_mm, land.c_Ns_per_mm, level, levels=30, cmap="viridis")
+    fig.colorbar(cs, ax=ax, label="log10 fitness J")
+    k, c, _ = land.minimum
+    ax.plot([k], [c], "rx", ms=9, label="grid minimum")
+    if truth:
+        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=12, mew=2, label="truth")
+    if estimate is not None:
+        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate")
+    ax.set_xlabel("k (N/mm)")
+    ax.set_ylabel("c (N·s/mm)")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    return fig

@@ -1,0 +1,270 @@
+"""Gradient polish of (k, c): optax L-BFGS through the batched, differentiable rollout.
+
+The swarm finds the basin; the polish takes the last digits from gradients. Every
+row (a repeat, or a trial with its own reference) is polished independently and all
+rows run as one batch on the device.
+
+* Objective: the least-squares form (ISE) ``∫ (ΔF/F_s)² + (Δε/ε_s)² dt`` of the
+  identification's objective. It is smooth where the paper's ITAE ``∫ t·|·| dt``
+  has a kink at every zero crossing of the deviation, and for Gaussian sensor noise
+  it is the maximum-likelihood objective whose Gauss–Newton covariance
+  :mod:`axial_jax.uncertainty` reports.
+* Box: ``θ = lo + (hi − lo)·sigmoid(u)``; the optimiser moves u, so no step leaves
+  the bounds.
+* Gradient: forward mode, two ``jax.jvp`` tangent passes (d/du_k, d/du_c) vmapped
+  over the directions, accumulated inside the rollout's scan: nothing is stored per
+  step, memory stays O(batch) like the fitness (reverse mode would keep the whole
+  trajectory).
+* Optimiser: ``optax.lbfgs`` with a backtracking line search (values only, so no
+  reverse pass). The objective's valley in (k, c) is long and tilted; L-BFGS learns
+  that curvature in a few steps where Adam zig-zags (ours: measured 7 vs > 60 steps).
+* The best finite point seen is returned: a NaN or diverged rollout never wins.
+"""
+
+import time
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from axial_jax import interaction, rollout, uncertainty
+from axial_jax.errors import InputError
+from axial_jax.fitness import Objective
+from axial_jax.identify import Bounds, CandidateFitness
+
+
+@dataclass(frozen=True)
+class PolishConfig:
+    """Polish hyperparameters.
+
+    Attributes:
+      steps: most L-BFGS iterations (each: one value + two tangent passes, then line-search values).
+      memory_size: L-BFGS history length.
+      max_backtracking: line-search halvings per iteration.
+      tol: stop early once no row's k or c moves by more than this fraction in an iteration.
+      edge: starts are pulled this fraction of the box width inside the bounds (the
+        sigmoid's inverse is infinite on them).
+    """
+
+    steps: int = 10
+    memory_size: int = 5
+    max_backtracking: int = 12
+    tol: float = 1e-5
+    edge: float = 1e-4
+
+    def __post_init__(self):
+        for name in ("steps", "memory_size", "max_backtracking"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise InputError(f"polish {name} must be a positive integer, got {value!r}")
+        if not 0 <= self.tol < 1:
+            raise InputError(f"polish tol must be in [0, 1), got {self.tol}")
+        if not 0 < self.edge < 0.5:
+            raise InputError(f"polish edge must be in (0, 0.5), got {self.edge}")
+
+
+def least_squares(objective: Objective) -> Objective:
+    """The smooth objective the polish minimises: the ISE with the same scales and terms."""
+    return replace(objective, kind="ise")
+
+
+class Box(NamedTuple):
+    """The sigmoid map between the box (k N/mm, c N·s/mm) and unconstrained u."""
+
+    lower: jnp.ndarray  # (2,)
+    upper: jnp.ndarray  # (2,)
+
+    def to_x(self, u):
+        return self.lower + (self.upper - self.lower) * jax.nn.sigmoid(u)
+
+    def to_u(self, x, edge=0.0):
+        frac = jnp.clip((x - self.lower) / (self.upper - self.lower), edge, 1 - edge)
+        return jax.scipy.special.logit(frac)
+
+
+class PolishState(NamedTuple):
+    """One row's optimiser state (leaves get a leading row axis when batched)."""
+
+    u: jnp.ndarray  # (2,) current point, unconstrained
+    opt: object  # optax state
+    best_u: jnp.ndarray  # (2,) best point seen
+    best_f: jnp.ndarray  # () its objective
+    evaluations: jnp.ndarray  # () line-search rollouts so far
+
+
+class Result(NamedTuple):
+    """Polished estimates per row (mm·s·N) and what they cost."""
+
+    k_N_per_mm: np.ndarray  # (R,)
+    c_Ns_per_mm: np.ndarray  # (R,)
+    ise_before: np.ndarray  # (R,) least-squares objective at the start
+    ise_after: np.ndarray  # (R,)
+    history_ise: np.ndarray  # (iterations, R) objective at each iteration's point
+    gradient_passes: int  # iterations run: one value + two-tangent pass per row each
+    converged: bool  # stopped by ``tol`` before the step cap
+    linesearch_rollouts: int  # extra value-only rollouts per row (batch maximum per iteration)
+    wall_s: float
+    compile_s: float
+
+
+def _optimizer(config: PolishConfig):
+    search = optax.scale_by_backtracking_linesearch(max_backtracking_steps=config.max_backtracking,
+                                                    decrease_factor=0.5)
+    return optax.lbfgs(memory_size=config.memory_size, linesearch=search)
+
+
+def forward_value_and_grad(objective_fn):
+    """``(u, xs) -> (value, grad)`` of a row objective by forward mode: one tangent pass per parameter."""
+
+    def value_and_grad(u, xs):
+        f = lambda v: objective_fn(v, xs)
+        directions = jnp.eye(u.shape[-1], dtype=u.dtype)
+        return jax.vmap(lambda e: jax.jvp(f, (u,), (e,)), out_axes=(None, 0))(directions)
+
+    return value_and_grad
+
+
+def make_step(objective_fn, config: PolishConfig):
+    """(init, step) over one row: ``objective_fn(u, xs) -> ()``; vmap and jit them over rows."""
+    opt = _optimizer(config)
+    value_and_grad = forward_value_and_grad(objective_fn)
+
+    def init(u):
+        return PolishState(u, opt.init(u), u, jnp.asarray(jnp.inf, u.dtype), jnp.zeros((), jnp.int32))
+
+    def step(s: PolishState, xs):
+        value, grad = value_and_grad(s.u, xs)
+        better = jnp.isfinite(value) & (value < s.best_f)
+        best_u = jnp.where(better, s.u, s.best_u)
+        best_f = jnp.where(better, value, s.best_f)
+        grad = jnp.where(jnp.isfinite(grad), grad, 0.0)
+        updates, opt_state = opt.update(grad, s.opt, s.u, value=value, grad=grad,
+                                        value_fn=lambda v: objective_fn(v, xs))
+        u = optax.apply_updates(s.u, updates)
+        ls = optax.tree_utils.tree_get(opt_state, "num_linesearch_steps")
+        return PolishState(u, opt_state, best_u, best_f, s.evaluations + ls), value
+
+    return init, step
+
+
+def row_objective(engine, objective: Objective, base, box: Box):
+    """u (2,), scan inputs of one row -> its least-squares objective (a batch of one rollout)."""
+    fitness = CandidateFitness(engine, least_squares(objective))
+    return lambda u, xs: fitness(box.to_x(u)[None], xs, base)[0]
+
+
+def polish(engine, xs, start, bounds: Bounds, objective: Objective, base,
+           config: PolishConfig = None) -> Result:
+    """Polish each row of ``start`` ((R, 2): k N/mm, c N·s/mm) against scan inputs ``xs``.
+
+    ``xs`` is ``engine.inputs(signals)``: shared by all rows ((T,) leaves) or one
+    reference per row ((R, T) leaves).
+    """
+    config = config or PolishConfig()
+    dtype = xs[0].dtype
+    box = Box(jnp.asarray(bounds.lower, dtype), jnp.asarray(bounds.upper, dtype))
+    init, step = make_step(row_objective(engine, objective, base, box), config)
+    xs_axis = 0 if xs[0].ndim == 2 else None
+    u0 = box.to_u(jnp.asarray(start, dtype), config.edge)
+    states = jax.vmap(init)(u0)
+    t0 = time.perf_counter()
+    compiled = jax.jit(jax.vmap(step, in_axes=(0, xs_axis))).lower(states, xs).compile()
+    compile_s = time.perf_counter() - t0
+    history, linesearch, converged = [], 0, False
+    for _ in range(config.steps):
+        before, x_before = np.asarray(states.evaluations), np.asarray(box.to_x(states.u))
+        states, value = compiled(states, xs)
+        history.append(np.asarray(value))
+        linesearch += int(np.max(np.asarray(states.evaluations) - before))
+        converged = bool(np.max(np.abs(np.asarray(box.to_x(states.u)) / x_before - 1)) <= config.tol)
+        if converged:
+            break
+    final = np.asarray(optax.tree_utils.tree_get(states.opt, "value"))  # at states.u, from the line search
+    best_f = np.asarray(states.best_f)
+    take = np.isfinite(final) & (final < best_f)
+    best = np.where(take[:, None], np.asarray(box.to_x(states.u)), np.asarray(box.to_x(states.best_u)))
+    wall_s = time.perf_counter() - t0
+    return Result(
+        k_N_per_mm=best[:, 0].astype(float),
+        c_Ns_per_mm=best[:, 1].astype(float),
+        ise_before=history[0].astype(float),
+        ise_after=np.where(take, final, best_f).astype(float),
+        history_ise=np.stack(history),
+        gradient_passes=len(history),
+        converged=converged,
+        linesearch_rollouts=linesearch,
+        wall_s=wall_s,
+        compile_s=compile_s,
+    )
+
+
+def _channels(objective):
+    """(name, scale) of the residual groups the objective uses."""
+    both = (("force_N", objective.force_scale_N, objective.use_force),
+            ("deformation_mm", objective.deformation_scale_mm, objective.use_deformation))
+    return [(name, scale) for name, scale, on in both if on]
+
+
+def after_swarm(engine, reference, scene_config, config, swarm, polish_config: PolishConfig = None,
+                truth=None) -> dict:
+    """Polish each repeat of an identification, then the uncertainty at the polished mean.
+
+    Returns the ``result.json`` entries: the polished ``k_N_per_mm``/``c_Ns_per_mm``
+    (and errors against ``truth``), ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``,
+    ``kc_correlation``, ``condition_number``, and a ``polish`` section with the
+    before/after parameters, least-squares (ISE) and paper (ITAE-kind) fitness, and costs.
+    """
+    polish_config = polish_config or PolishConfig()
+    if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
+        engine = rollout.MjxEngine(engine.scene, engine.drive, devices=1)
+    objective = replace(config.objective, use_deformation=False) if swarm.force_only else config.objective
+    signals = reference.signals(engine.scene.dt)
+    xs = engine.inputs(signals)
+    base = interaction.make_params(scene_config.tissue, scene_config.friction)
+    start = np.stack([swarm.k_N_per_mm, swarm.c_Ns_per_mm], axis=1)
+    res = polish(engine, xs, start, config.bounds, objective, base, polish_config)
+    after = np.stack([res.k_N_per_mm, res.c_Ns_per_mm], axis=1)
+    fitness = jax.jit(CandidateFitness(engine, objective))
+    fitness_after = np.asarray(fitness(jnp.asarray(after, xs[0].dtype), xs, base))
+    mean = after.mean(axis=0, keepdims=True)
+    r, jac, groups = uncertainty.residuals(engine, signals, mean, objective, base)
+    unc = uncertainty.gauss_newton(r, jac, groups, estimate=mean)
+    channels = _channels(objective)
+    out = {
+        "k_N_per_mm": float(mean[0, 0]),
+        "c_Ns_per_mm": float(mean[0, 1]),
+        "k_ci95_N_per_mm": unc.ci95[0, 0],
+        "c_ci95_Ns_per_mm": unc.ci95[0, 1],
+        "kc_correlation": float(unc.correlation[0]),
+        "condition_number": float(unc.condition_number[0]),
+        "noise_std": {name: float(sd * scale) for (name, scale), sd in zip(channels, unc.noise[0])},
+        "polish": {
+            "config": polish_config,
+            "objective": least_squares(objective),
+            "before": {"k_N_per_mm": start[:, 0], "c_Ns_per_mm": start[:, 1], "ise": res.ise_before,
+                       "fitness": swarm.fitness},
+            "after": {"k_N_per_mm": after[:, 0], "c_Ns_per_mm": after[:, 1], "ise": res.ise_after,
+                      "fitness": fitness_after},
+            "gradient_passes": res.gradient_passes,
+            "converged": res.converged,
+            "linesearch_rollouts": res.linesearch_rollouts,
+            "wall_s": res.wall_s,
+            "compile_s": res.compile_s,
+        },
+    }
+    notes = [uncertainty.warning(unc)]
+    if not res.converged:
+        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
+                     "intervals assume the least-squares optimum")
+    if any(notes):
+        out["uncertainty_warning"] = "; ".join(n for n in notes if n)
+    if truth:
+        out["k_error_percent"] = 100 * (out["k_N_per_mm"] / truth["k_N_per_mm"] - 1)
+        out["c_error_percent"] = 100 * (out["c_Ns_per_mm"] / truth["c_Ns_per_mm"] - 1)
+        before = start.mean(axis=0)
+        out["polish"]["before"]["k_error_percent"] = 100 * (before[0] / truth["k_N_per_mm"] - 1)
+        out["polish"]["before"]["c_error_percent"] = 100 * (before[1] / truth["c_Ns_per_mm"] - 1)
+    return out
