@@ -30,7 +30,8 @@
   <custom>
     <!-- tissue rupture (end of extrusion) when the tip force reaches this, N -->
     <numeric name="puncture_force" data="1.5"/>
-    <!-- cutting force at the tip while the needle advances in the tissue, N -->
+    <!-- cutting force at the tip while the needle advances in the tissue, N (0.25: calibrated with the
+         trial presets so the direct positioning and depth experiments land on the paper's Figs. 16-17) -->
     <numeric name="cutting_force" data="0.25"/>
     <!-- local stiffness of the tissue ahead of the tip, N/m (ours) -->
     <numeric name="tip_stiffness" data="5000"/>

@@ -1,0 +1,171 @@
+"""``axial-jax compensate``: the positioning and depth experiments, direct against compensated."""
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from axial_jax import compensation, experiments, plots, results, rollout
+from axial_jax import trials as trials_lib
+from axial_jax.commands import common
+from axial_jax.errors import InputError
+
+EXPERIMENTS = ("positioning", "depth", "all")
+PAPER_IDENTIFIED = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+
+
+def register(sub):
+    p = sub.add_parser("compensate", help="positioning and depth experiments with and without axial compensation",
+                       description="Puncture seeded trials of a tissue preset directly and with axial "
+                       "compensation (Δx = Fj/k with the identified nominal k), on the same trials, and "
+                       "write the deviations (mm), coincidence rates and figures like the paper's Figs. 16-17.")
+    p.add_argument("--experiment", choices=EXPERIMENTS, default="all", help="which experiment (default all)")
+    p.add_argument("--trials", type=common.positive_int, default=20,
+                   help="punctures of the positioning experiment (default 20)")
+    p.add_argument("--depth", type=float, default=30.0, metavar="MM",
+                   help="depth of the positioning experiment, mm (default 30)")
+    p.add_argument("--trials-per-depth", type=common.positive_int, default=10,
+                   help="punctures at each depth of the depth experiment (default 10)")
+    p.add_argument("--depths", default="50,55,60,65,70,75,80", metavar="MM,MM,...",
+                   help="depths of the depth experiment, mm (default 50,55,...,80)")
+    nominal = p.add_mutually_exclusive_group()
+    nominal.add_argument("--identified", metavar="DIR/result.json", default=None,
+                         help="an identify result whose k_N_per_mm and c_Ns_per_mm the compensation uses")
+    nominal.add_argument("--k", type=float, default=None, metavar="N_PER_MM",
+                         help="nominal elastic coefficient k for Δx = Fj/k, N/mm (default 2.165, the paper's)")
+    p.add_argument("--c", type=float, default=None, metavar="NS_PER_MM",
+                   help="nominal damping coefficient c, N·s/mm (default 0.754, the paper's)")
+    p.add_argument("--dwell", type=float, default=4.0, metavar="S",
+                   help="time after the planned stop at which the deviation is read, s (default 4)")
+    p.add_argument("--threshold", type=float, default=0.5, metavar="MM",
+                   help="coincidence threshold on |axial deviation|, mm (default 0.5)")
+    p.add_argument("--force-limit", type=float, default=30.0, metavar="N",
+                   help="per-patient axial force threshold of the safety stop, N (default 30)")
+    p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default="phantom",
+                   help="tissue preset the trials are drawn from (default phantom)")
+    p.add_argument("--lead-error", type=float, default=None, metavar="FRACTION",
+                   help="standard deviation of the feed's fractional lead error (default 0.0015)")
+    p.add_argument("--force-noise", type=float, default=None, metavar="N",
+                   help="standard deviation of the six-axis sensor's axial force noise, N (default 0.02)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials (default 0)")
+    common.add_scene(p)
+    p.add_argument("--out", metavar="DIR", default="results/compensate",
+                   help="result directory (default results/compensate)")
+    p.set_defaults(func=run)
+
+
+def nominal(args) -> dict:
+    """The compensation's nominal (k, c): from an identify result, from flags, or the paper's."""
+    if args.identified is None:
+        values = dict(PAPER_IDENTIFIED, source="paper" if args.k is None and args.c is None else "flags")
+        if args.k is not None:
+            values["k_N_per_mm"] = args.k
+        if args.c is not None:
+            values["c_Ns_per_mm"] = args.c
+        return values
+    if args.c is not None:
+        raise InputError("--c cannot be combined with --identified (the result file gives c)")
+    path = Path(args.identified)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(f"identified result not found: {path}") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot read identified result {path}: {e}") from None
+    values = {}
+    for key in ("k_N_per_mm", "c_Ns_per_mm"):
+        value = data.get(key) if isinstance(data, dict) else None
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise InputError(f"identified result {path} has no number {key!r}")
+        values[key] = float(value)
+    return dict(values, source=str(path.resolve()))
+
+
+def depths(text) -> tuple:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--depths must be comma-separated numbers (mm), got {text!r}") from None
+    return values
+
+
+def run(args):
+    if args.seed < 0:
+        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    toml = common.load_toml(args.config)
+    for key, value in toml.items():
+        if isinstance(value, dict) and key not in {"tissue", "friction", "drive"}:
+            raise InputError(f"unknown config section [{key}] (known: drive, friction, tissue)")
+    known = nominal(args)
+    controller = compensation.Compensation(known["k_N_per_mm"], known["c_Ns_per_mm"],
+                                           force_limit_N=args.force_limit)
+    trial_config = trials_lib.TrialConfig(
+        tissue=args.tissue, seed=args.seed,
+        **common.overrides(args, {"lead_error": "lead_error_std", "force_noise": "force_noise_N"}))
+    positioning = experiments.Positioning(depth_mm=args.depth, trials=args.trials, threshold_mm=args.threshold,
+                                          dwell_s=args.dwell)
+    depth = experiments.Depth(depths_mm=depths(args.depths), trials_per_depth=args.trials_per_depth,
+                              dwell_s=args.dwell)
+    scene, scene_cfg = common.scene_and_config(args, toml)
+    run_positioning, run_depth = args.experiment in ("positioning", "all"), args.experiment in ("depth", "all")
+    for selected, depth_mm in ((run_positioning, positioning.depth_mm), (run_depth, max(depth.depths_mm))):
+        if selected:
+            experiments.check_reach(scene, depth_mm)
+    engine = rollout.MjxEngine(scene, scene_cfg.drive)
+
+    start = time.perf_counter()
+    out = {"nominal": known, "controller": controller, "trial_config": trial_config}
+    figures = {}
+    if run_positioning:
+        out["positioning"] = experiments.positioning(engine, scene, scene_cfg, controller, positioning, trial_config)
+        out["positioning_config"] = positioning
+        figures["positioning.png"] = figure_positioning(out["positioning"])
+    if run_depth:
+        out["depth"] = experiments.depth(engine, scene, scene_cfg, controller, depth, trial_config)
+        out["depth_config"] = depth
+        figures["depth.png"] = figure_depth(out["depth"])
+    out.update(wall_s=time.perf_counter() - start, device=results.device(),
+               scene={"path": str(scene.path), "config": scene_cfg})
+    results.write(args.out, out, figures=figures)
+    plots.close(figures)
+    if "positioning" in out:
+        r = out["positioning"]
+        print(f"positioning ({positioning.trials} punctures, {positioning.depth_mm:g} mm): coincidence "
+              f"{100 * r['direct_coincidence']:.0f} % direct, {100 * r['compensated_coincidence']:.0f} % "
+              f"compensated; mean |deviation| {np.mean(r['direct_mm']):.3f} -> {np.mean(r['compensated_mm']):.3f} mm")
+    if "depth" in out:
+        r = out["depth"]
+        print(f"depth {depth.depths_mm[0]:g}-{depth.depths_mm[-1]:g} mm: mean |deviation| "
+              f"{np.min(r['direct_mean_mm']):.3f}-{np.max(r['direct_mean_mm']):.3f} mm direct, "
+              f"{np.min(r['compensated_mean_mm']):.3f}-{np.max(r['compensated_mean_mm']):.3f} mm compensated")
+    print(f"{out['wall_s']:.1f} s -> {args.out}/result.json")
+    return 0
+
+
+def figure_positioning(r):
+    """Deviation of each puncture against the threshold, both methods (Fig. 16)."""
+    fig, ax = plots.plt.subplots(figsize=(7, 4))
+    n = np.arange(1, len(r["direct_mm"]) + 1)
+    ax.plot(n, r["direct_mm"], "o-", label=f"direct ({100 * r['direct_coincidence']:.0f} % coincide)")
+    ax.plot(n, r["compensated_mm"], "s-", label=f"compensated ({100 * r['compensated_coincidence']:.0f} % coincide)")
+    ax.axhline(r["threshold_mm"], color="k", ls="--", lw=1, label=f"threshold {r['threshold_mm']:g} mm")
+    ax.set_xlabel("puncture")
+    ax.set_ylabel("|axial deviation| (mm)")
+    ax.set_title(f"Positioning at {r['depth_mm']:g} mm")
+    ax.legend(loc="best")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def figure_depth(r):
+    """Mean deviation (± one standard deviation) against depth, both methods (Fig. 17)."""
+    fig, ax = plots.plt.subplots(figsize=(7, 4))
+    for key, label, marker in (("direct", "direct", "o-"), ("compensated", "compensated", "s-")):
+        ax.errorbar(r["depth_mm"], r[f"{key}_mean_mm"], yerr=r[f"{key}_std_mm"], fmt=marker, capsize=3, label=label)
+    ax.set_xlabel("puncture depth (mm)")
+    ax.set_ylabel("|axial deviation| (mm)")
+    ax.set_title("Axial deviation against depth")
+    ax.legend(loc="best")
+    ax.grid(True, alpha=0.3)
+    return fig
