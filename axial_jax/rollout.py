@@ -24,7 +24,7 @@ from mujoco import mjx
 
 from axial_jax import drive as drive_lib
 from axial_jax import fitness as fitness_lib
-from axial_jax import interaction
+from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
 from axial_jax.scene import Scene
 
@@ -74,7 +74,8 @@ class Controller(Protocol):
     pytree carried through the scan and recorded per step in ``Trace.controller``.
     """
 
-    def init(self, dtype): ...
+    def init(self, dtype):
+        """The initial state, shared by the batch unless ``traces``/``batch`` get per-rollout states."""
 
     def command(self, state, t, x_command, measured: Measurement):
         """(new state, feed command in m) from the planned command x0(t) and the sensors."""
@@ -84,7 +85,7 @@ class Engine(Protocol):
     """What the identification and the experiments need of a rollout engine."""
 
     def traces(self, params: interaction.Params, signals: Signals, prescribed: bool = False,
-               controller: Controller = None) -> Trace: ...
+               controller: Controller = None, controller_state=None) -> Trace: ...
 
     def fitness(self, params: interaction.Params, signals: Signals, objective: fitness_lib.Objective,
                 prescribed: bool = True) -> jnp.ndarray: ...
@@ -117,9 +118,11 @@ class MjxEngine:
 
     name = "mjx"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive()):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
+        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
         self.scene = scene
         self.drive = drive
+        self.mesh = sharding.mesh(devices)
         self.mx = mjx.put_model(scene.tuned_model(drive))
         self.d0 = mjx.make_data(self.mx)
         self._compiled = {}
@@ -136,7 +139,7 @@ class MjxEngine:
         in_axes = in_axes.tree_replace({"jnt_stiffness": 0, "dof_damping": 0})
         return model, in_axes
 
-    def _rollout(self, m, p, xs, objective, prescribed, record, controller):
+    def _rollout(self, m, p, xs, objective, prescribed, record, controller, cst=None):
         """One puncture; returns the accumulated objective and (if record) per-step outputs."""
         s, dt = self.scene, self.scene.dt
         fq, fv = s.qpos["feed"], s.dof["feed"]
@@ -186,7 +189,8 @@ class MjxEngine:
             return (d, ist, pid, cst, meas, j), out
 
         zero = jnp.zeros((), dtype)
-        cst = controller.init(dtype) if controller is not None else zero
+        if cst is None:
+            cst = controller.init(dtype) if controller is not None else zero
         carry = (self.d0, interaction.init(dtype), drive_lib.pid_init(dtype), cst, Measurement(zero, zero, zero),
                  zero)
         (*_, j), out = jax.lax.scan(step, carry, xs)
@@ -200,32 +204,40 @@ class MjxEngine:
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
         return tuple(jnp.asarray(np.broadcast_to(a, shape), dtype) for a in arrays)
 
-    def batch(self, params, xs, objective, prescribed, record, controller=None):
-        """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable."""
+    def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
+        """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable.
+
+        ``controller_state``, if given, is the controller's initial state per rollout
+        (leaves with a leading batch axis, e.g. each rollout's sensor-noise key).
+        """
         dtype = self.d0.qpos.dtype
         params = interaction.Params(*(jnp.asarray(v, dtype) for v in params))
         model, in_axes = self._model(params.k, params.c)
-        one = lambda m, p, xs: self._rollout(m, p, xs, objective, prescribed, record, controller)
+        one = lambda m, p, xs, cst: self._rollout(m, p, xs, objective, prescribed, record, controller, cst)
         xs_axis = 0 if xs[0].ndim == 2 else None
-        return jax.vmap(one, in_axes=(in_axes, 0, xs_axis))(model, params, xs)
+        cst_axis = None if controller_state is None else 0
+        axes = (in_axes, 0, xs_axis, cst_axis)
+        return sharding.over_batch(self.mesh, jax.vmap(one, in_axes=axes), (model, params, xs, controller_state),
+                                   axes, params.k.shape[0])
 
-    def _run(self, params, signals, objective, prescribed, record, controller=None):
-        key = (objective, prescribed, record, controller)
+    def _run(self, params, signals, objective, prescribed, record, controller=None, controller_state=None):
+        key = (objective, prescribed, record, controller, controller_state is None)
         if key not in self._compiled:
             self._compiled[key] = jax.jit(
-                lambda p, xs: self.batch(p, xs, objective, prescribed, record, controller))
+                lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
         xs = self.inputs(signals)
         n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        return self._compiled[key](broadcast(params, n), xs)
+        return self._compiled[key](broadcast(params, n), xs, controller_state)
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""
         j, _ = self._run(params, signals, objective, prescribed, record=False)
         return j
 
-    def traces(self, params, signals, prescribed=False, controller=None) -> Trace:
-        """Per-step sensor outputs of each rollout of the batch."""
-        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller)
+    def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
+        """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""
+        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
+                           controller_state)
         *arrays, cst = out
         x, force, eps, target, theta, ruptured, inserted = (np.asarray(a) for a in arrays)
         t = np.broadcast_to(np.asarray(signals.t), x.shape)
