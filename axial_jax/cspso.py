@@ -19,7 +19,6 @@ The iterations alternate two phases, one batched evaluation each (ours):
 Non-finite fitness is +inf, so a diverged evaluation never becomes a best.
 """
 
-import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -27,11 +26,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax import lax
 
-from axial_jax import levy
+from axial_jax import levy, runs
 from axial_jax.errors import InputError
-from axial_jax.pso import _box, _inertia, _keep_in_box
+from axial_jax.fitness import sanitize
+from axial_jax.pso import box, inertia, keep_in_box
 
 
 @dataclass(frozen=True)
@@ -112,7 +111,7 @@ class CSPSOState(NamedTuple):
 
 def init(key, lower, upper, config):
     """A fresh run: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
-    lower, upper = _box(lower, upper)
+    lower, upper = box(lower, upper)
     shape = (config.n_particles, lower.shape[0])
     v_max = config.v_max_fraction * (upper - lower)
     key, key_x, key_v = jax.random.split(key, 3)
@@ -142,12 +141,12 @@ def ask(state, config):
     m = x.shape[0]
     v_max = config.v_max_fraction * (upper - lower)
 
-    w = _inertia(state.f, config)[:, None]
+    w = inertia(state.f, config)[:, None]
     r1 = jax.random.uniform(key_r1, x.shape, x.dtype)
     r2 = jax.random.uniform(key_r2, x.shape, x.dtype)
     v_pso = w * state.v + config.c1 * r1 * (state.pbest_x - x) + config.c2 * r2 * (state.gbest_x - x)
     v_pso = jnp.clip(v_pso, -v_max, v_max)
-    x_pso, v_pso = _keep_in_box(x + v_pso, v_pso, lower, upper, config)
+    x_pso, v_pso = keep_in_box(x + v_pso, v_pso, lower, upper, config)
 
     step = levy.stable(key_levy, config.levy_beta, x.shape, x.dtype)
     egg = x + config.levy_alpha * (x - state.gbest_x) * step
@@ -173,54 +172,25 @@ def ask(state, config):
 def tell(state, candidates, fitness, config):
     """Take the fitness (m,) of the asked candidates back into the run."""
     candidates = jnp.asarray(candidates, state.x.dtype)
-    fitness = jnp.asarray(fitness, state.f.dtype)
-    fitness = jnp.where(jnp.isfinite(fitness), fitness, jnp.inf)
-
+    fitness = sanitize(jnp.asarray(fitness, state.f.dtype))
     take = ~_cuckoo_phase(state.iteration) | (fitness < state.f)
-    x = jnp.where(take[:, None], candidates, state.x)
-    f = jnp.where(take, fitness, state.f)
-    improved = f < state.pbest_f
-    pbest_x = jnp.where(improved[:, None], x, state.pbest_x)
-    pbest_f = jnp.where(improved, f, state.pbest_f)
-    best = jnp.argmin(pbest_f)
-    better = pbest_f[best] < state.gbest_f
-    gbest_x = jnp.where(better, pbest_x[best], state.gbest_x)
-    gbest_f = jnp.where(better, pbest_f[best], state.gbest_f)
-
+    x, f, _, pbest_x, pbest_f, gbest_x, gbest_f = runs.record(state, take, candidates, fitness)
     iteration = state.iteration + 1
     converged = (gbest_f <= config.fit_target) if config.fit_target is not None else jnp.zeros((), bool)
     told = state._replace(x=x, v=state.proposal_v, f=f, pbest_x=pbest_x, pbest_f=pbest_f, gbest_x=gbest_x,
                           gbest_f=gbest_f, iteration=iteration, converged=converged, iterations=iteration)
-    finished = done(state, config)
-    frozen = state._replace(iteration=iteration)
-    return jax.tree.map(lambda old, new: jnp.where(finished, old, new), frozen, told)
+    return runs.unless_done(ALGORITHM, config, state, told)
 
 
-def _step(fitness_fn, config, states):
-    """One ask -> evaluate -> tell over stacked runs, one batched evaluation."""
-    candidates, states = jax.vmap(functools.partial(ask, config=config))(states)
-    runs, m, dims = candidates.shape
-    fitness = fitness_fn(candidates.reshape(runs * m, dims)).reshape(runs, m)
-    return jax.vmap(functools.partial(tell, config=config))(states, candidates, fitness)
-
-
-_step_jit = jax.jit(_step, static_argnums=(0, 1))
+ALGORITHM = runs.Algorithm(init, ask, tell, done)
 
 
 def make_step(fitness_fn, config):
-    """The jitted step ``states -> states`` over stacked runs (leading axis R).
+    """The jitted step ``(states, *args) -> states`` over stacked runs (leading axis R).
 
-    ``fitness_fn`` maps (N, S) -> (N,) and is called once per step on all R*m candidates.
+    ``fitness_fn(candidates, *args)`` maps (N, S) -> (N,) and is called once per step on all R*m candidates.
     """
-    return functools.partial(_step_jit, fitness_fn, config)
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _run(fitness_fn, config, keys, lower, upper):
-    """Initialise R runs and step them until every one is done."""
-    states = jax.vmap(lambda key: init(key, lower, upper, config))(keys)
-    return lax.while_loop(lambda s: ~jnp.all(jax.vmap(lambda one: done(one, config))(s)),
-                          functools.partial(_step, fitness_fn, config), states)
+    return runs.make_step(ALGORITHM, fitness_fn, config)
 
 
 def minimize(fitness_fn, key, lower, upper, config, n_repeats=1):
@@ -230,7 +200,5 @@ def minimize(fitness_fn, key, lower, upper, config, n_repeats=1):
     ``functools.partial`` of one over hashable arguments): it is a static argument.
     Returns the stacked final states (leading axis n_repeats).
     """
-    if not isinstance(n_repeats, numbers.Integral) or isinstance(n_repeats, bool) or n_repeats < 1:
-        raise InputError(f"n_repeats must be a positive integer, got {n_repeats!r}")
-    lower, upper = _box(lower, upper)
-    return _run(fitness_fn, config, jax.random.split(key, n_repeats), lower, upper)
+    lower, upper = box(lower, upper)
+    return runs.minimize(ALGORITHM, fitness_fn, key, lower, upper, config, n_repeats)

@@ -22,7 +22,6 @@ Non-finite fitness (NaN, ±inf) is treated as +inf, so it never becomes a pbest
 or the gbest.
 """
 
-import functools
 import math
 import numbers
 from dataclasses import dataclass
@@ -31,10 +30,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from axial_jax import levy
+from axial_jax import levy, runs
 from axial_jax.errors import InputError
+from axial_jax.fitness import sanitize
 
 
 @dataclass(frozen=True)
@@ -101,7 +100,7 @@ class SwarmState(NamedTuple):
     upper: jax.Array  # (S,)
 
 
-def _box(lower, upper):
+def box(lower, upper):
     """The box as two 1-D float arrays of one dtype; values are checked when concrete."""
     lower, upper = jnp.asarray(lower), jnp.asarray(upper)
     dtype = jnp.result_type(lower, upper, float)
@@ -117,7 +116,7 @@ def _box(lower, upper):
 
 def init(key, lower, upper, config):
     """A fresh swarm: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
-    lower, upper = _box(lower, upper)
+    lower, upper = box(lower, upper)
     shape = (config.n_particles, lower.shape[0])
     v_max = config.v_max_fraction * (upper - lower)
     key, key_x, key_v = jax.random.split(key, 3)
@@ -138,7 +137,7 @@ def done(state, config):
     return state.converged | (state.iteration >= config.max_iterations)
 
 
-def _inertia(f, config):
+def inertia(f, config):
     """Eq. 14: ω_min at the best current fitness, rising linearly to ω_max at the
     average, ω_max above it; statistics over finite fitness only."""
     finite = jnp.isfinite(f)
@@ -151,7 +150,7 @@ def _inertia(f, config):
     return jnp.where(finite & (f <= f_avg), w, config.w_max)
 
 
-def _keep_in_box(x, v, lower, upper, config):
+def keep_in_box(x, v, lower, upper, config):
     """Put positions back into the box by clipping (velocity zeroed) or by
     mirroring (velocity flipped, then clipped for steps wider than the box)."""
     below, above = x < lower, x > upper
@@ -175,13 +174,13 @@ def ask(state, config):
     x, v, lower, upper = state.x, state.v, state.lower, state.upper
     v_max = config.v_max_fraction * (upper - lower)
 
-    w = _inertia(state.f, config)[:, None]
+    w = inertia(state.f, config)[:, None]
     r1 = jax.random.uniform(key_r1, x.shape, x.dtype)
     r2 = jax.random.uniform(key_r2, x.shape, x.dtype)
     v_pso = (w * v + config.c1 * r1 * (state.pbest_x - x)
              + config.c2 * r2 * (state.gbest_x - x))
     v_pso = jnp.clip(v_pso, -v_max, v_max)
-    x_pso, v_pso = _keep_in_box(x + v_pso, v_pso, lower, upper, config)
+    x_pso, v_pso = keep_in_box(x + v_pso, v_pso, lower, upper, config)
 
     step = levy.stable(key_levy, config.levy_beta, x.shape, x.dtype)
     x_levy = jnp.clip(x + config.levy_alpha0 * (x - state.gbest_x) * step, lower, upper)
@@ -205,21 +204,9 @@ def tell(state, candidates, fitness, config):
     left unchanged except for the tell counter ``iteration``.
     """
     candidates = jnp.asarray(candidates, state.x.dtype)
-    fitness = jnp.asarray(fitness, state.f.dtype)
-    fitness = jnp.where(jnp.isfinite(fitness), fitness, jnp.inf)
-
+    fitness = sanitize(jnp.asarray(fitness, state.f.dtype))
     take = ~state.levy | (fitness < state.f)
-    x = jnp.where(take[:, None], candidates, state.x)
-    f = jnp.where(take, fitness, state.f)
-
-    improved = f < state.pbest_f
-    pbest_x = jnp.where(improved[:, None], x, state.pbest_x)
-    pbest_f = jnp.where(improved, f, state.pbest_f)
-    best = jnp.argmin(pbest_f)
-    better = pbest_f[best] < state.gbest_f
-    gbest_x = jnp.where(better, pbest_x[best], state.gbest_x)
-    gbest_f = jnp.where(better, pbest_f[best], state.gbest_f)
-
+    x, f, improved, pbest_x, pbest_f, gbest_x, gbest_f = runs.record(state, take, candidates, fitness)
     iteration = state.iteration + 1
     told = state._replace(
         x=x, v=state.proposal_v, f=f, pbest_x=pbest_x, pbest_f=pbest_f,
@@ -227,24 +214,10 @@ def tell(state, candidates, fitness, config):
         stall=jnp.where(improved | state.levy, 0, state.stall + 1),
         iteration=iteration, converged=gbest_f <= config.fit_target,
         iterations=iteration)
-    finished = done(state, config)
-    frozen = state._replace(iteration=iteration)
-    return jax.tree.map(lambda old, new: jnp.where(finished, old, new), frozen, told)
+    return runs.unless_done(ALGORITHM, config, state, told)
 
 
-def _step(fitness_fn, config, states, *args):
-    """One ask -> evaluate -> tell over stacked swarms, one batched evaluation.
-
-    ``args`` (arrays) are passed on to ``fitness_fn(candidates, *args)``, so data
-    such as a reference can change without a recompile.
-    """
-    candidates, states = jax.vmap(functools.partial(ask, config=config))(states)
-    repeats, m, dims = candidates.shape
-    fitness = fitness_fn(candidates.reshape(repeats * m, dims), *args).reshape(repeats, m)
-    return jax.vmap(functools.partial(tell, config=config))(states, candidates, fitness)
-
-
-_step_jit = jax.jit(_step, static_argnums=(0, 1))
+ALGORITHM = runs.Algorithm(init, ask, tell, done)
 
 
 def make_step(fitness_fn, config):
@@ -255,16 +228,7 @@ def make_step(fitness_fn, config):
     step on all R*m candidates. Compilations are cached per (fitness_fn, config,
     shapes), so pass an equal (hashable) fitness_fn to reuse one.
     """
-    return functools.partial(_step_jit, fitness_fn, config)
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _run(fitness_fn, config, keys, lower, upper):
-    """Initialise R swarms and step them until every one is done."""
-    states = jax.vmap(lambda key: init(key, lower, upper, config))(keys)
-    return lax.while_loop(
-        lambda s: ~jnp.all(jax.vmap(lambda one: done(one, config))(s)),
-        functools.partial(_step, fitness_fn, config), states)
+    return runs.make_step(ALGORITHM, fitness_fn, config)
 
 
 def minimize(fitness_fn, key, lower, upper, config, n_repeats=1):
@@ -275,7 +239,5 @@ def minimize(fitness_fn, key, lower, upper, config, n_repeats=1):
     flattened (n_repeats*m, S) batch. Returns the stacked final states (leading
     axis n_repeats).
     """
-    if not isinstance(n_repeats, numbers.Integral) or isinstance(n_repeats, bool) or n_repeats < 1:
-        raise InputError(f"n_repeats must be a positive integer, got {n_repeats!r}")
-    lower, upper = _box(lower, upper)
-    return _run(fitness_fn, config, jax.random.split(key, n_repeats), lower, upper)
+    lower, upper = box(lower, upper)
+    return runs.minimize(ALGORITHM, fitness_fn, key, lower, upper, config, n_repeats)

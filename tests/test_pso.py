@@ -167,10 +167,10 @@ def test_levy_candidate_accepted_only_if_strictly_better():
 def test_adaptive_inertia_eq_14():
     config = pso.PSOConfig()
     # Finite f: min 0, mean 1.5. Linear from w_min at 0 to w_max at 1.5, w_max above / NaN.
-    w = pso._inertia(jnp.array([0.0, 1.0, 2.0, 3.0, jnp.nan]), config)
+    w = pso.inertia(jnp.array([0.0, 1.0, 2.0, 3.0, jnp.nan]), config)
     np.testing.assert_allclose(w, [0.2, 0.2 + 1.0 / 1.5, 1.2, 1.2, 1.2], rtol=1e-6)
     # f_avg == f_min: w_min, not 0/0.
-    w = pso._inertia(jnp.array([1.0, 1.0, jnp.inf]), config)
+    w = pso.inertia(jnp.array([1.0, 1.0, jnp.inf]), config)
     np.testing.assert_allclose(w, [0.2, 0.2, 1.2])
 
 
