@@ -7,7 +7,7 @@ import sys
 
 from axial_jax.errors import InputError
 
-COMMANDS = ("simulate", "identify")
+COMMANDS = ("simulate", "identify", "report", "velocity", "landscape", "compensate")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,6 +28,9 @@ def _cache():
 def parser() -> argparse.ArgumentParser:
     p = _Parser(prog="axial-jax", description=__doc__.split(".")[0] + ": needle-tissue identification "
                 "and axial compensation (units: mm, s, N).")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first, to run one command over several hosts "
+                        "(every process runs the same command; the cluster is detected from the environment)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(f"axial_jax.commands.{name}").register(sub)
@@ -37,6 +40,10 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     try:
         args = parser().parse_args(argv)
+        if args.distributed:
+            import jax
+
+            jax.distributed.initialize()
         _cache()
         return args.func(args) or 0
     except InputError as e:

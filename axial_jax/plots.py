@@ -1,10 +1,7 @@
-"""Figures in the spirit of the paper's (matplotlib, no display needed)."""
+"""Figures in the spirit of the paper's (matplotlib; headless machines fall back to Agg)."""
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 
 def convergence(history_fitness):
