@@ -140,7 +140,7 @@ def pid_step(drive: Drive, s: PID, e) -> PID:
     return PID(s.u + du, e, s.e1)
 
 
-def motor_target(drive: Drive, command_m, lead_error):
+def motor_target(drive: Drive, command_m, lead_error, xp=jnp):
     """Where the nut goes for a commanded position: whole pulses, scaled by the lead error."""
     pulse = drive.pulse_mm * 1e-3
-    return jnp.round(command_m / pulse) * pulse * (1 + lead_error)
+    return xp.round(command_m / pulse) * pulse * (1 + lead_error)

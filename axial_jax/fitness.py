@@ -45,19 +45,19 @@ class Objective:
             raise InputError("the objective needs at least one of the force and deformation terms")
 
 
-def increment(objective: Objective, t, force_error_N, deformation_error_m, dt):
-    """One step's contribution to J."""
+def increment(objective: Objective, t, force_error_N, deformation_error_m, dt, xp=jnp):
+    """One step's contribution to J; ``xp`` is the array namespace (jax.numpy or numpy)."""
     ef = force_error_N / objective.force_scale_N
     ed = deformation_error_m * 1e3 / objective.deformation_scale_mm
     if objective.kind == "ise":
-        ef, ed = jnp.square(ef), jnp.square(ed)
+        ef, ed = xp.square(ef), xp.square(ed)
     else:
-        ef, ed = jnp.abs(ef), jnp.abs(ed)
+        ef, ed = xp.abs(ef), xp.abs(ed)
     term = ef * objective.use_force + ed * objective.use_deformation
     weight = t if objective.kind == "itae" else 1.0
     return weight * term * dt
 
 
-def sanitize(j):
+def sanitize(j, xp=jnp):
     """A NaN or infinite fitness (a diverged rollout) becomes +inf, so it never wins."""
-    return jnp.where(jnp.isfinite(j), j, jnp.inf)
+    return xp.where(xp.isfinite(j), j, xp.inf)

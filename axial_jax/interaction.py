@@ -95,7 +95,7 @@ def tissue_force(frc: Force, tissue_velocity):
     return -frc.axial + frc.damping * tissue_velocity
 
 
-def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt):
+def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     """Advance the interaction by one step.
 
     Args:
@@ -106,20 +106,22 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt):
       omega: needle angular velocity about its axis, rad/s.
       radius: needle outer radius D/2, m.
       dt: timestep, s.
+      xp: array namespace, jax.numpy (default) or numpy (the native engine's batch arrays).
 
     Returns:
       (new state, :class:`Force` on the needle).
     """
-    yield_force = jnp.where(s.ruptured, p.cutting_force, p.puncture_force)
-    u_max = jnp.minimum(yield_force / p.tip_stiffness, jnp.maximum(depth, 0.0))
-    u = jnp.clip(s.compression + (depth - s.depth), 0.0, u_max)
+    yield_force = xp.where(s.ruptured, p.cutting_force, p.puncture_force)
+    u_max = xp.minimum(yield_force / p.tip_stiffness, xp.maximum(depth, 0.0))
+    u = xp.clip(s.compression + (depth - s.depth), 0.0, u_max)
     tip_force = p.tip_stiffness * u
     ruptured = s.ruptured | (tip_force >= p.puncture_force * (1 - 1e-6))
 
-    inserted = jnp.where(ruptured, jnp.maximum(depth, 0.0), 0.0)
-    vel = jnp.stack([rel_velocity, omega * radius])
-    z, zdot = friction.bristle_step(s.bristle, vel, dt, p.fc, p.fs, p.vs, p.sigma0)
-    z = jnp.where(inserted > 0, z, 0.0)
-    f = friction.force_per_length(z, zdot, vel, p.sigma0, p.sigma1, p.sigma2) * inserted
+    inserted = xp.where(ruptured, xp.maximum(depth, 0.0), 0.0)
+    vel = xp.stack([rel_velocity, omega * radius], axis=-1)
+    z, zdot = friction.bristle_step(s.bristle, vel, dt, p.fc, p.fs, p.vs, p.sigma0, xp)
+    z = xp.where((inserted > 0)[..., None], z, 0.0)
+    col = lambda v: xp.asarray(v)[..., None]  # a per-rollout value against the (axial, tangential) axis
+    f = friction.force_per_length(z, zdot, vel, col(p.sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
     state = State(ruptured, u, z, depth)
-    return state, Force(-(tip_force + f[0]), -f[1] * radius, inserted, inserted * p.sigma2)
+    return state, Force(-(tip_force + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)

@@ -1,0 +1,166 @@
+"""The paper's identification as one batched job: repeat statistics of (k, c) (paper §4, Fig. 7).
+
+R repeats × m particles of the adaptive PSO + Levy swarm (paper: 150 × 100, Iter 100,
+Fit 0.1) identify (k, c) against a noise-free twin reference made with the paper's
+values (k = 2.165 N/mm, c = 0.754 N·s/mm; 60 mm at 12.3 mm/s, sinusoidal rotation).
+Prints and saves (result.json + summary.md) the mean, std, min and max of k and c
+over the repeats, the iterations to convergence and the fraction converged, the
+reference, compile and run times, rollout-steps per second and the peak device
+memory; figures: best fitness vs iteration for every repeat (Fig. 7a) and the
+repeats' (k, c) around their mean (Fig. 7c). Smaller --repeats/--particles/--depth
+run it on a CPU.
+
+    python benchmarks/repeat_stats.py --out results/repeat_stats
+"""
+
+import argparse
+import dataclasses
+import resource
+import sys
+import time
+
+import numpy as np
+
+from axial_jax import atomic, drive, plots, pso, results, twin
+from axial_jax import identify as identify_lib
+from axial_jax.commands.common import positive_int
+from axial_jax.commands.identify import PAPER_TRUTH
+from axial_jax.errors import InputError
+from axial_jax.scene import Scene
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def parser():
+    p = _Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=positive_int, default=150, help="independent identifications (default 150)")
+    p.add_argument("--particles", type=positive_int, default=100, help="swarm size m (default 100)")
+    p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap Iter (default 100)")
+    p.add_argument("--fit-target", type=float, default=0.1, help="stop a repeat at best fitness J <= this "
+                   "(default 0.1; ITAE with scales 1 N and 1 mm)")
+    p.add_argument("--depth-mm", type=float, default=60.0, help="insertion depth, mm (default 60)")
+    p.add_argument("--velocity-mm-s", type=float, default=12.3, help="insertion velocity, mm/s (default 12.3)")
+    p.add_argument("--dwell-s", type=float, default=drive.Protocol().dwell_s,
+                   help=f"time simulated after the stop, s (default {drive.Protocol().dwell_s})")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--out", metavar="DIR", default="results/repeat_stats", help="result directory")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def peak_device_memory_bytes():
+    """Peak bytes in use on the default JAX device, or None where the backend does not say (CPU)."""
+    import jax
+
+    stats = jax.devices()[0].memory_stats() or {}
+    return stats.get("peak_bytes_in_use")
+
+
+def stats(values):
+    values = np.asarray(values, float)
+    return {"mean": float(values.mean()), "std": float(values.std()), "min": float(values.min()),
+            "max": float(values.max())}
+
+
+def summary_table(out):
+    """The headline numbers as a Markdown table."""
+    k, c = out["k_N_per_mm"], out["c_Ns_per_mm"]
+    it = out["iterations"]
+    mem = out["peak_device_memory_bytes"]
+    rows = [
+        ("device", out["device"]),
+        ("repeats × particles", f"{out['repeats']} × {out['particles']}"),
+        ("k mean ± std (N/mm)", f"{k['mean']:.4f} ± {k['std']:.4f} (error {out['k_error_percent']:+.3f} %)"),
+        ("k min / max (N/mm)", f"{k['min']:.4f} / {k['max']:.4f}"),
+        ("c mean ± std (N·s/mm)", f"{c['mean']:.4f} ± {c['std']:.4f} (error {out['c_error_percent']:+.3f} %)"),
+        ("c min / max (N·s/mm)", f"{c['min']:.4f} / {c['max']:.4f}"),
+        ("converged fraction", f"{out['converged_fraction']:.3f}"),
+        ("iterations min / median / max", f"{it['min']} / {it['median']:g} / {it['max']}"),
+        ("iterations run (batch)", f"{out['iterations_run']}"),
+        ("reference time (s)", f"{out['reference_s']:.2f}"),
+        ("compile time (s)", f"{out['compile_s']:.2f}"),
+        ("run time (s)", f"{out['run_s']:.2f}"),
+        ("total wall (s)", f"{out['total_s']:.2f}"),
+        ("rollout-steps", f"{out['rollout_steps']:.4g}"),
+        ("rollout-steps/s (run)", f"{out['rollout_steps_per_s']:.4g}"),
+        ("peak device memory (GiB)", "n/a" if mem is None else f"{mem / 2**30:.3f}"),
+        ("peak host RSS (GiB)", f"{out['peak_host_rss_bytes'] / 2**30:.3f}"),
+    ]
+    return "| quantity | value |\n|---|---|\n" + "".join(f"| {a} | {b} |\n" for a, b in rows)
+
+
+def run(args):
+    if not 0 < args.fit_target < float("inf"):
+        raise InputError(f"--fit-target must be a positive finite number, got {args.fit_target}")
+    protocol = drive.Protocol(depth_mm=args.depth_mm, velocity_mm_s=args.velocity_mm_s, rotation=True,
+                              dwell_s=args.dwell_s)
+    config = identify_lib.IdentifyConfig(
+        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=args.fit_target),
+        repeats=args.repeats, seed=args.seed)
+    start = time.perf_counter()
+    scene = Scene()
+    scene_cfg = scene.default_config()
+    tissue = dataclasses.replace(scene_cfg.tissue, **PAPER_TRUTH)
+    reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), protocol)
+    reference_s = time.perf_counter() - start
+    result = identify_lib.identify(reference, scene, scene_cfg, config, progress=not args.quiet)
+    total_s = time.perf_counter() - start
+
+    iterations = np.asarray(result.iterations)
+    values, counts = np.unique(iterations, return_counts=True)
+    out = {
+        "device": results.device(),
+        "repeats": args.repeats,
+        "particles": args.particles,
+        "protocol": protocol,
+        "truth": PAPER_TRUTH,
+        "k_N_per_mm": stats(result.k_N_per_mm),
+        "c_Ns_per_mm": stats(result.c_Ns_per_mm),
+        "k_error_percent": 100 * (result.k_mean / PAPER_TRUTH["k_N_per_mm"] - 1),
+        "c_error_percent": 100 * (result.c_mean / PAPER_TRUTH["c_Ns_per_mm"] - 1),
+        "converged_fraction": float(np.mean(result.converged)),
+        "iterations": {"min": int(iterations.min()), "median": float(np.median(iterations)),
+                       "max": int(iterations.max()), "histogram": dict(zip(values.tolist(), counts.tolist()))},
+        "iterations_run": int(result.history_fitness.shape[0]),
+        "reference_s": reference_s,
+        "compile_s": result.compile_s,
+        "run_s": result.wall_s - result.compile_s,
+        "total_s": total_s,
+        "rollout_steps": result.rollout_steps,
+        "rollout_steps_per_s": result.rollout_steps / max(result.wall_s - result.compile_s, 1e-9),
+        "peak_device_memory_bytes": peak_device_memory_bytes(),
+        "peak_host_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "per_repeat": {"k_N_per_mm": result.k_N_per_mm, "c_Ns_per_mm": result.c_Ns_per_mm,
+                       "fitness": result.fitness, "iterations": iterations, "converged": result.converged},
+        "warnings": result.warnings,
+        "config": config,
+        "command": " ".join(sys.argv),
+    }
+    table = summary_table(out)
+    figures = {"convergence.png": plots.convergence(result.history_fitness),
+               "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, PAPER_TRUTH)}
+    history = {"history.npz": {"best_fitness": result.history_fitness, "best_k_N_per_mm": result.history_k,
+                               "best_c_Ns_per_mm": result.history_c}}
+    results.write(args.out, out, history, figures)
+    plots.close(figures)
+    with atomic.writing(f"{args.out}/summary.md") as f:
+        f.write(table)
+    print(table, end="")
+    print(f"-> {args.out}/result.json")
+    return out
+
+
+def main(argv=None) -> int:
+    try:
+        run(parser().parse_args(argv))
+        return 0
+    except InputError as e:
+        print(f"repeat_stats: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

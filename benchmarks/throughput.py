@@ -1,0 +1,196 @@
+"""Rollout-steps per second against batch size: the MJX engine beside the native-MuJoCo engine.
+
+Both engines evaluate the identification's workload, the fitness of a batch of
+(k, c) candidates over the first --steps steps of the paper's puncture (60 mm at
+12.3 mm/s, sinusoidal rotation, prescribed motion), on the same scene in one run:
+MJX on the default JAX device (compile timed apart, then --reps timed calls), the
+native engine on --threads CPU threads, in a child process run first: on the CPU
+backend, XLA after mujoco.batch in one process was seen to hang (see RESULTS.md).
+Prints and saves (result.json + summary.md) steps/s per engine and batch and
+their ratio.
+
+    python benchmarks/throughput.py --batches 100,1500,15000,60000 --out results/throughput
+"""
+
+import argparse
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import jax
+import numpy as np
+
+from axial_jax import atomic, drive, interaction, results, rollout
+from axial_jax.commands.common import positive_int
+from axial_jax.errors import InputError
+from axial_jax.fitness import Objective
+from axial_jax.identify import Bounds
+from axial_jax.native import NativeEngine
+from axial_jax.scene import Scene
+
+ENGINES = ("mjx", "native")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def _batches(text):
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"--batches must be comma-separated positive integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise InputError(f"--batches must be comma-separated positive integers, got {text!r}")
+    return values
+
+
+def _engines(text):
+    names = text.split(",")
+    for name in names:
+        if name not in ENGINES:
+            raise InputError(f"--engines must be a comma-separated subset of {','.join(ENGINES)}, got {name!r}")
+    return names
+
+
+def parser():
+    p = _Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--batches", type=_batches, default=[100, 1500, 15000, 60000],
+                   help="batch sizes (rollouts per call), comma-separated (default 100,1500,15000,60000)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000 = 2 s)")
+    p.add_argument("--engines", type=_engines, default=list(ENGINES), help="mjx,native (default both)")
+    p.add_argument("--threads", type=int, default=0, help="native engine CPU threads (default 0: all)")
+    p.add_argument("--reps", type=positive_int, default=2, help="timed calls per MJX batch after the compile "
+                   "(default 2; the best is kept)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the candidates (default 0)")
+    p.add_argument("--out", metavar="DIR", default="results/throughput", help="result directory")
+    return p
+
+
+def workload(steps):
+    """The scene, its configuration, the first ``steps`` steps of the paper's puncture and the base params."""
+    scene = Scene()
+    cfg = scene.default_config()
+    cmd = drive.command(drive.Protocol(), scene.gap_mm, scene.dt)
+    signals = rollout.Signals(*(a[:steps] for a in rollout.signals_from_command(cmd)))
+    return scene, cfg, signals, interaction.make_params(cfg.tissue, cfg.friction)
+
+
+def candidates(base, n, seed):
+    """n (k, c) candidates uniform in the identification's box, as Params in SI."""
+    rng = np.random.default_rng(seed)
+    b = Bounds()
+    k, c = rng.uniform(*b.k_N_per_mm, n) * 1e3, rng.uniform(*b.c_Ns_per_mm, n) * 1e3
+    return rollout.broadcast(base, n)._replace(k=k, c=c)
+
+
+def _cpu_only():
+    """The child process leaves the accelerator to the parent's MJX (no device memory grab)."""
+    jax.config.update("jax_platforms", "cpu")
+
+
+def time_native(batches, steps, threads, seed):
+    """(threads used, [(wall s, fitness) per batch]) of the native engine; run in a child process."""
+    scene, cfg, signals, base = workload(steps)
+    engine = NativeEngine(scene, cfg.drive, nthread=threads)
+    out = []
+    for n in batches:
+        params = candidates(base, n, seed)
+        start = time.perf_counter()
+        j = engine.fitness(params, signals, Objective())
+        out.append((time.perf_counter() - start, j))
+    return engine.nthread, out
+
+
+def time_mjx(engine, params, signals, objective, reps):
+    """(compile + first call s, best timed call s, fitness) of the MJX engine."""
+    start = time.perf_counter()
+    j = np.asarray(engine.fitness(params, signals, objective))
+    first = time.perf_counter() - start
+    best = float("inf")
+    for _ in range(reps):
+        start = time.perf_counter()
+        j = np.asarray(engine.fitness(params, signals, objective))
+        best = min(best, time.perf_counter() - start)
+    return first, best, j
+
+
+def peak_device_memory_bytes():
+    return (jax.devices()[0].memory_stats() or {}).get("peak_bytes_in_use")
+
+
+def summary_table(out):
+    rows = []
+    for r in out["rows"]:
+        fmt = lambda v, spec: "—" if v is None else format(v, spec)
+        rows.append(f"| {r['batch']} | {fmt(r.get('mjx_steps_per_s'), '.3g')} | {fmt(r.get('mjx_compile_s'), '.1f')} | "
+                    f"{fmt(r.get('native_steps_per_s'), '.3g')} | {fmt(r.get('ratio_mjx_over_native'), '.2f')} | "
+                    f"{fmt(r.get('max_rel_fitness_diff'), '.2g')} | {r.get('note', '')} |\n")
+    head = (f"{out['device']}; native on {out['native_threads']} CPU threads; {out['steps']} steps per rollout\n\n"
+            "| batch | MJX steps/s | MJX compile (s) | native steps/s | MJX / native | max rel. fitness diff | note |\n"
+            "|---|---|---|---|---|---|---|\n")
+    return head + "".join(rows)
+
+
+def run(args):
+    if args.threads < 0:
+        raise InputError(f"--threads must be >= 0, got {args.threads}")
+    scene, cfg, signals, base = workload(args.steps)
+    steps = len(signals.t)
+    native, threads = {}, None
+    if "native" in args.engines:
+        with ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), _cpu_only) as pool:
+            threads, timed = pool.submit(time_native, args.batches, args.steps, args.threads, args.seed).result()
+        native = dict(zip(args.batches, timed))
+    engine = rollout.MjxEngine(scene, cfg.drive) if "mjx" in args.engines else None
+    rows = []
+    for n in args.batches:
+        params = candidates(base, n, args.seed)
+        row, fit = {"batch": n}, {}
+        if engine is not None:
+            try:
+                first, best, fit["mjx"] = time_mjx(engine, params, signals, Objective(), args.reps)
+                row.update(mjx_compile_s=first - best, mjx_run_s=best, mjx_steps_per_s=n * steps / best,
+                           mjx_peak_device_memory_bytes=peak_device_memory_bytes())
+            except jax.errors.JaxRuntimeError as e:  # out of device memory: record and go on
+                row["note"] = f"mjx failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
+        if n in native:
+            wall, fit["native"] = native[n]
+            row.update(native_run_s=wall, native_steps_per_s=n * steps / wall)
+        if "mjx" in fit and "native" in fit:
+            row["ratio_mjx_over_native"] = row["mjx_steps_per_s"] / row["native_steps_per_s"]
+            a, b = fit["mjx"].astype(float), fit["native"]
+            row["max_rel_fitness_diff"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12)))
+        rows.append(row)
+        print({key: (f"{v:.4g}" if isinstance(v, float) else v) for key, v in row.items()}, flush=True)
+    out = {
+        "device": results.device(),
+        "cpu_count": os.cpu_count(),
+        "native_threads": threads,
+        "steps": steps,
+        "rows": rows,
+        "command": " ".join(sys.argv),
+    }
+    table = summary_table(out)
+    results.write(args.out, out)
+    with atomic.writing(f"{args.out}/summary.md") as f:
+        f.write(table)
+    print(table, end="")
+    print(f"-> {args.out}/result.json")
+    return out
+
+
+def main(argv=None) -> int:
+    try:
+        run(parser().parse_args(argv))
+        return 0
+    except InputError as e:
+        print(f"throughput: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
