@@ -23,8 +23,7 @@ import numpy as np
 
 from axial_jax import atomic, drive, plots, pso, results, twin
 from axial_jax import identify as identify_lib
-from axial_jax.commands.common import positive_int
-from axial_jax.commands.identify import PAPER_TRUTH
+from axial_jax.commands.common import PAPER_TRUTH, positive_int
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
 

@@ -9,6 +9,20 @@ from axial_jax.errors import InputError
 from axial_jax.scene import Scene
 
 
+PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+"""The paper's identified tissue: the truth of the default twin reference."""
+
+SECTIONS = frozenset({"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"})
+"""The TOML sections of the identification-style commands."""
+
+
+def check_sections(toml: dict, known=SECTIONS):
+    """Unknown TOML sections are errors (a typo would otherwise be ignored)."""
+    for key, value in toml.items():
+        if isinstance(value, dict) and key not in known:
+            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
+
+
 def load_toml(path) -> dict:
     """A TOML configuration file as a dict (empty when no path)."""
     if path is None:

@@ -1,21 +1,16 @@
 """``axial-jax identify``: (k, c) of the Kelvin tissue from a reference puncture."""
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 
 from axial_jax import identify as identify_lib
-from axial_jax import plots, polish, pso, results, rollout, twin
+from axial_jax import plots, polish, pso, results, rollout
 from axial_jax.commands import common
 from axial_jax.commands import tissue as tissue_identify
-from axial_jax.commands.simulate import add_protocol, protocol
-from axial_jax.errors import InputError
+from axial_jax.commands import simulate
+from axial_jax.commands.simulate import add_protocol
 from axial_jax.fitness import Objective
-from axial_jax.reference import read_csv
-from axial_jax.tissue import Tissue
-
-PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
 
 PSO_FLAGS = {"particles": "n_particles", "iterations": "max_iterations", "fit_target": "fit_target",
              "levy_beta": "levy_beta", "levy_alpha0": "levy_alpha0"}
@@ -73,25 +68,13 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
 
 def run(args):
     toml = common.load_toml(args.config)
-    known = {"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"}
-    for key, value in toml.items():
-        if isinstance(value, dict) and key not in known:
-            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
+    common.check_sections(toml)
     config = configure(args, toml)
     scene, scene_cfg = common.scene_and_config(args, toml)
     engine = rollout.MjxEngine(scene, scene_cfg.drive, devices=args.devices)
     if args.tissue is not None:
         return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
-    if args.reference is not None:
-        reference = read_csv(args.reference)
-        source = {"file": str(Path(args.reference).resolve())}
-        truth = None
-    else:
-        truth = dict(PAPER_TRUTH, **toml.get("truth", {}))
-        tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
-        prot = protocol(args, toml)
-        reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, engine=engine)
-        source = {"twin": {"protocol": prot, "truth": truth}}
+    reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, engine=engine)
 
     result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     per_repeat = [

@@ -1,19 +1,16 @@
 """``axial-jax landscape``: the identification fitness over a (k, c) grid, as one batch."""
 
 import dataclasses
-from pathlib import Path
 
-from axial_jax import interaction, results, rollout, twin
+from axial_jax import interaction, results, rollout
 from axial_jax import landscape as landscape_lib
 from axial_jax.commands import common
-from axial_jax.commands.identify import PAPER_TRUTH
-from axial_jax.commands.simulate import add_protocol, protocol
+from axial_jax.commands import simulate
+from axial_jax.commands.simulate import add_protocol
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.identify import Bounds, check_reference
 from axial_jax.plots import close
-from axial_jax.reference import read_csv
-from axial_jax.tissue import Tissue
 
 
 def register(sub):
@@ -54,27 +51,14 @@ def run(args):
         if getattr(args, flag) < 2:
             raise InputError(f"--{flag.replace('_', '-')} must be >= 2, got {getattr(args, flag)}")
     toml = common.load_toml(args.config)
-    known = {"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"}
-    for key, value in toml.items():
-        if isinstance(value, dict) and key not in known:
-            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
+    common.check_sections(toml)
     objective = common.build(Objective, Objective(), toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
     bounds = common.build(Bounds, Bounds(), toml.get("bounds", {}), "bounds")
     scene, scene_cfg = common.scene_and_config(args, toml)
-    if args.reference is not None:
-        reference = read_csv(args.reference)
-        source = {"file": str(Path(args.reference).resolve())}
-        truth = None
-    else:
-        truth = dict(PAPER_TRUTH, **toml.get("truth", {}))
-        tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
-        prot = protocol(args, toml)
-        seed = args.seed or 0
-        reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, args.noise,
-                                  args.deformation_noise, seed)
-        source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": args.noise,
-                           "deformation_noise_mm": args.deformation_noise, "seed": seed}}
+    reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
+                                                  deformation_noise_mm=args.deformation_noise,
+                                                  seed=args.seed or 0)
     check_reference(reference, scene)
     if not reference.has_deformation:
         objective = dataclasses.replace(objective, use_deformation=False)

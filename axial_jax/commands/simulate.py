@@ -7,6 +7,7 @@ from pathlib import Path
 from axial_jax import drive, twin
 from axial_jax.commands import common
 from axial_jax.errors import InputError
+from axial_jax.reference import read_csv
 from axial_jax.tissue import Tissue
 
 
@@ -27,6 +28,23 @@ PROTOCOL_FLAGS = {"depth": "depth_mm", "velocity": "velocity_mm_s", "rotation": 
 def protocol(args, toml):
     base = common.build(drive.Protocol, drive.Protocol(), toml.get("protocol", {}), "protocol")
     return common.build(drive.Protocol, base, common.overrides(args, PROTOCOL_FLAGS), "protocol")
+
+
+def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, deformation_noise_mm=0.0, seed=0):
+    """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's).
+
+    Returns (reference, its source for result.json, the truth or None).
+    """
+    if args.reference is not None:
+        return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
+    truth = dict(common.PAPER_TRUTH, **toml.get("truth", {}))
+    tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
+    prot = protocol(args, toml)
+    ref = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, force_noise_N,
+                        deformation_noise_mm, seed, engine=engine)
+    source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
+                       "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
+    return ref, source, truth
 
 
 def register(sub):
