@@ -30,7 +30,7 @@ import jax.numpy as jnp
 from axial_jax import levy, runs
 from axial_jax.errors import InputError
 from axial_jax.fitness import sanitize
-from axial_jax.pso import box, inertia, keep_in_box
+from axial_jax.pso import box, fresh, inertia, keep_in_box
 
 
 @dataclass(frozen=True)
@@ -111,17 +111,7 @@ class CSPSOState(NamedTuple):
 
 def init(key, lower, upper, config):
     """A fresh run: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
-    lower, upper = box(lower, upper)
-    shape = (config.n_particles, lower.shape[0])
-    v_max = config.v_max_fraction * (upper - lower)
-    key, key_x, key_v = jax.random.split(key, 3)
-    x = jax.random.uniform(key_x, shape, lower.dtype, lower, upper)
-    v = jax.random.uniform(key_v, shape, lower.dtype, -v_max, v_max)
-    inf = jnp.full(config.n_particles, jnp.inf, lower.dtype)
-    zero = jnp.zeros((), jnp.int32)
-    return CSPSOState(x=x, v=v, f=inf, pbest_x=x, pbest_f=inf, gbest_x=x[0], gbest_f=inf[0],
-                      proposal_v=v, key=key, iteration=zero, converged=jnp.zeros((), bool),
-                      iterations=zero, lower=lower, upper=upper)
+    return CSPSOState(**fresh(key, lower, upper, config))
 
 
 def done(state, config):

@@ -35,7 +35,7 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import Measurement, Trace, _neighbours, batch_size
+from axial_jax.rollout import Measurement, Trace, _neighbours, batch_size, trace_from_si
 from axial_jax.scene import Scene
 
 
@@ -169,12 +169,9 @@ class NativeEngine:
         """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""
         _, outs = self.run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
                            controller_state)
-        x, force, eps, target, theta, ruptured, inserted, cst = zip(*outs)
-        x, force, eps, target, theta, ruptured, inserted = (np.stack(a, axis=1) for a in
-                                                            (x, force, eps, target, theta, ruptured, inserted))
-        t = np.broadcast_to(np.asarray(signals.t), x.shape)
+        *arrays, cst = zip(*outs)
         if controller is not None:
             cst = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a], axis=1), *cst)
         else:
             cst = None
-        return Trace(t, x * 1e3, force, eps * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3, cst)
+        return trace_from_si(signals.t, *(np.stack(a, axis=1) for a in arrays), cst)

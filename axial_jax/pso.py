@@ -114,8 +114,11 @@ def box(lower, upper):
     return lower, upper
 
 
-def init(key, lower, upper, config):
-    """A fresh swarm: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
+def fresh(key, lower, upper, config) -> dict:
+    """The fields every swarm starts with: x ~ U(box), v ~ U(±v_max), every fitness +inf.
+
+    ``config`` needs ``n_particles`` and ``v_max_fraction``; CS–PSO starts the same way.
+    """
     lower, upper = box(lower, upper)
     shape = (config.n_particles, lower.shape[0])
     v_max = config.v_max_fraction * (upper - lower)
@@ -124,12 +127,14 @@ def init(key, lower, upper, config):
     v = jax.random.uniform(key_v, shape, lower.dtype, -v_max, v_max)
     inf = jnp.full(config.n_particles, jnp.inf, lower.dtype)
     zero = jnp.zeros((), jnp.int32)
-    return SwarmState(
-        x=x, v=v, f=inf, pbest_x=x, pbest_f=inf, gbest_x=x[0], gbest_f=inf[0],
-        stall=jnp.zeros(config.n_particles, jnp.int32),
-        levy=jnp.zeros(config.n_particles, bool), proposal_v=v, key=key,
-        iteration=zero, converged=jnp.zeros((), bool), iterations=zero,
-        lower=lower, upper=upper)
+    return dict(x=x, v=v, f=inf, pbest_x=x, pbest_f=inf, gbest_x=x[0], gbest_f=inf[0], proposal_v=v, key=key,
+                iteration=zero, converged=jnp.zeros((), bool), iterations=zero, lower=lower, upper=upper)
+
+
+def init(key, lower, upper, config):
+    """A fresh swarm: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
+    return SwarmState(**fresh(key, lower, upper, config), stall=jnp.zeros(config.n_particles, jnp.int32),
+                      levy=jnp.zeros(config.n_particles, bool))
 
 
 def done(state, config):

@@ -81,6 +81,13 @@ class Controller(Protocol):
         """(new state, feed command in m) from the planned command x0(t) and the sensors."""
 
 
+def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, controller=None) -> Trace:
+    """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) outputs in SI."""
+    t = np.broadcast_to(np.asarray(t), x.shape)
+    return Trace(t, x * 1e3, force, deformation * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3,
+                 controller)
+
+
 class Engine(Protocol):
     """What the identification and the experiments need of a rollout engine."""
 
@@ -239,7 +246,5 @@ class MjxEngine:
         _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
                            controller_state)
         *arrays, cst = out
-        x, force, eps, target, theta, ruptured, inserted = (np.asarray(a) for a in arrays)
-        t = np.broadcast_to(np.asarray(signals.t), x.shape)
-        return Trace(t, x * 1e3, force, eps * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3,
-                     jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)
+        return trace_from_si(signals.t, *(np.asarray(a) for a in arrays),
+                             jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)
