@@ -5,6 +5,7 @@ import importlib
 import os
 import sys
 
+from axial_jax import outputs
 from axial_jax.errors import InputError
 
 COMMANDS = ("simulate", "identify", "report", "velocity", "landscape", "compensate")
@@ -37,17 +38,31 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _distributed():
+    """Join the cluster the environment describes; none found is one line, not a traceback."""
+    import jax
+
+    try:
+        jax.distributed.initialize()
+    except Exception as e:  # jax raises ValueError or RuntimeError, depending on what is missing
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise InputError(f"--distributed: no cluster to join ({reason})") from None
+
+
 def main(argv=None) -> int:
     try:
         args = parser().parse_args(argv)
+        outputs.check(args)
         if args.distributed:
-            import jax
-
-            jax.distributed.initialize()
+            _distributed()
         _cache()
         return args.func(args) or 0
     except InputError as e:
         print(f"axial-jax: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # writing the result: disk full, permissions changed during the run
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"axial-jax: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("axial-jax: interrupted", file=sys.stderr)

@@ -15,18 +15,18 @@ nominal (identified) k and c in their :class:`~axial_jax.compensation.Compensati
 the controller reads the force through the trials' sensor noise.
 """
 
-import time
 from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import compensation, drive, interaction, rollout
-from axial_jax import pso as pso_lib
+from axial_jax import compensation, drive, rollout
+from axial_jax import identify as identify_lib
 from axial_jax import trials as trials_lib
 from axial_jax.errors import InputError
 from axial_jax.identify import IdentifyConfig
+from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
 
 
@@ -217,8 +217,8 @@ def _trial_table(trials: trials_lib.Trials) -> dict:
 
 
 def tissue_references(engine, scene: Scene, scene_config: Config, protocol: drive.Protocol,
-                      trials: trials_lib.Trials, trial_config: trials_lib.TrialConfig) -> rollout.Signals:
-    """One twin recording per trial (its own tissue, lead error and seeded sensor noise), (n, T) each, SI.
+                      trials: trials_lib.Trials, trial_config: trials_lib.TrialConfig) -> list:
+    """One twin recording per trial (its own tissue, lead error and seeded sensor noise).
 
     Force and deformation carry Gaussian noise; displacement and rotation are recorded exactly.
     """
@@ -231,41 +231,26 @@ def tissue_references(engine, scene: Scene, scene_config: Config, protocol: driv
     noise = lambda k: np.asarray(jax.vmap(lambda key: jax.random.normal(key, shape))(k), float)
     force = tr.force_N + trial_config.force_noise_N * noise(keys[:, 0])
     deformation = tr.deformation_mm + trial_config.deformation_noise_mm * noise(keys[:, 1])
-    return rollout.Signals(cmd.t, tr.x_mm * 1e-3, np.deg2rad(tr.theta_deg), force, deformation * 1e-3)
+    return [Reference(t_s=np.asarray(cmd.t, float), x_mm=tr.x_mm[i].astype(float), force_N=force[i],
+                      deformation_mm=deformation[i], theta_deg=tr.theta_deg[i].astype(float))
+            for i in range(len(force))]
 
 
 def identify_tissue(engine, scene: Scene, scene_config: Config, protocol: drive.Protocol,
-                    trial_config: trials_lib.TrialConfig, n: int, config: IdentifyConfig, progress=None) -> dict:
+                    trial_config: trials_lib.TrialConfig, n: int, config: IdentifyConfig, progress=False) -> dict:
     """Fig. 14: n identifications, each against its own trial's reference, as one batch of n swarms.
 
     Swarm r's particles are rollouts driven by reference r's recorded motion and compared
-    with its force and deformation. The identification knows the scene's nominal friction
-    and puncture forces, never the trial's: the spread it reports includes that mismatch.
+    with its force and deformation (:func:`axial_jax.identify.identify` with one row per
+    trial). The identification knows the scene's nominal friction and puncture forces,
+    never the trial's: the spread it reports includes that mismatch.
     """
     trials = trials_lib.draw(trial_config, n)
-    signals = tissue_references(engine, scene, scene_config, protocol, trials, trial_config)
-    xs = engine.inputs(signals)
-    base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    m = config.pso.n_particles
-
-    def fitness_fn(candidates, xs):
-        def one(cand, xs_r):
-            params = rollout.broadcast(base, m)._replace(k=cand[:, 0] * 1e3, c=cand[:, 1] * 1e3)
-            return engine.batch(params, xs_r, config.objective, prescribed=True, record=False)[0]
-        return jax.vmap(one)(candidates.reshape(n, m, -1), xs).reshape(-1)
-
-    keys = jax.random.split(jax.random.PRNGKey(config.seed), n)
-    lower, upper = (jnp.asarray(b, jnp.float32) for b in (config.bounds.lower, config.bounds.upper))
-    states = jax.vmap(lambda key: pso_lib.init(key, lower, upper, config.pso))(keys)
-    step = pso_lib.make_step(fitness_fn, config.pso)
-    start = time.perf_counter()
-    iterations = 0
-    while not bool(np.all(jax.vmap(lambda s: pso_lib.done(s, config.pso))(states))):
-        states = step(states, xs)
-        iterations += 1
-        if progress:
-            progress(iterations, float(np.min(states.gbest_f)))
-    k, c = (np.asarray(states.gbest_x[:, i], float) for i in (0, 1))
+    servo = engine if getattr(engine, "name", "") == "mjx" else rollout.MjxEngine(scene, scene_config.drive)
+    refs = tissue_references(servo, scene, scene_config, protocol, trials, trial_config)
+    result = identify_lib.identify(refs, scene, scene_config, replace(config, repeats=1, diagnostics=False),
+                                   engine=engine, progress=progress)
+    k, c = result.k_N_per_mm, result.c_Ns_per_mm
     summary = lambda a: {"mean": float(np.mean(a)), "min": float(np.min(a)), "max": float(np.max(a)),
                          "std": float(np.std(a))}
     return {
@@ -275,12 +260,16 @@ def identify_tissue(engine, scene: Scene, scene_config: Config, protocol: drive.
         "c_Ns_per_mm": c,
         "k_summary_N_per_mm": summary(k),
         "c_summary_Ns_per_mm": summary(c),
-        "fitness": np.asarray(states.gbest_f, float),
-        "converged": np.asarray(states.converged),
-        "iterations": np.asarray(states.iterations),
+        "fitness": result.fitness,
+        "converged": result.converged,
+        "stop_reason": result.stop_reason,
+        "iterations": result.iterations,
         "truth": _trial_table(trials),
         "k_error_percent": 100 * (k / trials.k_N_per_mm - 1),
         "c_error_percent": 100 * (c / trials.c_Ns_per_mm - 1),
-        "wall_s": time.perf_counter() - start,
-        "rollout_steps": int(iterations * n * m * len(signals.t)),
+        "wall_s": result.wall_s,
+        "compile_s": result.compile_s,
+        "rollout_steps": result.rollout_steps,
+        "history_fitness": result.history_fitness,
+        "warnings": result.warnings,
     }

@@ -45,8 +45,9 @@ class Objective:
             raise InputError("the objective needs at least one of the force and deformation terms")
 
 
-def increment(objective: Objective, t, force_error_N, deformation_error_m, dt, xp=jnp):
-    """One step's contribution to J; ``xp`` is the array namespace (jax.numpy or numpy)."""
+def increment(objective: Objective, t, force_error_N, deformation_error_m, weight, xp=jnp):
+    """One step's contribution to J; ``weight`` is the step's share of the integral (dt, or the
+    recorded samples' time it stands for); ``xp`` is the array namespace (jax.numpy or numpy)."""
     ef = force_error_N / objective.force_scale_N
     ed = deformation_error_m * 1e3 / objective.deformation_scale_mm
     if objective.kind == "ise":
@@ -54,8 +55,7 @@ def increment(objective: Objective, t, force_error_N, deformation_error_m, dt, x
     else:
         ef, ed = xp.abs(ef), xp.abs(ed)
     term = ef * objective.use_force + ed * objective.use_deformation
-    weight = t if objective.kind == "itae" else 1.0
-    return weight * term * dt
+    return (t if objective.kind == "itae" else 1.0) * term * weight
 
 
 def sanitize(j, xp=jnp):

@@ -1,13 +1,20 @@
-"""Identification of the Kelvin coefficients (k, c) by the adaptive PSO + Levy swarm.
+"""Identification of any set of named tissue and rig parameters by the adaptive PSO + Levy swarm.
 
-The twin is driven by the reference's recorded needle motion (prescribed feed and
-rotation), and each particle's (k, c) is one rollout whose sensor force and tissue
-deformation are compared with the reference's inside the scan (paper §4, Eq. 15).
-R independent repeats × m particles are one batch of R·m rollouts per iteration;
-the swarm state stays on the device, and a host loop around the jitted step
-records the best fitness and position per iteration and drives a progress bar.
+The one identification driver: the CLI, the tissue experiments, the benchmarks and the
+notebooks all call :func:`identify`. The twin is driven by each reference's recorded
+needle motion (prescribed feed and rotation), and each particle is one rollout whose
+sensor force and tissue deformation are compared with the reference's inside the scan
+(paper §4, Eq. 15). The free parameters (:mod:`axial_jax.parameters`; by default the
+paper's k and c) are searched in the unit cube of their boxes.
+
+``references`` is one recording or a list (one row each, e.g. a tissue's trials); every
+row gets ``repeats`` independent swarms, and all rows × repeats × particles are one batch
+of rollouts per iteration. A swarm stops at its fit target (the config's, raised to the
+recording's noise floor: :func:`noise_floor`), when its best fitness stalls, or at the
+iteration cap; each swarm's ``stop_reason`` says which.
 """
 
+import math
 import time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -17,88 +24,146 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from axial_jax import interaction, rollout
+from axial_jax import fitness as fitness_lib
+from axial_jax import parameters as params_lib
 from axial_jax import pso as pso_lib
+from axial_jax import rollout
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
 
-FORCE_ONLY_WARNING = (
-    "reference has no deformation: identified from the force alone, so k and c are poorly "
-    "determined (the needle force hardly depends on them)"
-)
+FORCE_ONLY_NOTE = ("reference has no deformation: identified from the force alone, which leaves some parameters "
+                   "poorly determined; see each parameter's "
+                   "'identifiable' and 'why' for what the force determines")
+
+IDENTIFIABLE_RELATIVE = 0.1
+"""A magnitude is identifiable when its 95 % interval's half-width is below this fraction of its value."""
+
+IDENTIFIABLE_BOX = 0.05
+"""An offset (contact, tare) is identifiable when its 95 % half-width is below this fraction of its box."""
+
+CORRELATED = 0.95
+"""|correlation| above which two parameters are reported as traded against each other."""
 
 
-@dataclass(frozen=True)
 class Bounds:
-    """The search box (mm·s·N); defaults from E ∈ [53.73, 105.45] kPa with A/L = 30 mm (ours)."""
+    """Search boxes by parameter name, (low, high) in the name's units; unnamed ones keep their default."""
 
-    k_N_per_mm: tuple = (1.612, 3.164)
-    c_Ns_per_mm: tuple = (0.1, 2.0)
+    def __init__(self, **boxes):
+        self._boxes = tuple(sorted((name, params_lib.box_pair(name, box)) for name, box in boxes.items()))
 
-    def __post_init__(self):
-        for name in ("k_N_per_mm", "c_Ns_per_mm"):
-            value = getattr(self, name)
-            try:
-                lo, hi = (float(v) for v in value)
-            except (TypeError, ValueError):
-                raise InputError(f"bounds {name} must be a pair [low, high], got {value!r}") from None
-            if not (0 < lo < hi < float("inf")):
-                raise InputError(f"bounds {name} must satisfy 0 < low < high, got [{lo}, {hi}]")
-            object.__setattr__(self, name, (lo, hi))
+    def __iter__(self):
+        return iter(dict(self._boxes))
 
-    @property
-    def lower(self):
-        return np.array([self.k_N_per_mm[0], self.c_Ns_per_mm[0]])
+    def __getitem__(self, name):
+        return dict(self._boxes)[name]
 
-    @property
-    def upper(self):
-        return np.array([self.k_N_per_mm[1], self.c_Ns_per_mm[1]])
+    def __len__(self):
+        return len(self._boxes)
+
+    def items(self):
+        return self._boxes
+
+    def __eq__(self, other):
+        return isinstance(other, Bounds) and self._boxes == other._boxes
+
+    def __hash__(self):
+        return hash(self._boxes)
+
+    def __repr__(self):
+        return f"Bounds({', '.join(f'{n}={b}' for n, b in self._boxes)})"
+
+    def to_dict(self):
+        return {n: list(b) for n, b in self._boxes}
 
 
 @dataclass(frozen=True)
 class IdentifyConfig:
-    """Everything an identification needs besides the reference and the scene.
+    """Everything an identification needs besides the references and the scene.
 
     Attributes:
-      pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01, β = 2).
+      pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01,
+        β = 2); the stall rule is on by default (15 iterations below 0.1 % relative progress).
       objective: fitness definition (ITAE over force and deformation by default).
-      bounds: search box for k and c.
-      repeats: independent identifications run as one batch (paper: 150).
-      seed: PRNG seed; the repeats' streams are split from it.
+      fit: names of the free parameters (:mod:`axial_jax.parameters`); default the paper's (k, c).
+      bounds: boxes that replace the free parameters' default boxes.
+      repeats: independent identifications per reference, run as one batch (paper: 150).
+      seed: PRNG seed; every swarm's stream is split from it.
+      noise_floor_factor: a swarm also stops once its fitness is within this factor of the
+        expected fitness at the truth given the recording's own noise (:func:`noise_floor`);
+        None: the config's fit target only.
+      diagnostics: each reference's fit (R², RMS, the fitted signals) and the Gauss–Newton intervals of
+        every free parameter at its estimate (one recorded rollout with a tangent per parameter).
     """
 
-    pso: pso_lib.PSOConfig = field(default_factory=pso_lib.PSOConfig)
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(stall_iterations=15))
     objective: Objective = field(default_factory=Objective)
+    fit: tuple = params_lib.DEFAULT_FIT
     bounds: Bounds = field(default_factory=Bounds)
     repeats: int = 1
     seed: int = 0
+    noise_floor_factor: float | None = None
+    diagnostics: bool = True
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
             raise InputError(f"repeats must be a positive integer, got {self.repeats!r}")
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**32:
+            raise InputError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
+        if isinstance(self.fit, str):
+            object.__setattr__(self, "fit", tuple(n.strip() for n in self.fit.split(",") if n.strip()))
+        object.__setattr__(self, "fit", tuple(self.fit))
+        if isinstance(self.bounds, dict):
+            object.__setattr__(self, "bounds", Bounds(**self.bounds))
+        f = self.noise_floor_factor
+        if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
+            raise InputError(f"noise_floor_factor must be a number >= 1 (or none), got {f!r}")
 
 
 @dataclass
 class Result:
-    """Per-repeat estimates and the run's history and costs (mm·s·N)."""
+    """Every swarm's estimate, the run's history and costs, and each reference's fit (mm·s·N).
 
-    k_N_per_mm: np.ndarray  # (R,)
-    c_Ns_per_mm: np.ndarray  # (R,)
-    fitness: np.ndarray  # (R,)
-    iterations: np.ndarray  # (R,) iterations to convergence (or the cap)
-    converged: np.ndarray  # (R,)
-    history_fitness: np.ndarray  # (I, R) best fitness after each iteration
-    history_k: np.ndarray  # (I, R)
-    history_c: np.ndarray  # (I, R)
+    Swarm s identifies reference ``row[s]``; with one reference the swarms are its repeats.
+    """
+
+    parameters: params_lib.ParameterSet
+    estimates: np.ndarray  # (n, S) best position of each swarm
+    fitness: np.ndarray  # (n,)
+    iterations: np.ndarray  # (n,) iterations until the swarm stopped
+    stop_reason: list  # (n,) "fit_target", "stall" or "max_iterations"
+    target: np.ndarray  # (n,) the fit target each swarm had
+    row: np.ndarray  # (n,) the reference each swarm identified
+    history_fitness: np.ndarray  # (I, n) best fitness after each iteration
+    history: np.ndarray  # (I, n, S) best position after each iteration
+    noise_floor: np.ndarray  # (rows,) expected fitness at the truth given each recording's noise
     force_only: bool
     rollout_steps: int
     wall_s: float
     compile_s: float
     warnings: list
+    uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
+    fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
+    references: list = None  # the recordings, one per row
+
+    @property
+    def names(self) -> tuple:
+        return self.parameters.free
+
+    def values(self, name) -> np.ndarray:
+        """(n,) each swarm's value of a parameter (its fixed value if it was not identified)."""
+        if name in self.names:
+            return self.estimates[:, self.names.index(name)].astype(float)
+        return np.full(len(self.fitness), self.parameters.value(name))
+
+    @property
+    def k_N_per_mm(self):
+        return self.values("k_N_per_mm")
+
+    @property
+    def c_Ns_per_mm(self):
+        return self.values("c_Ns_per_mm")
 
     @property
     def k_mean(self):
@@ -108,98 +173,419 @@ class Result:
     def c_mean(self):
         return float(np.mean(self.c_Ns_per_mm))
 
+    @property
+    def converged(self) -> np.ndarray:
+        return np.array([r == "fit_target" for r in self.stop_reason])
 
-def check_reference(reference: Reference, scene: Scene):
-    """The recorded motion must be one the scene's feed can make (its limit switch)."""
-    lo, hi = scene.feed_range
-    x = reference.x_mm * 1e-3
-    if x.min() < lo - 1e-9 or x.max() > hi + 1e-9:
-        raise InputError(
-            f"reference x_mm spans [{x.min() * 1e3:.3f}, {x.max() * 1e3:.3f}] mm, outside the feed's "
-            f"limit switch range [{lo * 1e3:.3f}, {hi * 1e3:.3f}] mm"
+    @property
+    def history_k(self):
+        return self._history("k_N_per_mm")
+
+    @property
+    def history_c(self):
+        return self._history("c_Ns_per_mm")
+
+    def _history(self, name):
+        if name in self.names:
+            return self.history[:, :, self.names.index(name)]
+        return np.full(self.history_fitness.shape, self.parameters.value(name))
+
+    def row_best(self, row=0) -> np.ndarray:
+        """(S,) the estimate of a reference's best swarm (lowest fitness): robust to a repeat stuck elsewhere."""
+        return self.estimates[_best(self, row)]
+
+    def stop_counts(self) -> dict:
+        return {r: self.stop_reason.count(r) for r in pso_lib.STOP_REASONS[1:] if r in self.stop_reason}
+
+    def __repr__(self):
+        est = ", ".join(f"{n}={v:.4g}" for n, v in zip(self.names, self.estimates.mean(axis=0)))
+        return f"identify.Result({len(self.fitness)} swarms: {est}; stops {self.stop_counts()})"
+
+    def to_dict(self, truth: dict = None) -> dict:
+        """The result as ``result.json`` holds it (mm·s·N keys); ``truth`` adds errors against a twin's truth."""
+        names = self.parameters.free
+        out = {}
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            v = self.values(name)
+            out[name] = float(np.mean(v))
+            out[name.replace("_N", "_std_N")] = float(np.std(v))
+        rows = int(self.row.max()) + 1
+        if rows == 1:
+            out["parameters"] = identifiability(self, 0)
+            for i, name in enumerate(names):
+                out["parameters"][name]["repeat_std"] = float(np.std(self.estimates[:, i]))
+            if self.fits:
+                out["fit"] = {k: v for k, v in self.fits[0].items() if not k.endswith(("fit_N", "fit_mm"))}
+            if self.uncertainty:
+                unc = self.uncertainty[0]
+                out.update(condition_number=unc["condition_number"], noise_std=unc["noise_std"])
+        out.update(
+            fitness_mean=float(np.mean(self.fitness)),
+            converged_fraction=float(np.mean(self.converged)),
+            stop_reasons=self.stop_counts(),
+            noise_floor=self.noise_floor[0] if rows == 1 else self.noise_floor,
+            fitness_over_noise_floor=float(np.min(self.fitness) / self.noise_floor[0])
+            if rows == 1 and self.noise_floor[0] > 0 else None,
+            repeats=[{**{n: float(v) for n, v in zip(names, x)}, "fitness": float(f), "iterations": int(i),
+                      "converged": r == "fit_target", "stop_reason": r, "fit_target": float(t), "reference": int(w)}
+                     for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
+                                                 self.target, self.row)],
+            force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
+            rollout_steps=self.rollout_steps,
+            rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
+            parameter_set=self.parameters,
         )
+        if truth:
+            errors = {n: 100 * (float(np.mean(self.values(n))) / truth[n] - 1) for n in names
+                      if truth.get(n) not in (None, 0)}
+            out["errors_percent"] = errors
+            for name in ("k_N_per_mm", "c_Ns_per_mm"):
+                if name in errors:
+                    out[name.split("_")[0] + "_error_percent"] = errors[name]
+        return out
+
+    def fit_csv(self, row: int = 0) -> str:
+        """The best swarm's fitted signals beside the recorded ones, on the recording's samples."""
+        ref, fit = self.references[row], self.fits[row]
+        columns = {"t_s": ref.t_s, "x_mm": ref.x_mm, "force_N": ref.force_N, "force_fit_N": fit["force_fit_N"]}
+        if ref.has_deformation:
+            columns.update(deformation_mm=ref.deformation_mm, deformation_fit_mm=fit["deformation_fit_mm"])
+        lines = [",".join(columns)]
+        lines += [",".join(f"{v:.9g}" for v in row_values) for row_values in zip(*columns.values())]
+        return "\n".join(lines) + "\n"
+
+    def save(self, out_dir, context: dict = None, truth: dict = None):
+        """Write the result directory: result.json (with ``context``: configuration, source, device),
+        history.npz, fit.csv and the figures, as one whole result."""
+        from axial_jax import plots, results
+
+        data = {**self.to_dict(truth), **(context or {})}
+        history = {"best_fitness": self.history_fitness,
+                   **{f"best_{n}": self.history[:, :, i] for i, n in enumerate(self.names)}}
+        figures = {"convergence.png": plots.convergence(self.history_fitness, self.target),
+                   "trajectories.png": plots.trajectories(self.names, self.history, truth)}
+        if len(self.names) >= 2:
+            figures["scatter.png"] = plots.scatter(self.estimates[:, 0], self.estimates[:, 1], truth,
+                                                   names=self.names[:2])
+        texts = {}
+        if self.fits and self.references and int(self.row.max()) == 0:
+            fit = self.fits[0]
+            figures["fit.png"] = plots.fit(self.references[0], fit)
+            texts["fit.csv"] = self.fit_csv(0)
+        try:
+            results.write(out_dir, data, {"history.npz": history}, figures, texts)
+        finally:
+            plots.close(figures)
+
+    def summary(self) -> str:
+        """One line: the estimates with their intervals, how the swarms stopped, the time."""
+        table = identifiability(self, 0)
+        parts = []
+        for name in self.names:
+            e = table[name]
+            ci = f" [{e['ci95'][0]:.4g}, {e['ci95'][1]:.4g}]" if e.get("ci95") else ""
+            parts.append(f"{name} = {e['value']:.4g}{ci}")
+        stops = ", ".join(f"{k} {v}" for k, v in self.stop_counts().items())
+        return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
+
+
+def noise_floor(reference: Reference, objective: Objective, dt: float) -> float:
+    """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
+
+    Each channel's per-sample noise σ is estimated from the recording (robust second
+    differences, :func:`axial_jax.recording.noise_std`); a step averaging n samples then
+    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE).
+    """
+    from axial_jax.recording import noise_std
+
+    signals = reference.signals(dt)
+    n = reference.samples_per_step(dt).astype(float)
+    has = n > 0
+    floor = np.zeros_like(n)
+    channels = ((objective.use_force, reference.force_N, objective.force_scale_N),
+                (objective.use_deformation and reference.has_deformation, reference.deformation_mm,
+                 objective.deformation_scale_mm))
+    for on, values, scale in channels:
+        if not on:
+            continue
+        sigma = noise_std(values) / scale
+        if objective.kind == "ise":
+            floor[has] += sigma**2 / n[has]
+        else:
+            floor[has] += sigma * math.sqrt(2 / math.pi) / np.sqrt(n[has])
+    time_weight = signals.t if objective.kind == "itae" else 1.0
+    return float(np.sum(time_weight * floor * signals.weight))
+
+
+def check_reference(reference: Reference, scene: Scene, pset: params_lib.ParameterSet = None):
+    """The contact point must lie within the recording, and the recorded motion, placed in the
+    scene by it, must stay within the feed's limit switch (prescribed runs may start behind it)."""
+    lo, hi = (v * 1e3 for v in scene.feed_range)
+    x = reference.x_mm
+    contact = [scene.gap_mm]
+    if pset is not None:
+        contact = [pset.value("contact_mm")]
+        if "contact_mm" in pset.free:
+            i = pset.free.index("contact_mm")
+            contact = [pset.lower[i], pset.upper[i]]
+    if x.max() + scene.gap_mm - min(contact) > hi + 1e-6 or (pset is None and x.min() < lo - 1e-6):
+        raise InputError(
+            f"reference x_mm spans [{x.min():.3f}, {x.max():.3f}] mm, which puts the needle outside the feed's "
+            f"limit switch range [{lo:.3f}, {hi:.3f}] mm"
+        )
+    for c in contact if pset is not None else ():
+        if not x.min() <= c <= x.max():
+            raise InputError(f"contact_mm {c:g} lies outside the recording's x_mm [{x.min():.3f}, "
+                             f"{x.max():.3f}] mm: the tip must meet the surface during the recording")
 
 
 @dataclass(frozen=True)
 class CandidateFitness:
-    """(N, 2) candidates (k N/mm, c N·s/mm), scan inputs, base params -> (N,) fitness.
+    """(N, S) unit-cube candidates, scan inputs, base params, box -> (N,) fitness.
 
-    Hashable by (engine, objective), so every identification on one engine with the
-    same shapes reuses one compiled step whatever its reference.
+    Hashable by (engine, objective, free names, gap), so every identification on one
+    engine with the same shapes reuses one compiled step whatever its reference, values or box.
     """
 
     engine: object
     objective: Objective
+    free: tuple
+    gap_mm: float
 
-    def __call__(self, candidates, xs, base):
-        params = rollout.broadcast(base, candidates.shape[0])
-        params = params._replace(k=candidates[:, 0] * 1e3, c=candidates[:, 1] * 1e3)
-        j, _ = self.engine.batch(params, xs, self.objective, prescribed=True, record=False)
+    def params(self, candidates, base, box):
+        return params_lib.apply(self.free, self.gap_mm, base, box.to_physical(candidates))
+
+    def __call__(self, candidates, xs, base, box):
+        j, _ = self.engine.batch(self.params(candidates, base, box), xs, self.objective, prescribed=True,
+                                 record=False)
         return j
+
+
+@dataclass(frozen=True)
+class RowFitness:
+    """Candidates of ``rows`` references ((rows·k, S), reference r's block r), per-row scan inputs."""
+
+    one: CandidateFitness
+    rows: int
+
+    def __call__(self, candidates, xs, base, box):
+        per = candidates.reshape(self.rows, -1, candidates.shape[-1])
+        return jax.vmap(self.one, in_axes=(0, 0, None, None))(per, xs, base, box).reshape(-1)
 
 
 _COMPILED = {}
 
 
-def _compiled_step(fitness_fn, pso_config, states, xs, base):
+def _compiled_step(fitness_fn, pso_config, states, args):
     """The compiled swarm step for these shapes, and its compile time (0 when cached)."""
-    key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape, xs[0].shape)
+    key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape,
+           tuple(a.shape for a in jax.tree_util.tree_leaves(args)))
     if key in _COMPILED:
         return _COMPILED[key], 0.0
     start = time.perf_counter()
     step = jax.jit(pso_lib.make_step(fitness_fn, pso_config))
-    _COMPILED[key] = step.lower(states, xs, base).compile()
+    _COMPILED[key] = step.lower(states, *args).compile()
     return _COMPILED[key], time.perf_counter() - start
 
 
-def identify(reference: Reference, scene: Scene, scene_config: Config, config: IdentifyConfig,
+def stack_signals(signals: list) -> rollout.Signals:
+    """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
+    n = max(len(s.t) for s in signals)
+    dt = signals[0].t[1] - signals[0].t[0]
+    pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
+    return rollout.Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
+                           np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
+                           np.stack([pad(s.deformation) for s in signals]),
+                           np.stack([pad(s.weight, 0.0) for s in signals]))
+
+
+def _host_step(engine, objective, pset, config, base, signals_rows):
+    """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native)."""
+    ask = jax.jit(jax.vmap(lambda s: pso_lib.ask(s, config)))
+    tell = jax.jit(jax.vmap(lambda s, c, f: pso_lib.tell(s, c, f, config)))
+    box = pset.box(jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+    per_row = config.n_particles
+
+    def step(states):
+        candidates, states = ask(states)
+        runs = candidates.shape[0]
+        flat = np.asarray(candidates).reshape(len(signals_rows), -1, pset.size)
+        f = [engine.fitness(params_lib.apply(pset.free, pset.gap_mm, base, box.to_physical(jnp.asarray(c))),
+                            sig, objective) for c, sig in zip(flat, signals_rows)]
+        return tell(states, candidates, jnp.asarray(np.concatenate(f).reshape(runs, per_row), states.f.dtype))
+
+    return step
+
+
+def identify(references, scene: Scene, scene_config: Config, config: IdentifyConfig,
              engine=None, progress=True) -> Result:
-    """Identify (k, c) from a reference, ``config.repeats`` times in one batch."""
-    check_reference(reference, scene)
-    objective = config.objective
-    notes = []
-    force_only = not reference.has_deformation
+    """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each."""
+    refs = [references] if isinstance(references, Reference) else list(references)
+    if not refs:
+        raise InputError("identify needs at least one reference")
+    pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
+    for ref in refs:
+        check_reference(ref, scene, pset)
+    force_only = not refs[0].has_deformation
+    if any(r.has_deformation != refs[0].has_deformation for r in refs):
+        raise InputError("the references of one identification must all have, or all lack, a deformation channel")
+    objective, notes = config.objective, []
     if force_only:
         if not objective.use_force:
             raise InputError("the objective uses only the deformation, but the reference has none")
         objective = replace(objective, use_deformation=False)
-        notes.append(FORCE_ONLY_WARNING)
-        warnings.warn(FORCE_ONLY_WARNING, stacklevel=2)
+        notes.append(FORCE_ONLY_NOTE)
     engine = engine or rollout.MjxEngine(scene, scene_config.drive)
-    signals = reference.signals(scene.dt)
-    base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    xs = engine.inputs(signals)
-    keys = jax.random.split(jax.random.PRNGKey(config.seed), config.repeats)
-    lower, upper = (jnp.asarray(b, jnp.float32) for b in (config.bounds.lower, config.bounds.upper))
-    states = jax.vmap(lambda key: pso_lib.init(key, lower, upper, config.pso))(keys)
+    dt = scene.dt
+    rows, repeats = len(refs), config.repeats
+    signals_rows = [r.signals(dt) for r in refs]
+    signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
+    base = params_lib.base_params(scene_config, scene.gap_mm)
+    floors = np.array([noise_floor(r, objective, dt) for r in refs])
+    target = np.full(rows, config.pso.fit_target)
+    if config.noise_floor_factor is not None:
+        target = np.maximum(target, config.noise_floor_factor * floors)
+    n = rows * repeats
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), n)
+    dims = pset.size
+    zeros, ones = jnp.zeros(dims, jnp.float32), jnp.ones(dims, jnp.float32)
+    states = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, config.pso))(keys)
+    states = states._replace(target=jnp.asarray(np.repeat(target, repeats), states.target.dtype))
 
-    start = time.perf_counter()
-    step, compile_s = _compiled_step(CandidateFitness(engine, objective), config.pso, states, xs, base)
-    history = []
     bar = tqdm(total=config.pso.max_iterations, desc="identify", unit="it", disable=not progress)
-    while not bool(np.all(np.asarray(states.converged) | (np.asarray(states.iteration) >= config.pso.max_iterations))):
-        states = step(states, xs, base)
+    bar.set_postfix_str("compiling")
+    start = time.perf_counter()
+    if hasattr(engine, "batch"):
+        xs = engine.inputs(signals)
+        box = pset.box(xs[0].dtype)
+        one = CandidateFitness(engine, objective, pset.free, pset.gap_mm)
+        fitness_fn = one if rows == 1 else RowFitness(one, rows)
+        compiled, compile_s = _compiled_step(fitness_fn, config.pso, states, (xs, base, box))
+        step = lambda s: compiled(s, xs, base, box)
+    else:
+        step, compile_s = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0
+    history = []
+    done = lambda s: np.asarray(jax.vmap(lambda one_state: pso_lib.done(one_state, config.pso))(s))
+    while not bool(np.all(done(states))):
+        states = step(states)
         history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
         bar.update(1)
         bar.set_postfix(best=f"{float(history[-1][0].min()):.4g}")
+    reasons = np.asarray(jax.vmap(lambda s: pso_lib.stop_reason(s, config.pso))(states))
+    stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
+    bar.set_postfix_str(", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
     bar.close()
-    wall_s = time.perf_counter() - start
 
-    best_f = np.stack([h[0] for h in history])
-    best_x = np.stack([h[1] for h in history])
-    steps = len(history) * config.repeats * config.pso.n_particles * len(signals.t)
-    return Result(
-        k_N_per_mm=best_x[-1, :, 0].astype(float),
-        c_Ns_per_mm=best_x[-1, :, 1].astype(float),
-        fitness=best_f[-1].astype(float),
+    box = pset.box(jnp.float32)
+    best_f = np.stack([h[0] for h in history]).astype(float)
+    best_x = np.asarray(box.to_physical(jnp.asarray(np.stack([h[1] for h in history])))).astype(float)
+    capped = stop.count("max_iterations")
+    if capped:
+        notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "
+                     f"reaching the fit target or stalling: raise --iterations or check the model")
+    result = Result(
+        parameters=pset,
+        estimates=best_x[-1],
+        fitness=best_f[-1],
         iterations=np.asarray(states.iterations),
-        converged=np.asarray(states.converged),
+        stop_reason=stop,
+        target=np.repeat(target, repeats),
+        row=np.repeat(np.arange(rows), repeats),
         history_fitness=best_f,
-        history_k=best_x[:, :, 0],
-        history_c=best_x[:, :, 1],
+        history=best_x,
+        noise_floor=floors,
         force_only=force_only,
-        rollout_steps=int(steps),
-        wall_s=wall_s,
+        rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history)),
+        wall_s=time.perf_counter() - start,
         compile_s=compile_s,
         warnings=notes,
+        references=refs,
     )
+    if hasattr(engine, "batch") and config.diagnostics:
+        from axial_jax import uncertainty
+
+        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                       for r, ref in enumerate(refs)]
+        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                              for r, ref in enumerate(refs)]
+        notes.extend(identifiability_notes(result))
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    return result
+
+
+def _best(result: Result, row: int) -> int:
+    """The swarm of a reference with the lowest fitness."""
+    idx = np.flatnonzero(result.row == row)
+    return int(idx[np.argmin(result.fitness[idx])])
+
+
+def _r2(recorded, fitted):
+    total = float(np.sum(np.square(recorded - recorded.mean())))
+    return 1.0 - float(np.sum(np.square(recorded - fitted))) / total if total > 0 else float("nan")
+
+
+def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:
+    """How well the fitted twin reproduces a recording: R² and RMS per channel, and the fitted
+    signals on the recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
+    signals = reference.signals(engine.scene.dt)
+    xs = engine.inputs(signals)
+    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype)[None])
+    _, out = jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True))(params, xs)
+    force = reference.resample(np.asarray(out[1][0], float), engine.scene.dt)
+    fit = {"force_r2": _r2(reference.force_N, force),
+           "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
+           "force_fit_N": force}
+    if reference.has_deformation:
+        deformation = reference.resample(np.asarray(out[2][0], float) * 1e3, engine.scene.dt)
+        fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
+                   deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
+                   deformation_fit_mm=deformation)
+    return fit
+
+
+def identifiability(result: Result, row: int = 0) -> dict:
+    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval, and
+    whether the recording determines it (and why not)."""
+    pset, unc = result.parameters, (result.uncertainty or [None] * (row + 1))[row]
+    estimate = result.row_best(row)
+    out = {}
+    for i, name in enumerate(pset.free):
+        entry = {"value": float(estimate[i]), "free": True}
+        if unc is None:
+            out[name] = dict(entry, std=None, ci95=None, identifiable=None)
+            continue
+        std, (lo, hi) = float(unc["std"][i]), unc["ci95"][i]
+        if not math.isfinite(std):
+            out[name] = dict(entry, std=None, ci95=None, identifiable=False,
+                             why="the recording does not depend on it (zero sensitivity)")
+            continue
+        half = (hi - lo) / 2
+        if name in params_lib.OFFSETS:
+            ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
+                f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
+        else:
+            ok, width = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i]), \
+                f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value"
+        why = []
+        if not ok:
+            why.append(f"95 % interval {width}")
+        corr = unc["correlation"]
+        for j, other in enumerate(pset.free):
+            if j != i and abs(corr[i][j]) > CORRELATED:
+                why.append(f"correlated {corr[i][j]:+.3f} with {other}")
+        entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
+        if why:
+            entry["why"] = "; ".join(why)
+        out[name] = entry
+    for name, value in pset.values:
+        if name not in out:
+            out[name] = {"value": value, "free": False, "std": None, "ci95": None, "identifiable": None}
+    return out
+
+
+def identifiability_notes(result: Result) -> list:
+    """One line per undetermined parameter of the first reference."""
+    table = identifiability(result, 0)
+    return [f"{name} is not determined by this recording: {entry['why']}" for name, entry in table.items()
+            if entry.get("identifiable") is False]

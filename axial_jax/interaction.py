@@ -12,17 +12,27 @@ Computed in the simulation loop each step from the needle's and tissue's state:
    force stays below the cutting force and the bristles carry up to about
    ``Fs·l``; the tissue relaxes only as far as they let it.
 
-The tip element is ``F_tip = k_tip·u`` with compression u clipped to
-``[0, F_yield/k_tip]`` (F_yield = puncture force before rupture, cutting force
-after): one mechanism for the extrusion force ramp, the force drop at rupture,
-steady cutting and the static hold at the stop.
+The tip element is ``F_tip = k_tip·u·φ(b·u)`` with ``φ(x) = (eˣ − 1)/x`` (the
+exponential law ``k_tip/b·(e^(b·u) − 1)``; b = 0 is the linear law ``k_tip·u``),
+with compression u clipped to ``[0, u(F_yield)]`` (F_yield = puncture force before
+rupture, cutting force after): one mechanism for the extrusion force ramp, the
+force drop at rupture, steady cutting and the static hold at the stop.
+
+Internal layers: past the next layer's depth ``d`` below the (moving) surface, the
+tip indents that layer: the compression may grow to ``u_cut + (depth − d)``, so the
+tip force climbs again along the same law, continuously in d (its derivative in d is
+the ramp's); once it reaches the layer's rupture force the layer ruptures and the
+yield falls back to the cutting force (a force drop, as at the capsule).
 """
 
 from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from axial_jax import friction
+from axial_jax import friction, units
+
+LAYER_FIELDS = ("layer_depth", "layer_force")
+"""Params fields with a trailing layer axis (L,)."""
 
 
 class Params(NamedTuple):
@@ -40,17 +50,23 @@ class Params(NamedTuple):
     sigma1: jnp.ndarray  # bristle damping, N·s/m²
     sigma2: jnp.ndarray  # viscous friction, N·s/m²
     lead_error: jnp.ndarray  # fractional lead-screw pitch error of the feed, 1
+    tip_stiffening: jnp.ndarray  # b of the exponential tip law, 1/m (0: linear)
+    layer_depth: jnp.ndarray  # (L,) depth of each internal layer below the surface, m
+    layer_force: jnp.ndarray  # (L,) rupture force of each internal layer, N
+    contact_shift: jnp.ndarray  # prescribed runs: scene feed position minus recorded x, m
+    force_bias: jnp.ndarray  # force-sensor tare added to the simulated reading, N
 
 
-def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32) -> Params:
-    """Params from a :class:`~axial_jax.tissue.Tissue` and a :class:`~axial_jax.friction.Friction`."""
+def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_mm=0.0, force_bias_N=0.0) -> Params:
+    """Params from a :class:`~axial_jax.tissue.Tissue`, a :class:`~axial_jax.friction.Friction` and the
+    recording's offsets (``contact_shift_mm``: scene feed position minus recorded x; ``force_bias_N``: tare)."""
     fc, fs, vs, s0, s1, s2 = fric.si()
     values = (
-        tissue.k_N_per_mm * 1e3,
-        tissue.c_Ns_per_mm * 1e3,
+        units.per_mm_to_per_m(tissue.k_N_per_mm),
+        units.per_mm_to_per_m(tissue.c_Ns_per_mm),
         tissue.puncture_force_N,
         tissue.cutting_force_N,
-        tissue.tip_stiffness_N_per_mm * 1e3,
+        units.per_mm_to_per_m(tissue.tip_stiffness_N_per_mm),
         fc,
         fs,
         vs,
@@ -58,8 +74,28 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32) -> Params:
         s1,
         s2,
         lead_error,
+        units.per_mm_to_per_m(tissue.stiffening_per_mm),
+        [units.mm_to_m(layer.depth_mm) for layer in tissue.layers],
+        [layer.force_N for layer in tissue.layers],
+        units.mm_to_m(contact_shift_mm),
+        force_bias_N,
     )
     return Params(*(jnp.asarray(v, dtype) for v in values))
+
+
+def broadcast(params: Params, n: int, xp=jnp) -> Params:
+    """Every leaf with a leading batch axis of n: (n,), or (n, L) for the layer fields."""
+    def one(name, v):
+        v = xp.asarray(v)
+        return xp.broadcast_to(v, (n, v.shape[-1]) if name in LAYER_FIELDS else (n,))
+    return Params(*(one(name, v) for name, v in zip(Params._fields, params)))
+
+
+def batch_size(params: Params) -> int:
+    """The batch size of a params pytree (1 if no leaf has a batch axis)."""
+    sizes = [v.shape[0] if name in LAYER_FIELDS and v.ndim == 2 else (1 if name in LAYER_FIELDS else v.size)
+             for name, v in zip(Params._fields, (jnp.asarray(v) for v in params))]
+    return max(int(s) for s in sizes)
 
 
 class State(NamedTuple):
@@ -69,12 +105,46 @@ class State(NamedTuple):
     compression: jnp.ndarray  # () tip compression u of the tissue ahead of the tip, m
     bristle: jnp.ndarray  # (2,) LuGre bristle deflection (axial, tangential), m
     depth: jnp.ndarray  # () tip depth below the moving surface at the last step, m
+    layer: jnp.ndarray  # () int32 number of internal layers ruptured so far
 
 
 def init(dtype=jnp.float32) -> State:
     """Needle outside the tissue, nothing ruptured."""
     zero = jnp.zeros((), dtype)
-    return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero)
+    return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero, jnp.zeros((), jnp.int32))
+
+
+def tip_force(u, k_tip, b, xp=jnp):
+    """Tip force ``k_tip·u·φ(b·u)``, φ(x) = (eˣ − 1)/x: linear at b = 0, exponential above."""
+    x = b * u
+    small = xp.abs(x) < 1e-4
+    safe = xp.where(small, 1.0, x)
+    phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
+    return k_tip * u * phi
+
+
+def tip_compression(force, k_tip, b, xp=jnp):
+    """The compression at which the tip force reaches ``force``: the inverse of :func:`tip_force`."""
+    y = b * force / k_tip
+    small = y < 1e-4
+    safe = xp.where(small, 1.0, y)
+    psi = xp.where(small, 1 - y / 2 + y * y / 3, xp.log1p(safe) / safe)
+    return force / k_tip * psi
+
+
+NO_LAYER_FORCE = 1e30
+"""The rupture force that stands for "no layer left" (finite, so its tangents stay finite)."""
+
+
+def _next_layer(p: Params, layer, xp):
+    """(depth, force) of the next unruptured layer; (inf, NO_LAYER_FORCE) when none is left."""
+    count = p.layer_depth.shape[-1]
+    if count == 0:
+        return xp.inf, NO_LAYER_FORCE
+    hit = xp.arange(count) == xp.asarray(layer)[..., None]
+    none = layer >= count
+    return (xp.sum(xp.where(hit, p.layer_depth, 0.0), axis=-1) + xp.where(none, xp.inf, 0.0),
+            xp.sum(xp.where(hit, p.layer_force, 0.0), axis=-1) + xp.where(none, NO_LAYER_FORCE, 0.0))
 
 
 class Force(NamedTuple):
@@ -111,11 +181,16 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     Returns:
       (new state, :class:`Force` on the needle).
     """
-    yield_force = xp.where(s.ruptured, p.cutting_force, p.puncture_force)
-    u_max = xp.minimum(yield_force / p.tip_stiffness, xp.maximum(depth, 0.0))
-    u = xp.clip(s.compression + (depth - s.depth), 0.0, u_max)
-    tip_force = p.tip_stiffness * u
-    ruptured = s.ruptured | (tip_force >= p.puncture_force * (1 - 1e-6))
+    compression = lambda force: tip_compression(force, p.tip_stiffness, p.tip_stiffening, xp)
+    layer_depth, layer_force = _next_layer(p, s.layer, xp)
+    u_layer = xp.minimum(compression(layer_force),
+                         compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
+    u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
+    u = xp.clip(s.compression + (depth - s.depth), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    f_tip = tip_force(u, p.tip_stiffness, p.tip_stiffening, xp)
+    ruptured = s.ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
+    broke = s.ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
+    layer = s.layer + broke.astype(s.layer.dtype)
 
     inserted = xp.where(ruptured, xp.maximum(depth, 0.0), 0.0)
     vel = xp.stack([rel_velocity, omega * radius], axis=-1)
@@ -123,5 +198,5 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     z = xp.where((inserted > 0)[..., None], z, 0.0)
     col = lambda v: xp.asarray(v)[..., None]  # a per-rollout value against the (axial, tangential) axis
     f = friction.force_per_length(z, zdot, vel, col(p.sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
-    state = State(ruptured, u, z, depth)
-    return state, Force(-(tip_force + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)
+    state = State(ruptured, u, z, depth, layer)
+    return state, Force(-(f_tip + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)

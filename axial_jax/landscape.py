@@ -10,10 +10,10 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from axial_jax import parameters as params_lib
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds, CandidateFitness
-from axial_jax.plots import plt
+from axial_jax.identify import Bounds
 
 
 class Landscape(NamedTuple):
@@ -31,21 +31,26 @@ class Landscape(NamedTuple):
 
 
 def grid(engine, xs, base, objective: Objective, bounds: Bounds = None, n_k: int = 41, n_c: int = 41):
-    """The objective at every point of an n_k × n_c grid over the box (default: the search box), one batch."""
+    """The objective at every point of an n_k × n_c grid over the (k, c) box (default: the search box), one batch."""
     bounds = bounds or Bounds()
     for name, n in (("n_k", n_k), ("n_c", n_c)):
         if not isinstance(n, int) or isinstance(n, bool) or n < 2:
             raise InputError(f"landscape {name} must be an integer >= 2, got {n!r}")
-    k = np.linspace(*bounds.k_N_per_mm, n_k)
-    c = np.linspace(*bounds.c_Ns_per_mm, n_c)
+    box = lambda name: bounds[name] if name in bounds else params_lib.FIXED_BOXES[name]
+    k = np.linspace(*box("k_N_per_mm"), n_k)
+    c = np.linspace(*box("c_Ns_per_mm"), n_c)
     kk, cc = np.meshgrid(k, c)
-    candidates = jnp.asarray(np.stack([kk.ravel(), cc.ravel()], axis=1), xs[0].dtype)
-    j = CandidateFitness(engine, objective)(candidates, xs, base)
+    theta = jnp.asarray(np.stack([kk.ravel(), cc.ravel()], axis=1), xs[0].dtype)
+    free = params_lib.DEFAULT_FIT
+    params = params_lib.apply(free, engine.scene.gap_mm, base, theta)
+    j, _ = engine.batch(params, xs, objective, prescribed=True, record=False)
     return Landscape(k, c, np.asarray(j, float).reshape(n_c, n_k))
 
 
 def figure(land: Landscape, truth=None, estimate=None, title="Fitness landscape"):
     """Filled contours of log10 fitness with the grid minimum (and truth, estimate) marked."""
+    from axial_jax.plots import plt
+
     fig, ax = plt.subplots(figsize=(6, 4.8))
     finite = np.isfinite(land.fitness) & (land.fitness > 0)
     floor = land.fitness[finite].min() if finite.any() else 1.0

@@ -35,7 +35,7 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import Measurement, Trace, _neighbours, batch_size, trace_from_si
+from axial_jax.rollout import Measurement, Trace, batch_size, step_inputs, trace_from_si
 from axial_jax.scene import Scene
 
 
@@ -99,12 +99,12 @@ class NativeEngine:
         lo, hi = s.feed_range
         sens = s.sensor
 
-        arrays = (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force,
-                  signals.deformation)
+        arrays = step_inputs(signals, dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
         n = max(batch_size(params), shape[0] if len(shape) == 2 else 1)
         xs = [np.broadcast_to(np.asarray(a, np.float64), (n, shape[-1])) for a in arrays]
-        p = interaction.Params(*(np.broadcast_to(np.asarray(v, np.float64), (n,)).copy() for v in params))
+        p = interaction.broadcast(interaction.Params(*(np.asarray(v, np.float64) for v in params)), n, np)
+        p = interaction.Params(*(v.copy() for v in p))
 
         b = self._batch(n)
         qpos, qvel, ctrl, xfrc = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl"), b.bind("xfrc_applied")
@@ -114,7 +114,7 @@ class NativeEngine:
         warnings0 = b.warning.copy()
 
         zero = np.zeros(n)
-        ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero)
+        ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32))
         pid = drive_lib.PID(zero, zero, zero)
         meas = Measurement(zero, zero, zero)
         cst = None
@@ -127,8 +127,9 @@ class NativeEngine:
         j = np.zeros(n)
         outs = []
         for i in range(shape[-1]):
-            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref = (a[:, i] for a in xs)
+            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = (a[:, i] for a in xs)
             if prescribed:
+                x_prev, x, x_next = (v + p.contact_shift for v in (x_prev, x, x_next))
                 qpos[:, fq], qpos[:, rq] = x, th
                 qvel[:, fv], qvel[:, rv] = (x - x_prev) / dt, (th - th_prev) / dt
                 target = x
@@ -147,13 +148,13 @@ class NativeEngine:
             damping[:, tv] = p.c + frc.damping
             theta = qpos[:, rq].copy()
             b.step()
-            force = sensordata[:, sens["hub_force"]].copy()
+            force = sensordata[:, sens["hub_force"]] + p.force_bias
             if prescribed:
                 force += self._slopes[0] * ((x_next - 2 * x + x_prev) / dt**2 - qacc[:, fv])
                 force += self._slopes[1] * ((th_next - 2 * th + th_prev) / dt**2 - qacc[:, rv])
             meas = Measurement(sensordata[:, sens["displacement"]].copy(), force,
                                sensordata[:, sens["deformation"]].copy())
-            j += fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, dt, np)
+            j += fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, weight, np)
             if record:
                 outs.append((meas.x, meas.force, meas.deformation, sensordata[:, sens["target"]] - s.target0,
                              theta, ist.ruptured, frc.inserted, cst))

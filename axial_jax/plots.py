@@ -4,47 +4,94 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
-def convergence(history_fitness):
-    """Best fitness against iteration, one line per repeat (Fig. 7a)."""
+def _label(name: str) -> str:
+    """An axis label from a parameter name: 'k_N_per_mm' -> 'k (N/mm)'."""
+    from axial_jax.report import unit
+
+    u = unit(name)
+    for suffix in ("_N_per_mm", "_Ns_per_mm", "_per_mm", "_mm", "_N"):
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    return f"{name} ({u})" if u else name
+
+
+def _plain(ax):
+    """No offset or scientific notation on the axes: ticks a reader can read as values."""
+    for axis in (ax.xaxis, ax.yaxis):
+        fmt = axis.get_major_formatter()
+        if hasattr(fmt, "set_useOffset"):
+            fmt.set_useOffset(False)
+            fmt.set_scientific(False)
+
+
+def convergence(history_fitness, target=None):
+    """Best fitness against iteration, one line per swarm, with the fit target (Fig. 7a)."""
     fig, ax = plt.subplots(figsize=(6, 4))
     it = np.arange(1, history_fitness.shape[0] + 1)
     ax.semilogy(it, history_fitness, lw=0.8, alpha=0.6)
+    if target is not None:
+        ax.axhline(float(np.min(target)), color="k", ls="--", lw=1, label=f"fit target {float(np.min(target)):.3g}")
+        ax.legend(loc="best")
     ax.set_xlabel("iteration")
-    ax.set_ylabel("best fitness J")
-    ax.set_title("Convergence of the adaptive PSO + Levy swarm")
+    ax.set_ylabel("best fitness J (s², N and mm scales)")
+    ax.set_title(f"Convergence of {history_fitness.shape[1]} swarm(s)")
     ax.grid(True, which="both", alpha=0.3)
     return fig
 
 
-def trajectories(history_k, history_c, truth=None):
-    """Best k and c against iteration, one line per repeat (Fig. 7b)."""
-    fig, axes = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
-    it = np.arange(1, history_k.shape[0] + 1)
-    for ax, values, label, key in ((axes[0], history_k, "k (N/mm)", "k_N_per_mm"),
-                                   (axes[1], history_c, "c (N·s/mm)", "c_Ns_per_mm")):
-        ax.plot(it, values, lw=0.8, alpha=0.6)
-        if truth:
-            ax.axhline(truth[key], color="k", ls="--", lw=1, label="truth")
+def trajectories(names, history, truth=None):
+    """Each free parameter's best value against iteration, one line per swarm (Fig. 7b)."""
+    fig, axes = plt.subplots(len(names), 1, figsize=(6, 1.2 + 1.9 * len(names)), sharex=True, squeeze=False)
+    it = np.arange(1, history.shape[0] + 1)
+    for i, (ax, name) in enumerate(zip(axes[:, 0], names)):
+        ax.plot(it, history[:, :, i], lw=0.8, alpha=0.6)
+        if truth and truth.get(name) is not None:
+            ax.axhline(truth[name], color="k", ls="--", lw=1, label="truth")
             ax.legend(loc="best")
-        ax.set_ylabel(label)
+        ax.set_ylabel(_label(name))
+        _plain(ax)
         ax.grid(True, alpha=0.3)
-    axes[1].set_xlabel("iteration")
-    axes[0].set_title("Parameter trajectories of the best particle")
+    axes[-1, 0].set_xlabel("iteration")
+    axes[0, 0].set_title("Best particle of each swarm")
     return fig
 
 
-def scatter(k, c, truth=None):
-    """The repeats' (k, c) around their mean (Fig. 7c)."""
+def scatter(k, c, truth=None, names=("k_N_per_mm", "c_Ns_per_mm"), title="Identified parameters",
+            label="estimates"):
+    """The swarms' estimates of two parameters around their mean (Fig. 7c)."""
     fig, ax = plt.subplots(figsize=(5, 4.5))
-    ax.scatter(k, c, s=12, alpha=0.7, label=f"repeats (n={len(k)})")
-    ax.scatter([np.mean(k)], [np.mean(c)], marker="x", s=80, color="r", label="mean")
-    if truth:
-        ax.scatter([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], marker="+", s=120, color="k", label="truth")
-    ax.set_xlabel("k (N/mm)")
-    ax.set_ylabel("c (N·s/mm)")
-    ax.set_title("Identified parameters")
+    ax.scatter(k, c, s=14, alpha=0.7, label=f"{label} (n={len(k)})", zorder=3)
+    ax.scatter([np.mean(k)], [np.mean(c)], marker="x", s=80, color="r", label="mean", zorder=2)
+    if truth and truth.get(names[0]) is not None and truth.get(names[1]) is not None:
+        ax.scatter([truth[names[0]]], [truth[names[1]]], marker="+", s=120, color="k", label="truth", zorder=4)
+    ax.set_xlabel(_label(names[0]))
+    ax.set_ylabel(_label(names[1]))
+    ax.set_title(title)
+    _plain(ax)
+    ax.tick_params(axis="x", labelrotation=30)
     ax.legend(loc="best")
     ax.grid(True, alpha=0.3)
+    return fig
+
+
+def fit(reference, fitted):
+    """Recorded and fitted force against needle displacement, the residual below."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    x = reference.x_mm
+    top.plot(x, reference.force_N, lw=0.8, color="0.4", label="recorded")
+    top.plot(x, fitted["force_fit_N"], lw=1.2, color="C1",
+             label=f"fitted twin (R² {fitted['force_r2']:.4f}, RMS {fitted['force_rms_N']:.3g} N)")
+    top.set_ylabel("axial force (N)")
+    top.legend(loc="best")
+    top.set_title("Recorded and fitted force")
+    bottom.plot(x, reference.force_N - fitted["force_fit_N"], lw=0.6, color="C0")
+    bottom.axhline(0, color="k", lw=0.8)
+    bottom.set_ylabel("residual (N)")
+    bottom.set_xlabel("needle displacement x (mm)")
+    for ax in (top, bottom):
+        _plain(ax)
+        ax.grid(True, alpha=0.3)
     return fig
 
 

@@ -1,4 +1,4 @@
-"""Gradient polish of (k, c): optax L-BFGS through the batched, differentiable rollout.
+"""Gradient polish of the free parameters: optax L-BFGS through the batched, differentiable rollout.
 
 The swarm finds the basin; the polish takes the last digits from gradients. Every
 row (a repeat, or a trial with its own reference) is polished independently and all
@@ -9,9 +9,10 @@ rows run as one batch on the device.
   has a kink at every zero crossing of the deviation, and for Gaussian sensor noise
   it is the maximum-likelihood objective whose Gauss–Newton covariance
   :mod:`axial_jax.uncertainty` reports.
-* Box: ``θ = lo + (hi − lo)·sigmoid(u)``; the optimiser moves u, so no step leaves
-  the bounds.
-* Gradient: forward mode, two ``jax.jvp`` tangent passes (d/du_k, d/du_c) vmapped
+* Box: ``θ = box(sigmoid(u))``, the box's unit-cube map (linear, or log for a box
+  spanning decades, :class:`axial_jax.parameters.Box`); the optimiser moves u, so no
+  step leaves the bounds.
+* Gradient: forward mode, one ``jax.jvp`` tangent pass per free parameter, vmapped
   over the directions, accumulated inside the rollout's scan: nothing is stored per
   step, memory stays O(batch) like the fitness (reverse mode would keep the whole
   trajectory).
@@ -30,10 +31,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from axial_jax import interaction, rollout, uncertainty
+from axial_jax import parameters as params_lib
+from axial_jax import uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds, CandidateFitness
+from axial_jax.identify import CandidateFitness
 
 
 @dataclass(frozen=True)
@@ -71,26 +73,21 @@ def least_squares(objective: Objective) -> Objective:
     return replace(objective, kind="ise")
 
 
-class Box(NamedTuple):
-    """The sigmoid map between the box (k N/mm, c N·s/mm) and unconstrained u."""
+def to_u(box: params_lib.Box, theta, edge=0.0):
+    """Unconstrained coordinates of parameter values, pulled ``edge`` inside the box."""
+    return jax.scipy.special.logit(jnp.clip(box.to_unit(theta), edge, 1 - edge))
 
-    lower: jnp.ndarray  # (2,)
-    upper: jnp.ndarray  # (2,)
 
-    def to_x(self, u):
-        return self.lower + (self.upper - self.lower) * jax.nn.sigmoid(u)
-
-    def to_u(self, x, edge=0.0):
-        frac = jnp.clip((x - self.lower) / (self.upper - self.lower), edge, 1 - edge)
-        return jax.scipy.special.logit(frac)
+def to_theta(box: params_lib.Box, u):
+    return box.to_physical(jax.nn.sigmoid(u))
 
 
 class PolishState(NamedTuple):
     """One row's optimiser state (leaves get a leading row axis when batched)."""
 
-    u: jnp.ndarray  # (2,) current point, unconstrained
+    u: jnp.ndarray  # (S,) current point, unconstrained
     opt: object  # optax state
-    best_u: jnp.ndarray  # (2,) best point seen
+    best_u: jnp.ndarray  # (S,) best point seen
     best_f: jnp.ndarray  # () its objective
     evaluations: jnp.ndarray  # () line-search rollouts so far
 
@@ -98,8 +95,7 @@ class PolishState(NamedTuple):
 class Result(NamedTuple):
     """Polished estimates per row (mm·s·N) and what they cost."""
 
-    k_N_per_mm: np.ndarray  # (R,)
-    c_Ns_per_mm: np.ndarray  # (R,)
+    estimates: np.ndarray  # (R, S) values of the free parameters
     ise_before: np.ndarray  # (R,) least-squares objective at the start
     ise_after: np.ndarray  # (R,)
     history_ise: np.ndarray  # (iterations, R) objective at each iteration's point
@@ -150,46 +146,47 @@ def make_step(objective_fn, config: PolishConfig):
     return init, step
 
 
-def row_objective(engine, objective: Objective, base, box: Box):
-    """u (2,), scan inputs of one row -> its least-squares objective (a batch of one rollout)."""
-    fitness = CandidateFitness(engine, least_squares(objective))
-    return lambda u, xs: fitness(box.to_x(u)[None], xs, base)[0]
+def row_objective(engine, objective: Objective, base, pset: params_lib.ParameterSet, box: params_lib.Box):
+    """u (S,), scan inputs of one row -> its least-squares objective (a batch of one rollout)."""
+    fitness = CandidateFitness(engine, least_squares(objective), pset.free, pset.gap_mm)
+    return lambda u, xs: fitness(jax.nn.sigmoid(u)[None], xs, base, box)[0]
 
 
-def polish(engine, xs, start, bounds: Bounds, objective: Objective, base,
+def polish(engine, xs, start, pset: params_lib.ParameterSet, objective: Objective, base,
            config: PolishConfig = None) -> Result:
-    """Polish each row of ``start`` ((R, 2): k N/mm, c N·s/mm) against scan inputs ``xs``.
+    """Polish each row of ``start`` ((R, S) values of ``pset.free``) against scan inputs ``xs``.
 
     ``xs`` is ``engine.inputs(signals)``: shared by all rows ((T,) leaves) or one
     reference per row ((R, T) leaves).
     """
     config = config or PolishConfig()
     dtype = xs[0].dtype
-    box = Box(jnp.asarray(bounds.lower, dtype), jnp.asarray(bounds.upper, dtype))
-    init, step = make_step(row_objective(engine, objective, base, box), config)
+    box = pset.box(dtype)
+    init, step = make_step(row_objective(engine, objective, base, pset, box), config)
     xs_axis = 0 if xs[0].ndim == 2 else None
-    u0 = box.to_u(jnp.asarray(start, dtype), config.edge)
+    u0 = to_u(box, jnp.asarray(start, dtype), config.edge)
     states = jax.vmap(init)(u0)
     t0 = time.perf_counter()
     compiled = jax.jit(jax.vmap(step, in_axes=(0, xs_axis))).lower(states, xs).compile()
     compile_s = time.perf_counter() - t0
     history, linesearch, converged = [], 0, False
     for _ in range(config.steps):
-        before, x_before = np.asarray(states.evaluations), np.asarray(box.to_x(states.u))
+        before, x_before = np.asarray(states.evaluations), np.asarray(to_theta(box, states.u))
         states, value = compiled(states, xs)
         history.append(np.asarray(value))
         linesearch += int(np.max(np.asarray(states.evaluations) - before))
-        converged = bool(np.max(np.abs(np.asarray(box.to_x(states.u)) / x_before - 1)) <= config.tol)
+        x_after = np.asarray(to_theta(box, states.u))
+        moved = np.abs(x_after - x_before) / np.maximum(np.abs(x_before), np.asarray(box.upper - box.lower) * 1e-3)
+        converged = bool(np.max(moved) <= config.tol)
         if converged:
             break
     final = np.asarray(optax.tree_utils.tree_get(states.opt, "value"))  # at states.u, from the line search
     best_f = np.asarray(states.best_f)
     take = np.isfinite(final) & (final < best_f)
-    best = np.where(take[:, None], np.asarray(box.to_x(states.u)), np.asarray(box.to_x(states.best_u)))
+    best = np.where(take[:, None], np.asarray(to_theta(box, states.u)), np.asarray(to_theta(box, states.best_u)))
     wall_s = time.perf_counter() - t0
     return Result(
-        k_N_per_mm=best[:, 0].astype(float),
-        c_Ns_per_mm=best[:, 1].astype(float),
+        estimates=best.astype(float),
         ise_before=history[0].astype(float),
         ise_after=np.where(take, final, best_f).astype(float),
         history_ise=np.stack(history),
@@ -201,70 +198,66 @@ def polish(engine, xs, start, bounds: Bounds, objective: Objective, base,
     )
 
 
-def _channels(objective):
-    """(name, scale) of the residual groups the objective uses."""
-    both = (("force_N", objective.force_scale_N, objective.use_force),
-            ("deformation_mm", objective.deformation_scale_mm, objective.use_deformation))
-    return [(name, scale) for name, scale, on in both if on]
+def after_swarm(engine, reference, scene_config, objective: Objective, swarm, polish_config: PolishConfig = None,
+                truth=None):
+    """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
 
-
-def after_swarm(engine, reference, scene_config, config, swarm, polish_config: PolishConfig = None,
-                truth=None) -> dict:
-    """Polish each repeat of an identification, then the uncertainty at the polished mean.
-
-    Returns the ``result.json`` entries: the polished ``k_N_per_mm``/``c_Ns_per_mm``
-    (and errors against ``truth``), ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``,
-    ``kc_correlation``, ``condition_number``, and a ``polish`` section with the
-    before/after parameters, least-squares (ISE) and paper (ITAE-kind) fitness, and costs.
+    Returns the ``result.json`` entries: ``parameters`` (every free parameter's polished value,
+    std, 95 % interval and identifiability), the legacy ``k_N_per_mm``/``c_Ns_per_mm`` with
+    ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``, ``kc_correlation`` where they were identified,
+    ``condition_number``, ``noise_std``, and a ``polish`` section with the before/after values,
+    least-squares (ISE) and paper (ITAE-kind) fitness, and costs; and the polished swarm result.
     """
+    from axial_jax import identify
+
     polish_config = polish_config or PolishConfig()
     if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
-        engine = rollout.MjxEngine(engine.scene, engine.drive, devices=1)
-    objective = replace(config.objective, use_deformation=False) if swarm.force_only else config.objective
-    signals = reference.signals(engine.scene.dt)
-    xs = engine.inputs(signals)
-    base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    start = np.stack([swarm.k_N_per_mm, swarm.c_Ns_per_mm], axis=1)
-    res = polish(engine, xs, start, config.bounds, objective, base, polish_config)
-    after = np.stack([res.k_N_per_mm, res.c_Ns_per_mm], axis=1)
-    fitness = jax.jit(CandidateFitness(engine, objective))
-    fitness_after = np.asarray(fitness(jnp.asarray(after, xs[0].dtype), xs, base))
-    mean = after.mean(axis=0, keepdims=True)
-    r, jac, groups = uncertainty.residuals(engine, signals, mean, objective, base)
-    unc = uncertainty.gauss_newton(r, jac, groups, estimate=mean)
-    channels = _channels(objective)
-    out = {
-        "k_N_per_mm": float(mean[0, 0]),
-        "c_Ns_per_mm": float(mean[0, 1]),
-        "k_ci95_N_per_mm": unc.ci95[0, 0],
-        "c_ci95_Ns_per_mm": unc.ci95[0, 1],
-        "kc_correlation": float(unc.correlation[0]),
-        "condition_number": float(unc.condition_number[0]),
-        "noise_std": {name: float(sd * scale) for (name, scale), sd in zip(channels, unc.noise[0])},
-        "polish": {
-            "config": polish_config,
-            "objective": least_squares(objective),
-            "before": {"k_N_per_mm": start[:, 0], "c_Ns_per_mm": start[:, 1], "ise": res.ise_before,
-                       "fitness": swarm.fitness},
-            "after": {"k_N_per_mm": after[:, 0], "c_Ns_per_mm": after[:, 1], "ise": res.ise_after,
-                      "fitness": fitness_after},
-            "gradient_passes": res.gradient_passes,
-            "converged": res.converged,
-            "linesearch_rollouts": res.linesearch_rollouts,
-            "wall_s": res.wall_s,
-            "compile_s": res.compile_s,
-        },
+        engine = type(engine)(engine.scene, engine.drive, devices=1)
+    if swarm.force_only:
+        objective = replace(objective, use_deformation=False)
+    pset = swarm.parameters
+    xs = engine.inputs(reference.signals(engine.scene.dt))
+    base = params_lib.base_params(scene_config, engine.scene.gap_mm)
+    res = polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
+    box = pset.box(xs[0].dtype)
+    fitness = jax.jit(CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
+    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
+    unc = polished.uncertainty[0]
+    table = identify.identifiability(polished)
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": unc["noise_std"]}
+    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
+        if name in pset.free:
+            out[name] = table[name]["value"]
+            out[legacy] = table[name]["ci95"]
+    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(pset.free):
+        out["kc_correlation"] = float(unc["correlation"][pset.free.index("k_N_per_mm"),
+                                                         pset.free.index("c_Ns_per_mm")])
+    out["polish"] = {
+        "config": polish_config,
+        "objective": least_squares(objective),
+        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_before,
+                   "fitness": swarm.fitness},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_after,
+                  "fitness": fitness_after},
+        "gradient_passes": res.gradient_passes,
+        "converged": res.converged,
+        "linesearch_rollouts": res.linesearch_rollouts,
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
     }
-    notes = [uncertainty.warning(unc)]
+    notes = [uncertainty.warning(unc["uncertainty"])] + identify.identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
                      "intervals assume the least-squares optimum")
     if any(notes):
         out["uncertainty_warning"] = "; ".join(n for n in notes if n)
     if truth:
-        out["k_error_percent"] = 100 * (out["k_N_per_mm"] / truth["k_N_per_mm"] - 1)
-        out["c_error_percent"] = 100 * (out["c_Ns_per_mm"] / truth["c_Ns_per_mm"] - 1)
-        before = start.mean(axis=0)
-        out["polish"]["before"]["k_error_percent"] = 100 * (before[0] / truth["k_N_per_mm"] - 1)
-        out["polish"]["before"]["c_error_percent"] = 100 * (before[1] / truth["c_Ns_per_mm"] - 1)
-    return out
+        for name in pset.free:
+            if name in truth and truth[name]:
+                out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            if name in pset.free and name in truth:
+                out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+    return out, polished

@@ -52,14 +52,19 @@ class PSOConfig:
     levy_beta: float = 2.0  # β, stability index in (0, 2]
     levy_patience: int = 3  # evaluations without pbest improvement before 'stuck' (ours)
     bounds: str = "clip"  # "clip" or "reflect"
+    stall_iterations: int | None = None  # stop a swarm whose gbest improved by < stall_tolerance for this
+    # many tells (None: never; the identification's default turns it on)
+    stall_tolerance: float = 1e-3  # relative improvement of the gbest fitness that counts as progress
 
     def __post_init__(self):
-        for name in ("n_particles", "max_iterations", "levy_patience"):
+        for name in ("n_particles", "max_iterations", "levy_patience", "stall_iterations"):
             value = getattr(self, name)
+            if name == "stall_iterations" and value is None:
+                continue
             if not isinstance(value, numbers.Integral) or isinstance(value, bool) or value < 1:
                 raise InputError(f"{name} must be a positive integer, got {value!r}")
         for name in ("fit_target", "c1", "c2", "w_max", "w_min", "v_max_fraction",
-                     "levy_alpha0", "levy_beta"):
+                     "levy_alpha0", "levy_beta", "stall_tolerance"):
             value = getattr(self, name)
             if (not isinstance(value, numbers.Real) or isinstance(value, bool)
                     or not math.isfinite(value)):
@@ -77,6 +82,12 @@ class PSOConfig:
             raise InputError(f"levy_beta must be in (0, 2], got {self.levy_beta}")
         if self.bounds not in ("clip", "reflect"):
             raise InputError(f"bounds must be 'clip' or 'reflect', got {self.bounds!r}")
+        if not 0 <= self.stall_tolerance < 1:
+            raise InputError(f"stall_tolerance must be in [0, 1), got {self.stall_tolerance}")
+
+
+STOP_REASONS = ("running", "fit_target", "stall", "max_iterations")
+"""Why a swarm stopped, by the code :func:`stop_reason` returns."""
 
 
 class SwarmState(NamedTuple):
@@ -98,6 +109,10 @@ class SwarmState(NamedTuple):
     iterations: jax.Array  # () int32 tells until done (== iteration until then)
     lower: jax.Array  # (S,)
     upper: jax.Array  # (S,)
+    target: jax.Array  # () fit target of this swarm (the config's, or one set per run, e.g. a noise floor)
+    mark: jax.Array  # () gbest fitness at the last improvement by more than stall_tolerance
+    since: jax.Array  # () int32 tells since then
+    stalled: jax.Array  # () bool: stopped by the stall rule
 
 
 def box(lower, upper):
@@ -133,13 +148,23 @@ def fresh(key, lower, upper, config) -> dict:
 
 def init(key, lower, upper, config):
     """A fresh swarm: x ~ U(box), v ~ U(±v_max), every fitness +inf."""
-    return SwarmState(**fresh(key, lower, upper, config), stall=jnp.zeros(config.n_particles, jnp.int32),
-                      levy=jnp.zeros(config.n_particles, bool))
+    start = fresh(key, lower, upper, config)
+    dtype = start["f"].dtype
+    return SwarmState(**start, stall=jnp.zeros(config.n_particles, jnp.int32),
+                      levy=jnp.zeros(config.n_particles, bool), target=jnp.asarray(config.fit_target, dtype),
+                      mark=jnp.asarray(jnp.inf, dtype), since=jnp.zeros((), jnp.int32),
+                      stalled=jnp.zeros((), bool))
 
 
 def done(state, config):
-    """Whether this swarm has finished: converged or out of iterations."""
-    return state.converged | (state.iteration >= config.max_iterations)
+    """Whether this swarm has finished: converged, stalled or out of iterations."""
+    return state.converged | state.stalled | (state.iteration >= config.max_iterations)
+
+
+def stop_reason(state, config):
+    """Index into :data:`STOP_REASONS` of why each swarm stopped (0 while it runs)."""
+    capped = state.iteration >= config.max_iterations
+    return jnp.where(state.converged, 1, jnp.where(state.stalled, 2, jnp.where(capped, 3, 0)))
 
 
 def inertia(f, config):
@@ -213,12 +238,15 @@ def tell(state, candidates, fitness, config):
     take = ~state.levy | (fitness < state.f)
     x, f, improved, pbest_x, pbest_f, gbest_x, gbest_f = runs.record(state, take, candidates, fitness)
     iteration = state.iteration + 1
+    progress = gbest_f < state.mark * (1 - config.stall_tolerance)
+    since = jnp.where(progress, 0, state.since + 1)
     told = state._replace(
         x=x, v=state.proposal_v, f=f, pbest_x=pbest_x, pbest_f=pbest_f,
         gbest_x=gbest_x, gbest_f=gbest_f,
         stall=jnp.where(improved | state.levy, 0, state.stall + 1),
-        iteration=iteration, converged=gbest_f <= config.fit_target,
-        iterations=iteration)
+        iteration=iteration, converged=gbest_f <= state.target,
+        iterations=iteration, mark=jnp.where(progress, gbest_f, state.mark), since=since,
+        stalled=(since >= config.stall_iterations) if config.stall_iterations else state.stalled)
     return runs.unless_done(ALGORITHM, config, state, told)
 
 

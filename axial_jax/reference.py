@@ -57,17 +57,50 @@ class Reference:
     def columns(self):
         return tuple(n for n in REQUIRED + OPTIONAL if getattr(self, n) is not None)
 
-    def signals(self, dt: float) -> Signals:
-        """The recording resampled (linearly) onto a simulation grid from t = 0, in SI.
+    @property
+    def sample_interval_s(self) -> float:
+        """The recording's median sample interval."""
+        return float(np.median(np.diff(self.t_s)))
 
-        The needle starts at rest where the recording starts; the grid ends at the
-        recording's last sample.
+    def _grid(self, dt):
+        """The simulation grid (time since the first sample) and each sample's nearest step."""
+        since = self.t_s - self.t_s[0]
+        t = np.arange(int(math.floor(since[-1] / dt + 1e-9)) + 1) * dt
+        return t, np.clip(np.rint(since / dt).astype(np.int64), 0, len(t) - 1)
+
+    def signals(self, dt: float) -> Signals:
+        """The recording on a simulation grid of step dt, in SI.
+
+        The needle's motion (x, rotation) is interpolated linearly onto every step; the needle
+        starts at rest where the recording starts. The measured force and deformation are
+        compared where they were measured: each sample at its nearest step (several samples
+        on one step are averaged), and a step's objective weight is the time its samples stand
+        for (``count × median sample interval``; zero on steps with no sample). On a recording
+        sampled on the grid itself this is every step with weight dt. Time counts from the
+        first sample.
         """
-        t = np.arange(int(math.floor(self.t_s[-1] / dt + 1e-9)) + 1) * dt
-        at = lambda a: np.interp(t, self.t_s, a) if a is not None else np.zeros_like(t)
-        theta = np.deg2rad(at(self.theta_deg))
-        deformation = at(self.deformation_mm) * 1e-3
-        return Signals(t, at(self.x_mm) * 1e-3, theta, at(self.force_N), deformation)
+        t, step = self._grid(dt)
+        since = self.t_s - self.t_s[0]
+        at = lambda a: np.interp(t, since, a) if a is not None else np.zeros_like(t)
+        count = np.bincount(step, minlength=len(t)).astype(float)
+        mean = lambda a: (np.bincount(step, weights=a, minlength=len(t)) / np.maximum(count, 1)
+                          if a is not None else np.zeros_like(t))
+        weight = count * self.sample_interval_s
+        return Signals(t, at(self.x_mm) * 1e-3, np.deg2rad(at(self.theta_deg)), mean(self.force_N),
+                       mean(self.deformation_mm) * 1e-3, weight)
+
+    def samples_per_step(self, dt: float) -> np.ndarray:
+        """How many recorded samples each simulation step stands for (0 where none)."""
+        t, step = self._grid(dt)
+        return np.bincount(step, minlength=len(t))
+
+    def resample(self, values, dt: float) -> np.ndarray:
+        """Per-step values of a simulation (…, T) at the recording's samples (…, N), by linear interpolation."""
+        t, _ = self._grid(dt)
+        values = np.asarray(values)
+        flat = values.reshape(-1, values.shape[-1])
+        out = np.stack([np.interp(self.t_s - self.t_s[0], t, row) for row in flat])
+        return out.reshape(*values.shape[:-1], len(self.t_s))
 
     def write_csv(self, path):
         """Write atomically, with a header; floats to 9 significant digits."""

@@ -236,8 +236,9 @@ def render(result_dir) -> str:
     title = result.get("command") or directory.resolve().name
     versions = result.get("versions") if isinstance(result.get("versions"), dict) else {}
     warnings = result.get("warnings") if isinstance(result.get("warnings"), list) else []
-    figures = sorted(directory.glob("*.png"))
-    files = sorted(p for p in directory.iterdir() if p.is_file() and p.suffix != ".html")
+    figures = sorted(p for p in directory.glob("*.png") if p.is_file())  # not a directory named *.png
+    files = sorted(p for p in directory.iterdir()
+                   if p.is_file() and p.suffix != ".html" and not p.name.startswith("."))
     top = {k: v for k, v in result.items()
            if not (isinstance(v, dict) and v) and k not in ("warnings", "versions")}
 
@@ -271,8 +272,6 @@ def write(result_dir, out=None) -> Path:
     """Write the report atomically (default ``<result_dir>/report.html``) and return its path."""
     text = render(result_dir)
     out = Path(out) if out is not None else Path(result_dir) / "report.html"
-    if out.is_dir():
-        raise InputError(f"report output {out} is a directory; give a file name ending in .html")
     with atomic.writing(out, "w") as f:
         f.write(text)
     return out

@@ -39,6 +39,8 @@ def device() -> str:
 
 def jsonable(obj):
     """Dataclasses, tuples, numpy scalars and arrays as plain JSON values (NaN/inf as null)."""
+    if hasattr(obj, "to_dict") and not isinstance(obj, type):
+        return jsonable(obj.to_dict())
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
@@ -56,19 +58,26 @@ def jsonable(obj):
     return obj
 
 
-def write(out_dir, result: dict, arrays: dict = None, figures: dict = None):
-    """Write ``result.json`` (+ ``history.npz``-style arrays and PNG figures) atomically.
+def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, texts: dict = None):
+    """Write ``result.json`` (+ ``history.npz``-style arrays and PNG figures) as one whole result.
+
+    An earlier result in ``out_dir`` is replaced in one step (:func:`axial_jax.atomic.directory`);
+    a directory holding other files is refused.
 
     Args:
       out_dir: the result directory.
       result: the JSON object; ``versions`` is added if missing.
       arrays: {file name: {array name: array}} saved with ``np.savez``.
       figures: {file name: matplotlib figure} saved as PNG.
+      texts: {file name: text} saved as UTF-8 (e.g. CSV tables).
     """
     import jax
 
+    from axial_jax import outputs
+
     if jax.process_index() != 0:  # multi-host: one writer
         return
+    outputs.replaceable(out_dir, "result directory")
     result = dict(result)
     result.setdefault("versions", versions())
     with atomic.directory(out_dir) as stage:
@@ -76,4 +85,6 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None):
             np.savez(stage / name, **content)
         for name, fig in (figures or {}).items():
             fig.savefig(stage / name, dpi=120, bbox_inches="tight")
+        for name, text in (texts or {}).items():
+            (stage / name).write_text(text, encoding="utf-8")
         (stage / "result.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")

@@ -37,6 +37,7 @@ class Signals(NamedTuple):
     theta: np.ndarray  # (T,) needle rotation angle, commanded or prescribed, rad
     force: np.ndarray  # (T,) reference axial force, N (zeros when there is none)
     deformation: np.ndarray  # (T,) reference tissue deformation, m (zeros when there is none)
+    weight: np.ndarray = None  # (T,) objective weight of each step, s (None: dt at every step)
 
 
 def signals_from_command(cmd: drive_lib.Command) -> Signals:
@@ -98,14 +99,16 @@ class Engine(Protocol):
                 prescribed: bool = True) -> jnp.ndarray: ...
 
 
-def batch_size(params: interaction.Params) -> int:
-    """The batch size of a params pytree (1 if every leaf is a scalar)."""
-    return max([int(np.size(leaf)) for leaf in params])
+batch_size = interaction.batch_size
+broadcast = interaction.broadcast
 
 
-def broadcast(params: interaction.Params, n: int) -> interaction.Params:
-    """Every leaf as a (n,) vector."""
-    return interaction.Params(*(jnp.broadcast_to(jnp.asarray(v), (n,)) for v in params))
+def step_inputs(signals: Signals, dt: float, xp=np):
+    """The per-step scan inputs of a rollout: t, x and theta with their neighbours, the reference
+    force and deformation, and each step's objective weight; (T,) shared or (B, T) per rollout."""
+    weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), dt)
+    return (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force, signals.deformation,
+            weight)
 
 
 def _neighbours(a):
@@ -118,6 +121,16 @@ def _neighbours(a):
     a = np.asarray(a)
     return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
             np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))
+
+
+def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed, feed_velocity, omega, tissue,
+             tissue_velocity):
+    """One interaction step from the feed, rotation and tissue joints' state (m, m/s, rad/s), shared by
+    the JAX engines: (new state, :class:`~axial_jax.interaction.Force` on the needle, force on the tissue)."""
+    depth = scene.tip0 + feed - scene.surface0 - tissue
+    state, frc = interaction.step(p, state, depth, feed_velocity - tissue_velocity, omega, scene.needle_radius,
+                                  scene.dt)
+    return state, frc, interaction.tissue_force(frc, tissue_velocity)
 
 
 class MjxEngine:
@@ -159,8 +172,9 @@ class MjxEngine:
 
         def step(carry, inp):
             d, ist, pid, cst, meas, j = carry
-            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref = inp
+            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = inp
             if prescribed:
+                x_prev, x, x_next = (v + p.contact_shift for v in (x_prev, x, x_next))
                 d = d.replace(
                     qpos=d.qpos.at[fq].set(x).at[rq].set(th),
                     qvel=d.qvel.at[fv].set((x - x_prev) / dt).at[rv].set((th - th_prev) / dt),
@@ -171,12 +185,11 @@ class MjxEngine:
                     cst, x = controller.command(cst, t, x, meas)
                 pid = drive_lib.pid_step(self.drive, pid, x - d.qpos[fq])
                 target = drive_lib.motor_target(self.drive, jnp.clip(x + pid.u, lo, hi), p.lead_error)
-            depth = s.tip0 + d.qpos[fq] - s.surface0 - d.qpos[tq]
-            ist, frc = interaction.step(p, ist, depth, d.qvel[fv] - d.qvel[tv], d.qvel[rv],
-                                        s.needle_radius, dt)
+            ist, frc, tissue_force = interact(s, p, ist, d.qpos[fq], d.qvel[fv], d.qvel[rv], d.qpos[tq],
+                                              d.qvel[tv])
             xfrc = jnp.zeros_like(d.xfrc_applied)
             xfrc = xfrc.at[needle, 0].set(frc.axial).at[needle, 3].set(frc.torque)
-            xfrc = xfrc.at[tissue, 0].set(interaction.tissue_force(frc, d.qvel[tv]))
+            xfrc = xfrc.at[tissue, 0].set(tissue_force)
             ctrl = d.ctrl.at[s.actuator["feed_motor"]].set(target).at[s.actuator["rotation_motor"]].set(th)
             d = d.replace(ctrl=ctrl.astype(dtype), xfrc_applied=xfrc.astype(dtype))
             m_step = m.replace(dof_damping=m.dof_damping.at[tv].add(frc.damping.astype(dtype)))
@@ -185,9 +198,9 @@ class MjxEngine:
                 d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
                               .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
             d = mjx.sensor_acc(m_step, d)
-            meas = Measurement(d.sensordata[sens["displacement"]], d.sensordata[sens["hub_force"]],
+            meas = Measurement(d.sensordata[sens["displacement"]], d.sensordata[sens["hub_force"]] + p.force_bias,
                                d.sensordata[sens["deformation"]])
-            j = j + fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, dt)
+            j = j + fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, weight)
             out = None
             if record:
                 out = (meas.x, meas.force, meas.deformation, d.sensordata[sens["target"]] - s.target0,
@@ -206,8 +219,7 @@ class MjxEngine:
     def inputs(self, signals: Signals):
         """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
         dtype = self.d0.qpos.dtype
-        arrays = (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force,
-                  signals.deformation)
+        arrays = step_inputs(signals, self.scene.dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
         return tuple(jnp.asarray(np.broadcast_to(a, shape), dtype) for a in arrays)
 

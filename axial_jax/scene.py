@@ -48,12 +48,36 @@ def _id(model, kind, name):
 
 
 @dataclass(frozen=True)
+class Rig:
+    """How a recording relates to the scene (mm·N): where its x origin sits and its force sensor's tare.
+
+    Attributes:
+      contact_mm: the recorded needle displacement at which the tip meets the tissue surface;
+        None: the scene's gap (the recording's x = 0 is the scene's start).
+      force_bias_N: tare of the force sensor: added to every simulated force reading.
+    """
+
+    contact_mm: float = None
+    force_bias_N: float = 0.0
+
+    def __post_init__(self):
+        for name in ("contact_mm", "force_bias_N"):
+            value = getattr(self, name)
+            if value is None and name == "contact_mm":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+
+@dataclass(frozen=True)
 class Config:
     """A scene's physical defaults, in mm·s·N."""
 
     tissue: Tissue
     friction: Friction
     drive: Drive
+    rig: Rig = Rig()
 
 
 class Scene:
@@ -144,7 +168,11 @@ class Scene:
             bristle_damping_Ns_per_mm2=numeric("bristle_damping", f.bristle_damping_Ns_per_mm2 * 1e6) * 1e-6,
             viscous_Ns_per_mm2=numeric("viscous_friction", f.viscous_Ns_per_mm2 * 1e6) * 1e-6,
         )
-        return Config(tissue, fric, Drive())
+        return Config(tissue, fric, Drive(), Rig())
+
+    def contact_mm(self, rig: Rig) -> float:
+        """The recorded x at which the tip meets the surface: the rig's, or the scene's gap."""
+        return self.gap_mm if rig.contact_mm is None else rig.contact_mm
 
     def tuned_model(self, drive: Drive) -> mujoco.MjModel:
         """A copy of the model whose feed and rotation servos realise the drive's lags."""

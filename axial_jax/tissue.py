@@ -5,16 +5,68 @@ element is the tissue's slide joint (stiffness k, damping c, damping integrated
 implicitly), so its time constant c/k (~0.35 s) is resolved at any stable step.
 """
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import jax.numpy as jnp
 
 from axial_jax.errors import InputError
 
+TIP_LAWS = ("linear", "exponential")
+"""Pre-puncture force laws of the tissue ahead of the tip."""
+
+
+def _number(name, value):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+        raise InputError(f"{name} must be a finite number, got {value!r}")
+    return float(value)
+
 
 def _positive(name, value):
-    if not (value > 0 and value < float("inf")):
+    if _number(name, value) <= 0:
         raise InputError(f"{name} must be a positive finite number, got {value}")
+
+
+@dataclass(frozen=True)
+class Layer:
+    """An internal structure the needle ruptures on its way in (a membrane, a capsule of an inner organ).
+
+    Attributes:
+      depth_mm: depth below the tissue surface (a material point of the tissue) at which the tip meets it.
+      force_N: tip force at which it ruptures; the tip force then falls back to the cutting force.
+    """
+
+    depth_mm: float
+    force_N: float
+
+    def __post_init__(self):
+        _positive("layer depth_mm", self.depth_mm)
+        _positive("layer force_N", self.force_N)
+
+
+def _layers(value):
+    """Layers from Layer objects or TOML tables ({depth_mm, force_N}), by increasing depth."""
+    if isinstance(value, (Layer, dict)):
+        value = (value,)
+    try:
+        items = tuple(value)
+    except TypeError:
+        raise InputError(f"tissue layers must be a list of {{depth_mm, force_N}} tables, got {value!r}") from None
+    layers = []
+    for item in items:
+        if isinstance(item, dict):
+            unknown = set(item) - {"depth_mm", "force_N"}
+            if unknown or set(item) != {"depth_mm", "force_N"}:
+                raise InputError(f"a tissue layer needs exactly depth_mm and force_N, got {sorted(item)}")
+            item = Layer(**item)
+        if not isinstance(item, Layer):
+            raise InputError(f"a tissue layer must be a {{depth_mm, force_N}} table, got {item!r}")
+        layers.append(item)
+    depths = [layer.depth_mm for layer in layers]
+    if depths != sorted(depths) or len(set(depths)) != len(depths):
+        raise InputError(f"tissue layers must be listed by strictly increasing depth_mm, got {depths}")
+    return tuple(layers)
 
 
 @dataclass(frozen=True)
@@ -26,8 +78,14 @@ class Tissue:
       c_Ns_per_mm: damping coefficient c of the Kelvin element.
       puncture_force_N: tip force at which the surface ruptures (end of extrusion).
       cutting_force_N: tip force while the needle cuts through the tissue.
-      tip_stiffness_N_per_mm: local stiffness of the tissue just ahead of the tip
+      tip_stiffness_N_per_mm: local stiffness k_tip of the tissue just ahead of the tip
         (ours): the tip force builds up over force/stiffness of travel.
+      tip_law: the tip force against tip compression u: "linear" (F = k_tip·u) or
+        "exponential" (F = k_tip/b·(e^(b·u) − 1), stiffening with indentation as real
+        tissue does before it ruptures; Okamura et al. 2004 fit such a convex law).
+      tip_stiffening_per_mm: b of the exponential law (ignored by the linear one).
+      layers: internal structures below the surface, each rupturing at its own depth and
+        force (:class:`Layer`); empty for a homogeneous block.
     """
 
     k_N_per_mm: float = 2.165
@@ -35,15 +93,31 @@ class Tissue:
     puncture_force_N: float = 1.5
     cutting_force_N: float = 0.5
     tip_stiffness_N_per_mm: float = 5.0
+    tip_law: str = "linear"
+    tip_stiffening_per_mm: float = 0.2
+    layers: tuple = ()
 
     def __post_init__(self):
-        for name in ("k_N_per_mm", "c_Ns_per_mm", "puncture_force_N", "tip_stiffness_N_per_mm"):
+        for name in ("k_N_per_mm", "c_Ns_per_mm", "puncture_force_N", "tip_stiffness_N_per_mm",
+                     "tip_stiffening_per_mm"):
             _positive(name, getattr(self, name))
-        if not 0 <= self.cutting_force_N <= self.puncture_force_N:
+        if not 0 <= _number("cutting_force_N", self.cutting_force_N) <= self.puncture_force_N:
             raise InputError(
                 f"cutting_force_N must be in [0, puncture_force_N={self.puncture_force_N}], "
                 f"got {self.cutting_force_N}"
             )
+        if self.tip_law not in TIP_LAWS:
+            raise InputError(f"tip_law must be one of {', '.join(TIP_LAWS)}, got {self.tip_law!r}")
+        object.__setattr__(self, "layers", _layers(self.layers))
+        for layer in self.layers:
+            if layer.force_N <= self.cutting_force_N:
+                raise InputError(f"a layer's force_N ({layer.force_N}) must exceed cutting_force_N "
+                                 f"({self.cutting_force_N}), or it would never stop the tip")
+
+    @property
+    def stiffening_per_mm(self) -> float:
+        """The tip law's b: 0 for the linear law."""
+        return self.tip_stiffening_per_mm if self.tip_law == "exponential" else 0.0
 
     @property
     def time_constant_s(self) -> float:

@@ -132,7 +132,7 @@ def params(trials: Trials, scene_config: Config) -> interaction.Params:
     base = interaction.make_params(scene_config.tissue, scene_config.friction)
     n = len(trials.k_N_per_mm)
     scale = jnp.asarray(trials.friction_scale, jnp.float32)
-    p = interaction.Params(*(jnp.broadcast_to(v, (n,)) for v in base))
+    p = interaction.broadcast(base, n)
     return p._replace(k=jnp.asarray(trials.k_N_per_mm * 1e3, jnp.float32),
                       c=jnp.asarray(trials.c_Ns_per_mm * 1e3, jnp.float32),
                       fc=p.fc * scale, fs=p.fs * scale, sigma2=p.sigma2 * scale)

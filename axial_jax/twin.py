@@ -12,18 +12,20 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     """One puncture of the twin as a rig would record it.
 
     Gaussian noise (standard deviations in N and mm, seeded) is added to the force
-    and deformation channels; displacement, rotation and target are exact.
+    and deformation channels; displacement, rotation and target are exact. The rig's
+    offsets (``config.rig``) are how it records: x counts from where the tip meets the
+    surface at ``contact_mm``, and the force carries the sensor's tare ``force_bias_N``.
     """
     engine = engine or rollout.MjxEngine(scene, config.drive)
     params = interaction.make_params(config.tissue, config.friction)
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)
     tr = engine.traces(params, rollout.signals_from_command(cmd))
     rng = np.random.default_rng(seed)
-    force = tr.force_N[0] + rng.normal(0.0, force_noise_N, tr.force_N.shape[1])
+    force = tr.force_N[0] + config.rig.force_bias_N + rng.normal(0.0, force_noise_N, tr.force_N.shape[1])
     deformation = tr.deformation_mm[0] + rng.normal(0.0, deformation_noise_mm, tr.t_s.shape[1])
     return Reference(
         t_s=tr.t_s[0].astype(float),
-        x_mm=tr.x_mm[0].astype(float),
+        x_mm=tr.x_mm[0].astype(float) + scene.contact_mm(config.rig) - scene.gap_mm,
         force_N=force,
         deformation_mm=deformation,
         theta_deg=tr.theta_deg[0].astype(float),

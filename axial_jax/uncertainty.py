@@ -1,9 +1,12 @@
-"""How well the data pin (k, c) down: Gauss–Newton covariance at the least-squares optimum.
+"""How well the data pin the free parameters down: Gauss–Newton covariance at the least-squares optimum.
 
-Residuals are the per-step deviations of the twin from the reference on the
-simulation grid, scaled as in the objective: ``(F_sim − F)/F_s`` and
-``(ε_sim − ε)/ε_s``, one group per sensor. Their Jacobian in (k N/mm, c N·s/mm)
-comes from forward mode (two ``jax.jvp`` tangents of the recorded rollout).
+Residuals are the deviations of the twin from the reference at the steps that carry
+recorded samples, scaled as in the objective: ``(F_sim − F)/F_s`` and
+``(ε_sim − ε)/ε_s``, one group per sensor, each weighted by ``√(w/w̃)`` for a step of
+objective weight w (w̃ the median weight: 1 on a recording sampled at or below the grid's
+rate; above it a step's residual is the mean of its samples, and so is the noise reported). Their Jacobian
+in the free parameters (mm·s·N) comes from forward mode (one ``jax.jvp`` tangent per
+parameter of the recorded rollout).
 
 With one group this is the textbook estimate (and mujoco.sysid's ``calculate_intervals``):
 ``σ² = rᵀr/(n − p)``, ``Cov = σ²·(JᵀJ)⁻¹``. Force and deformation sensors have their
@@ -24,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
-from axial_jax import rollout
+from axial_jax import parameters as params_lib
 
 CONDITION_WARNING = 1e4
 """Condition numbers above this get a warning (ours): the best- and worst-determined relative
@@ -32,15 +35,16 @@ combinations of k and c differ by more than 100× in standard deviation."""
 
 
 class Uncertainty(NamedTuple):
-    """Per-row uncertainty of (k N/mm, c N·s/mm)."""
+    """Per-row uncertainty of p parameters (for the paper's two: k N/mm, c N·s/mm)."""
 
-    estimate: np.ndarray  # (R, 2)
-    covariance: np.ndarray  # (R, 2, 2), (N/mm, N·s/mm)²
-    ci95: np.ndarray  # (R, 2, 2): [parameter][low, high]
-    correlation: np.ndarray  # (R,) k-c correlation
+    estimate: np.ndarray  # (R, p)
+    covariance: np.ndarray  # (R, p, p), in the parameters' units squared
+    ci95: np.ndarray  # (R, p, 2): [parameter][low, high]
+    correlation: np.ndarray  # (R,) correlation of the first two parameters (k-c); NaN when p != 2
     condition_number: np.ndarray  # (R,)
     noise: np.ndarray  # (R, G) estimated noise σ_g per group, in the residuals' scaled units
     dof: int  # n − p
+    correlation_matrix: np.ndarray  # (R, p, p)
 
 
 def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
@@ -58,7 +62,7 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
     groups = np.zeros(n, int) if groups is None else np.asarray(groups)
     estimate = np.zeros((r.shape[0], p)) if estimate is None else np.asarray(estimate, float)
     hess = np.einsum("rni,rnj->rij", jac, jac)
-    inv = np.linalg.inv(hess)
+    inv = np.linalg.pinv(hess, hermitian=True)  # a parameter the data do not touch leaves JᵀJ singular
     labels = np.unique(groups)
     noise = np.zeros((r.shape[0], len(labels)))
     meat = np.zeros_like(hess)
@@ -71,46 +75,72 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
     half = stats.t.ppf(0.5 + level / 2, n - p) * sd
     ci = np.stack([estimate - half, estimate + half], axis=-1)
-    corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
+        corr_matrix = cov / (sd[:, :, None] * sd[:, None, :])
     scale = np.where(estimate != 0, estimate, 1.0)
     relative = hess * scale[:, :, None] * scale[:, None, :]
     eig = np.linalg.eigvalsh(relative)
-    return Uncertainty(estimate, cov, ci, corr, eig[:, -1] / eig[:, 0], noise, n - p)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(eig[:, 0] > 0, eig[:, -1] / eig[:, 0], np.inf)
+    return Uncertainty(estimate, cov, ci, corr, cond, noise, n - p,
+                       corr_matrix)
 
 
-@partial(jax.jit, static_argnums=(0, 1))
-def _channels(engine, objective, xs, f_ref, e_ref, base, estimate):
-    """Scaled residual channels (R, n) and their two tangents (2, R, n); compiled once per engine/shape."""
-    rows = estimate.shape[0]
+@partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, estimate):
+    """Scaled residual channels (R, n) and their tangents (p, R, n); compiled once per engine/shape."""
 
-    def channels(kc):
-        params = rollout.broadcast(base, rows)._replace(k=kc[:, 0] * 1e3, c=kc[:, 1] * 1e3)
-        _, out = engine.batch(params, xs, objective, prescribed=True, record=True)
-        force = (out[1] - f_ref) / objective.force_scale_N
-        deformation = (out[2] - e_ref) * 1e3 / objective.deformation_scale_mm
+    def channels(theta):
+        _, out = engine.batch(params_lib.apply(free, gap_mm, base, theta), xs, objective, prescribed=True,
+                              record=True)
+        force = (out[1] - f_ref) * scale / objective.force_scale_N
+        deformation = (out[2] - e_ref) * 1e3 * scale / objective.deformation_scale_mm
         used = [a for a, on in ((force, objective.use_force), (deformation, objective.use_deformation)) if on]
         return jnp.concatenate(used, axis=1)
 
-    directions = jnp.stack([jnp.zeros_like(estimate).at[:, i].set(1.0) for i in range(2)])
+    p = estimate.shape[1]
+    directions = jnp.stack([jnp.zeros_like(estimate).at[:, i].set(1.0) for i in range(p)])
     return jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
 
 
-def residuals(engine, signals: rollout.Signals, estimate, objective, base):
-    """Scaled per-step residuals (R, n), their Jacobian (R, n, 2) and group labels (n,).
+def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
+    """Scaled residuals (R, n), their Jacobian (R, n, p) and group labels (n,) at the sampled steps.
 
-    ``estimate`` is (R, 2) in (k N/mm, c N·s/mm); the twin is driven by the
-    reference's motion (prescribed). Groups: 0 force, 1 deformation (the terms the
-    objective uses).
+    ``estimate`` is (R, p) values of ``pset.free`` (default: k N/mm, c N·s/mm); the twin is
+    driven by the reference's motion (prescribed). Groups: 0 force, 1 deformation (the terms
+    the objective uses).
     """
+    free, gap = (pset.free, pset.gap_mm) if pset is not None else (params_lib.DEFAULT_FIT, engine.scene.gap_mm)
     xs = engine.inputs(signals)
     dtype = xs[0].dtype
+    weight = xs[-1]
     f_ref, e_ref = (jnp.asarray(a, dtype) for a in (signals.force, signals.deformation))
     base = type(base)(*(jnp.asarray(v, dtype) for v in base))
-    r, tangents = _channels(engine, objective, xs, f_ref, e_ref, base, jnp.asarray(estimate, dtype))
-    steps = xs[0].shape[-1]
-    used = (objective.use_force, objective.use_deformation)
-    groups = np.concatenate([np.full(steps, g) for g, on in enumerate(used) if on])
-    return np.asarray(r, float), np.moveaxis(np.asarray(tangents, float), 0, -1), groups
+    positive = np.asarray(weight)[np.asarray(weight) > 0]
+    scale = jnp.sqrt(weight / float(np.median(positive)))
+    r, tangents = _channels(engine, objective, free, gap, xs, f_ref, e_ref, scale, base, jnp.asarray(estimate, dtype))
+    keep = np.asarray(weight) > 0
+    used = [g for g, on in enumerate((objective.use_force, objective.use_deformation)) if on]
+    mask = np.concatenate([keep] * len(used))
+    groups = np.concatenate([np.full(int(keep.sum()), g) for g in used])
+    return (np.asarray(r, float)[:, mask], np.moveaxis(np.asarray(tangents, float), 0, -1)[:, mask], groups)
+
+
+def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta) -> dict:
+    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,)."""
+    signals = reference.signals(engine.scene.dt)
+    r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
+    u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None])
+    names = [n for n, on in (("force_N", objective.use_force), ("deformation_mm", objective.use_deformation)) if on]
+    scales = {"force_N": objective.force_scale_N, "deformation_mm": objective.deformation_scale_mm}
+    std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
+    norms = np.linalg.norm(jac[0], axis=0)
+    dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
+    std[dead], ci95[dead] = np.inf, (-np.inf, np.inf)
+    return {"std": std, "ci95": ci95,
+            "correlation": u.correlation_matrix[0], "condition_number": float(u.condition_number[0]),
+            "noise_std": {n: float(sd * scales[n]) for n, sd in zip(names, u.noise[0])}, "uncertainty": u}
 
 
 def warning(u: Uncertainty, row=0):
@@ -118,5 +148,5 @@ def warning(u: Uncertainty, row=0):
     cond = float(u.condition_number[row])
     if cond > CONDITION_WARNING:
         return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only a combination "
-                f"of k and c (correlation {float(u.correlation[row]):+.3f}); their intervals are wide")
+                f"of the parameters; their intervals are wide")
     return None

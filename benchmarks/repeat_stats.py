@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from axial_jax import atomic, drive, plots, pso, results, twin
+from axial_jax import drive, plots, pso, reduced, results, rollout, twin
 from axial_jax import identify as identify_lib
 from axial_jax.commands.common import PAPER_TRUTH, positive_int
 from axial_jax.errors import InputError
@@ -45,6 +45,17 @@ def parser():
     p.add_argument("--dwell-s", type=float, default=drive.Protocol().dwell_s,
                    help=f"time simulated after the stop, s (default {drive.Protocol().dwell_s})")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--engine", choices=("mjx", "reduced"), default="mjx",
+                   help="engine of the swarm's rollouts (the twin reference is always MJX; default mjx)")
+    p.add_argument("--noise", type=float, default=0.0, help="force noise of the reference, N (default 0)")
+    p.add_argument("--deformation-noise", type=float, default=0.0,
+                   help="deformation noise of the reference, mm (default 0)")
+    p.add_argument("--stall", type=int, default=0,
+                   help="stall rule: stop a repeat after N iterations below 0.1 %% progress (default 0: off, "
+                        "the paper's rule only)")
+    p.add_argument("--fit", default="k_N_per_mm,c_Ns_per_mm",
+                   help="free parameters (default k_N_per_mm,c_Ns_per_mm); the reference's truth of the others "
+                        "is the scene's")
     p.add_argument("--out", metavar="DIR", default="results/repeat_stats", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -71,6 +82,8 @@ def summary_table(out):
     mem = out["peak_device_memory_bytes"]
     rows = [
         ("device", out["device"]),
+        ("engine", out["engine"]),
+        ("stop reasons", ", ".join(f"{k} {v}" for k, v in out["stop_reasons"].items())),
         ("repeats × particles", f"{out['repeats']} × {out['particles']}"),
         ("k mean ± std (N/mm)", f"{k['mean']:.4f} ± {k['std']:.4f} (error {out['k_error_percent']:+.3f} %)"),
         ("k min / max (N/mm)", f"{k['min']:.4f} / {k['max']:.4f}"),
@@ -97,21 +110,28 @@ def run(args):
     protocol = drive.Protocol(depth_mm=args.depth_mm, velocity_mm_s=args.velocity_mm_s, rotation=True,
                               dwell_s=args.dwell_s)
     config = identify_lib.IdentifyConfig(
-        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=args.fit_target),
-        repeats=args.repeats, seed=args.seed)
+        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=args.fit_target,
+                          stall_iterations=args.stall or None),
+        fit=args.fit, repeats=args.repeats, seed=args.seed, diagnostics=False)
     start = time.perf_counter()
     scene = Scene()
     scene_cfg = scene.default_config()
     tissue = dataclasses.replace(scene_cfg.tissue, **PAPER_TRUTH)
-    reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), protocol)
+    reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), protocol, args.noise,
+                              args.deformation_noise, args.seed)
     reference_s = time.perf_counter() - start
-    result = identify_lib.identify(reference, scene, scene_cfg, config, progress=not args.quiet)
+    engine = (reduced.ReducedEngine if args.engine == "reduced" else rollout.MjxEngine)(scene, scene_cfg.drive)
+    result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     total_s = time.perf_counter() - start
 
     iterations = np.asarray(result.iterations)
     values, counts = np.unique(iterations, return_counts=True)
     out = {
         "device": results.device(),
+        "engine": args.engine,
+        "fit": list(result.names),
+        "noise": {"force_N": args.noise, "deformation_mm": args.deformation_noise},
+        "stop_reasons": result.stop_counts(),
         "repeats": args.repeats,
         "particles": args.particles,
         "protocol": protocol,
@@ -139,14 +159,14 @@ def run(args):
         "command": " ".join(sys.argv),
     }
     table = summary_table(out)
-    figures = {"convergence.png": plots.convergence(result.history_fitness),
+    figures = {"convergence.png": plots.convergence(result.history_fitness, result.target),
                "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, PAPER_TRUTH)}
     history = {"history.npz": {"best_fitness": result.history_fitness, "best_k_N_per_mm": result.history_k,
                                "best_c_Ns_per_mm": result.history_c}}
-    results.write(args.out, out, history, figures)
-    plots.close(figures)
-    with atomic.writing(f"{args.out}/summary.md") as f:
-        f.write(table)
+    try:
+        results.write(args.out, out, history, figures, {"summary.md": table})
+    finally:
+        plots.close(figures)
     print(table, end="")
     print(f"-> {args.out}/result.json")
     return out

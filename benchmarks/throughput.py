@@ -1,13 +1,14 @@
-"""Rollout-steps per second against batch size: the MJX engine beside the native-MuJoCo engine.
+"""Rollout-steps per second against batch size: the MJX, reduced and native-MuJoCo engines.
 
-Both engines evaluate the identification's workload, the fitness of a batch of
+The engines evaluate the identification's workload, the fitness of a batch of
 (k, c) candidates over the first --steps steps of the paper's puncture (60 mm at
 12.3 mm/s, sinusoidal rotation, prescribed motion), on the same scene in one run:
-MJX on the default JAX device (compile timed apart, then --reps timed calls), the
-native engine on --threads CPU threads, in a child process run first: on the CPU
-backend, XLA after mujoco.batch in one process was seen to hang (see RESULTS.md).
-Prints and saves (result.json + summary.md) steps/s per engine and batch and
-their ratio.
+MJX and the reduced engine (:mod:`axial_jax.reduced`) on the default JAX device
+(compile timed apart, then --reps timed calls), the native engine on --threads CPU
+threads, in a child process run first: on the CPU backend, XLA after mujoco.batch
+in one process was seen to hang (see RESULTS.md). Prints and saves (result.json +
+summary.md) steps/s per engine and batch, their ratios and the engines' fitness
+differences.
 
     python benchmarks/throughput.py --batches 100,1500,15000,60000 --out results/throughput
 """
@@ -23,14 +24,16 @@ import jax
 import numpy as np
 
 from axial_jax import atomic, drive, interaction, results, rollout
+from axial_jax.parameters import FIXED_BOXES
 from axial_jax.commands.common import positive_int
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds
 from axial_jax.native import NativeEngine
+from axial_jax.reduced import ReducedEngine
 from axial_jax.scene import Scene
 
-ENGINES = ("mjx", "native")
+ENGINES = ("mjx", "reduced", "native")
+JAX_ENGINES = {"mjx": rollout.MjxEngine, "reduced": ReducedEngine}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -61,9 +64,9 @@ def parser():
     p.add_argument("--batches", type=_batches, default=[100, 1500, 15000, 60000],
                    help="batch sizes (rollouts per call), comma-separated (default 100,1500,15000,60000)")
     p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000 = 2 s)")
-    p.add_argument("--engines", type=_engines, default=list(ENGINES), help="mjx,native (default both)")
+    p.add_argument("--engines", type=_engines, default=list(ENGINES), help="mjx,reduced,native (default all three)")
     p.add_argument("--threads", type=int, default=0, help="native engine CPU threads (default 0: all)")
-    p.add_argument("--reps", type=positive_int, default=2, help="timed calls per MJX batch after the compile "
+    p.add_argument("--reps", type=positive_int, default=2, help="timed calls per JAX-engine batch after the compile "
                    "(default 2; the best is kept)")
     p.add_argument("--seed", type=int, default=0, help="seed of the candidates (default 0)")
     p.add_argument("--out", metavar="DIR", default="results/throughput", help="result directory")
@@ -75,15 +78,15 @@ def workload(steps):
     scene = Scene()
     cfg = scene.default_config()
     cmd = drive.command(drive.Protocol(), scene.gap_mm, scene.dt)
-    signals = rollout.Signals(*(a[:steps] for a in rollout.signals_from_command(cmd)))
+    signals = rollout.Signals(*(None if a is None else a[:steps] for a in rollout.signals_from_command(cmd)))
     return scene, cfg, signals, interaction.make_params(cfg.tissue, cfg.friction)
 
 
 def candidates(base, n, seed):
     """n (k, c) candidates uniform in the identification's box, as Params in SI."""
     rng = np.random.default_rng(seed)
-    b = Bounds()
-    k, c = rng.uniform(*b.k_N_per_mm, n) * 1e3, rng.uniform(*b.c_Ns_per_mm, n) * 1e3
+    k = rng.uniform(*FIXED_BOXES["k_N_per_mm"], n) * 1e3
+    c = rng.uniform(*FIXED_BOXES["c_Ns_per_mm"], n) * 1e3
     return rollout.broadcast(base, n)._replace(k=k, c=c)
 
 
@@ -105,8 +108,8 @@ def time_native(batches, steps, threads, seed):
     return engine.nthread, out
 
 
-def time_mjx(engine, params, signals, objective, reps):
-    """(compile + first call s, best timed call s, fitness) of the MJX engine."""
+def time_jax(engine, params, signals, objective, reps):
+    """(compile + first call s, best timed call s, fitness) of a JAX engine (MJX or reduced)."""
     start = time.perf_counter()
     j = np.asarray(engine.fitness(params, signals, objective))
     first = time.perf_counter() - start
@@ -122,16 +125,25 @@ def peak_device_memory_bytes():
     return (jax.devices()[0].memory_stats() or {}).get("peak_bytes_in_use")
 
 
+def max_rel_diff(a, b):
+    """The largest relative difference of fitness a from fitness b."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12)))
+
+
 def summary_table(out):
     rows = []
     for r in out["rows"]:
         fmt = lambda v, spec: "—" if v is None else format(v, spec)
         rows.append(f"| {r['batch']} | {fmt(r.get('mjx_steps_per_s'), '.3g')} | {fmt(r.get('mjx_compile_s'), '.1f')} | "
+                    f"{fmt(r.get('reduced_steps_per_s'), '.3g')} | {fmt(r.get('reduced_compile_s'), '.1f')} | "
                     f"{fmt(r.get('native_steps_per_s'), '.3g')} | {fmt(r.get('ratio_mjx_over_native'), '.2f')} | "
-                    f"{fmt(r.get('max_rel_fitness_diff'), '.2g')} | {r.get('note', '')} |\n")
+                    f"{fmt(r.get('ratio_reduced_over_mjx'), '.3g')} | {fmt(r.get('max_rel_fitness_diff'), '.2g')} | "
+                    f"{fmt(r.get('reduced_max_rel_fitness_diff'), '.2g')} | {r.get('note', '')} |\n")
     head = (f"{out['device']}; native on {out['native_threads']} CPU threads; {out['steps']} steps per rollout\n\n"
-            "| batch | MJX steps/s | MJX compile (s) | native steps/s | MJX / native | max rel. fitness diff | note |\n"
-            "|---|---|---|---|---|---|---|\n")
+            "| batch | MJX steps/s | MJX compile (s) | reduced steps/s | reduced compile (s) | native steps/s | "
+            "MJX / native | reduced / MJX | max rel. fitness diff MJX–native | max rel. fitness diff reduced–MJX "
+            "| note |\n|---|---|---|---|---|---|---|---|---|---|---|\n")
     return head + "".join(rows)
 
 
@@ -145,25 +157,30 @@ def run(args):
         with ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), _cpu_only) as pool:
             threads, timed = pool.submit(time_native, args.batches, args.steps, args.threads, args.seed).result()
         native = dict(zip(args.batches, timed))
-    engine = rollout.MjxEngine(scene, cfg.drive) if "mjx" in args.engines else None
+    engines = {name: JAX_ENGINES[name](scene, cfg.drive) for name in JAX_ENGINES if name in args.engines}
     rows = []
     for n in args.batches:
         params = candidates(base, n, args.seed)
-        row, fit = {"batch": n}, {}
-        if engine is not None:
+        row, fit, notes = {"batch": n}, {}, []
+        for name, engine in engines.items():
             try:
-                first, best, fit["mjx"] = time_mjx(engine, params, signals, Objective(), args.reps)
-                row.update(mjx_compile_s=first - best, mjx_run_s=best, mjx_steps_per_s=n * steps / best,
-                           mjx_peak_device_memory_bytes=peak_device_memory_bytes())
+                first, best, fit[name] = time_jax(engine, params, signals, Objective(), args.reps)
+                row.update({f"{name}_compile_s": first - best, f"{name}_run_s": best,
+                            f"{name}_steps_per_s": n * steps / best,
+                            f"{name}_peak_device_memory_bytes": peak_device_memory_bytes()})
             except jax.errors.JaxRuntimeError as e:  # out of device memory: record and go on
-                row["note"] = f"mjx failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
+                notes.append(f"{name} failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}")
+        if notes:
+            row["note"] = "; ".join(notes)
         if n in native:
             wall, fit["native"] = native[n]
             row.update(native_run_s=wall, native_steps_per_s=n * steps / wall)
         if "mjx" in fit and "native" in fit:
             row["ratio_mjx_over_native"] = row["mjx_steps_per_s"] / row["native_steps_per_s"]
-            a, b = fit["mjx"].astype(float), fit["native"]
-            row["max_rel_fitness_diff"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12)))
+            row["max_rel_fitness_diff"] = max_rel_diff(fit["mjx"], fit["native"])
+        if "mjx" in fit and "reduced" in fit:
+            row["ratio_reduced_over_mjx"] = row["reduced_steps_per_s"] / row["mjx_steps_per_s"]
+            row["reduced_max_rel_fitness_diff"] = max_rel_diff(fit["reduced"], fit["mjx"])
         rows.append(row)
         print({key: (f"{v:.4g}" if isinstance(v, float) else v) for key, v in row.items()}, flush=True)
     out = {

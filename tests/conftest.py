@@ -30,3 +30,10 @@ def scene_config(scene):
 @pytest.fixture(scope="session")
 def engine(scene, scene_config):
     return MjxEngine(scene, scene_config.drive)
+
+
+@pytest.fixture(scope="session")
+def reduced(scene, scene_config):
+    from axial_jax.reduced import ReducedEngine
+
+    return ReducedEngine(scene, scene_config.drive)

@@ -39,7 +39,8 @@ def test_identify_end_to_end(reference_csv, tmp_path):
                 "rollout_steps", "rollout_steps_per_s", "device", "config", "versions"):
         assert key in result
     assert len(result["repeats"]) == 2
-    assert set(result["repeats"][0]) == {"k_N_per_mm", "c_Ns_per_mm", "fitness", "iterations", "converged"}
+    assert set(result["repeats"][0]) == {"k_N_per_mm", "c_Ns_per_mm", "fitness", "iterations", "converged",
+                                         "stop_reason", "fit_target", "reference"}
     assert 1.612 <= result["k_N_per_mm"] <= 3.164 and 0.1 <= result["c_Ns_per_mm"] <= 2.0
     assert result["config"]["pso"]["n_particles"] == 12 and result["versions"]["mujoco"]
     history = np.load(out / "history.npz")
@@ -123,7 +124,7 @@ def test_toml_values_apply_and_flags_override(tmp_path):
                      objective="iae", repeats=None, seed=None)
     config = configure(args, toml)
     assert config.repeats == 4 and config.pso.n_particles == 8 and config.pso.levy_beta == 1.5
-    assert config.bounds.c_Ns_per_mm == (0.2, 1.5) and config.objective.kind == "iae"
+    assert config.bounds["c_Ns_per_mm"] == (0.2, 1.5) and config.objective.kind == "iae"
 
 
 def test_bad_simulate_noise(tmp_path, capsys):

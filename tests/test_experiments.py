@@ -7,7 +7,7 @@ import pytest
 from conftest import SHORT
 from test_compensation import CONTROLLER, LOOP
 
-from axial_jax import cli, drive, experiments, trials
+from axial_jax import cli, drive, experiments, parameters, trials
 from axial_jax.errors import InputError
 from axial_jax.identify import IdentifyConfig
 from axial_jax.pso import PSOConfig
@@ -103,7 +103,7 @@ def test_identification_on_tissues_is_one_batch_of_per_trial_references(engine, 
     config = IdentifyConfig(pso=PSOConfig(n_particles=8, max_iterations=3))
     r = experiments.identify_tissue(engine, scene, scene_config, SHORT,
                                     trials.TrialConfig(tissue="pig_kidney", vary_friction=False), 2, config)
-    lo, hi = config.bounds.k_N_per_mm
+    lo, hi = parameters.FIXED_BOXES["k_N_per_mm"]  # the default box
     assert r["k_N_per_mm"].shape == r["c_Ns_per_mm"].shape == (2,)
     assert ((r["k_N_per_mm"] >= lo) & (r["k_N_per_mm"] <= hi)).all()
     assert r["k_summary_N_per_mm"]["min"] <= r["k_summary_N_per_mm"]["mean"] <= r["k_summary_N_per_mm"]["max"]

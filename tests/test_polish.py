@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import interaction, polish, rollout, twin, uncertainty
+from axial_jax import interaction, parameters, polish, rollout, twin, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds, CandidateFitness
+from axial_jax.identify import CandidateFitness
 
 TRUTH = np.array([2.165, 0.754])
 # before rupture the tissue is pushed, after it cut and dragged, then the needle stops (SHORT covers all)
@@ -55,8 +55,10 @@ def test_gradients_match_central_differences_in_float64(x64):
         scale = np.abs(jac[:, :, i]).max(axis=1, keepdims=True)
         assert np.all(np.abs(jac[:, :, i] - fd) <= 1e-5 * scale)
     # the polish's forward-mode gradient of the ISE is 2·Σ r·J·dt of the same residuals
-    fitness = CandidateFitness(engine, polish.least_squares(Objective()))
-    row = lambda x, xs: fitness(x[None], xs, base)[0]
+    pset = parameters.choose(scene_config_of(engine), engine.scene.gap_mm)
+    box = pset.box(jnp.float64)
+    fitness = CandidateFitness(engine, polish.least_squares(Objective()), pset.free, pset.gap_mm)
+    row = lambda x, xs: fitness(box.to_unit(x)[None], xs, base, box)[0]
     value_and_grad = jax.vmap(polish.forward_value_and_grad(row), in_axes=(0, None))
     value, grad = jax.jit(value_and_grad)(jnp.asarray(POINTS), engine.inputs(signals))
     dt = signals.t[1] - signals.t[0]
@@ -69,14 +71,19 @@ def noisy(data, scene_config):
     return data[1], interaction.make_params(scene_config.tissue, scene_config.friction)
 
 
+def scene_config_of(engine):
+    return engine.scene.default_config()
+
+
 def test_polish_converges_from_scattered_starts_and_stays_in_the_box(engine, noisy):
     signals, base = noisy
     starts = np.array([[2.3, 0.68], [2.0, 0.85], [3.164, 0.1]])  # the last on the box's corner
-    res = polish.polish(engine, engine.inputs(signals), starts, Bounds(), Objective(), base,
+    pset = parameters.choose(scene_config_of(engine), engine.scene.gap_mm)
+    res = polish.polish(engine, engine.inputs(signals), starts, pset, Objective(), base,
                         polish.PolishConfig(steps=8))
-    est = np.stack([res.k_N_per_mm, res.c_Ns_per_mm], axis=1)
+    est = res.estimates
     assert np.all(res.ise_after <= res.ise_before)
-    assert np.all(est >= Bounds().lower) and np.all(est <= Bounds().upper)
+    assert np.all(est >= np.array(pset.lower)) and np.all(est <= np.array(pset.upper))
     # the first two converge to one least-squares optimum, within 1 % of the truth
     np.testing.assert_allclose(est[0], est[1], rtol=1e-3)
     np.testing.assert_allclose(est[0], TRUTH, rtol=1e-2)

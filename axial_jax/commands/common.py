@@ -2,6 +2,7 @@
 
 import argparse
 import dataclasses
+import math
 import tomllib
 from pathlib import Path
 
@@ -33,6 +34,10 @@ def load_toml(path) -> dict:
             return tomllib.load(f)
     except FileNotFoundError:
         raise InputError(f"config file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"config file {path} is not UTF-8 text") from None
+    except IsADirectoryError:
+        raise InputError(f"config file {path} is a directory") from None
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"config file {path} is not valid TOML: {e}") from None
     except OSError as e:
@@ -55,7 +60,7 @@ def build(cls, base, values: dict, section: str):
 
 def overrides(args, mapping: dict) -> dict:
     """{field: flag value} for the flags the user gave (argparse default None means not given)."""
-    return {field: getattr(args, flag) for flag, field in mapping.items() if getattr(args, flag) is not None}
+    return {field: getattr(args, flag) for flag, field in mapping.items() if getattr(args, flag, None) is not None}
 
 
 def add_scene(parser):
@@ -80,12 +85,57 @@ def scene_and_config(args, toml: dict):
     return scene, dataclasses.replace(cfg, tissue=tissue, friction=friction, drive=drive)
 
 
+def build_config_tissue(cfg, values: dict, section: str):
+    """The scene configuration with some Tissue fields replaced."""
+    from axial_jax.tissue import Tissue
+
+    return dataclasses.replace(cfg, tissue=build(Tissue, cfg.tissue, values, section))
+
+
+def engine(args, scene, scene_cfg):
+    """The rollout engine ``--engine`` names (default MJX), over ``--devices``."""
+    from axial_jax import native, reduced, rollout
+
+    name = getattr(args, "engine", "mjx")
+    devices = getattr(args, "devices", None)
+    if name == "native":
+        if devices is not None:
+            raise InputError("--devices lays out an MJX or reduced batch; the native engine uses CPU threads")
+        return native.NativeEngine(scene, scene_cfg.drive)
+    cls = reduced.ReducedEngine if name == "reduced" else rollout.MjxEngine
+    return cls(scene, scene_cfg.drive, devices=devices)
+
+
+def pairs(items, flag, split_value=None):
+    """NAME=VALUE items from repeated and comma-separated flag values."""
+    out = {}
+    for item in items or []:
+        for part in (p.strip() for p in item.split(",")):
+            if not part:
+                continue
+            name, eq, value = part.partition("=")
+            if not eq or not name.strip() or not value.strip():
+                raise InputError(f"{flag} expects NAME=VALUE, got {part!r}")
+            out[name.strip()] = value.strip() if split_value is None else split_value(name.strip(), value.strip())
+    return out
+
+
+def number(flag, name, text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{flag} {name}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{flag} {name}: {text!r} is not finite")
+    return value
+
+
 def positive_int(text):
-    """argparse type: an integer >= 1."""
+    """argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
     try:
         value = int(text)
     except ValueError:
         value = 0
-    if value < 1:
+    if not 1 <= value < 2**31:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value

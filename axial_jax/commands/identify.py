@@ -1,43 +1,67 @@
-"""``axial-jax identify``: (k, c) of the Kelvin tissue from a reference puncture."""
+"""``axial-jax identify``: any set of tissue and rig parameters from a recorded (or twin) puncture."""
 
 import dataclasses
-
-import numpy as np
+import math
+from pathlib import Path
 
 from axial_jax import identify as identify_lib
-from axial_jax import plots, polish, pso, results, rollout
-from axial_jax.commands import common
+from axial_jax import parameters as params_lib
+from axial_jax import polish, pso, recording, results
+from axial_jax.commands import common, formats
 from axial_jax.commands import tissue as tissue_identify
 from axial_jax.commands import simulate
 from axial_jax.commands.simulate import add_protocol
+from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 
 PSO_FLAGS = {"particles": "n_particles", "iterations": "max_iterations", "fit_target": "fit_target",
-             "levy_beta": "levy_beta", "levy_alpha0": "levy_alpha0"}
+             "levy_beta": "levy_beta", "levy_alpha0": "levy_alpha0", "stall": "stall_iterations"}
+
+MAX_ITERATIONS = 100_000
+"""An iteration cap beyond reason (the paper's is 100)."""
 
 
 def register(sub):
-    p = sub.add_parser("identify", help="identify k and c with the adaptive PSO + Levy swarm",
-                       description="Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm). "
-                       "Without --reference, against a twin reference made with the paper's values "
-                       "(k = 2.165 N/mm, c = 0.754 N·s/mm) under the paper's settings.")
+    p = sub.add_parser("identify", help="identify tissue and rig parameters with the adaptive PSO + Levy swarm",
+                       description="Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm), and any other "
+                       "named parameter (--fit), from a recorded puncture. Without --reference, against a twin "
+                       "reference made with the paper's values (k = 2.165 N/mm, c = 0.754 N·s/mm).")
     p.add_argument("--reference", metavar="FILE.csv", default=None,
-                   help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg]; "
-                        "default: a noise-free twin reference with the paper's values")
+                   help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg] (other layouts "
+                        "and units: the recording format flags); default: a noise-free twin reference")
+    p.add_argument("--fit", metavar="NAME,...", default=None,
+                   help="parameters to identify (default k_N_per_mm,c_Ns_per_mm): any of "
+                        + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, layerI_depth_mm, layerI_force_N")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=None,
+                   help="hold a parameter at VALUE, in the units its name gives (mm, s, N); also tip_law=linear|"
+                        "exponential; repeatable or comma-separated")
+    p.add_argument("--bounds", metavar="NAME=LO:HI", action="append", default=None,
+                   help="search box of a free parameter, in its name's units; repeatable or comma-separated")
     p.add_argument("--repeats", type=common.positive_int, default=None,
                    help="independent identifications, run as one batch (default 1; paper 150)")
     p.add_argument("--particles", type=common.positive_int, default=None, help="swarm size m (default 100)")
     p.add_argument("--iterations", type=common.positive_int, default=None,
-                   help="iteration cap Iter (default 100)")
+                   help=f"iteration cap Iter (default 100, at most {MAX_ITERATIONS})")
     p.add_argument("--fit-target", type=float, default=None,
-                   help="stop a repeat when its best fitness J <= this (default 0.1; J in s² units of "
-                        "the ITAE with scales 1 N and 1 mm)")
+                   help="stop a swarm when its best fitness J <= this (J in s² units of the ITAE with scales "
+                        "1 N and 1 mm; default 0.1, the paper's, on the twin reference; with --reference 0: "
+                        "an absolute J means nothing across recordings, so the stall rule decides)")
+    p.add_argument("--stall", type=int, default=None, metavar="N",
+                   help="stop a swarm whose best fitness improved by less than 0.1 %% in N iterations "
+                        "(default 15; 0: never)")
+    p.add_argument("--noise-floor-factor", type=float, default=None, metavar="F",
+                   help="also stop a swarm once J <= F × the recording's noise floor (the J its sensor "
+                        "noise alone gives at the truth); default off")
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
                    help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
-    p.add_argument("--seed", type=int, default=None, help="PRNG seed (default 0)")
+    p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
+    p.add_argument("--engine", choices=("mjx", "reduced", "native"), default="mjx",
+                   help="rollout engine: mjx (MuJoCo MJX, default), reduced (exact prescribed-motion engine, "
+                        "fastest), native (MuJoCo C on CPU threads)")
     add_protocol(p)
+    formats.add_arguments(p)
     tissue_identify.add_arguments(p)
     common.add_scene(p)
     common.add_devices(p)
@@ -46,79 +70,115 @@ def register(sub):
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--polish", action="store_true",
                    help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
-                        "and report 95%% intervals of k (N/mm) and c (N·s/mm) (default off)")
+                        "and report 95%% intervals of every free parameter (default off)")
     p.add_argument("--polish-steps", type=common.positive_int, default=None,
                    help="L-BFGS iterations of --polish (default 10)")
     p.set_defaults(func=run)
+
+
+def _box(name, text):
+    lo, sep, hi = text.partition(":")
+    if not sep:
+        raise InputError(f"--bounds {name} expects LO:HI, got {text!r}")
+    return (common.number("--bounds", name, lo), common.number("--bounds", name, hi))
+
+
+def settings(args, toml):
+    """(fit names, {name: value} to hold, tip law or None, {name: box}) from TOML, then flags."""
+    fit_section = toml.get("fit", {})
+    fit = fit_section.get("names") if isinstance(fit_section, dict) else fit_section
+    if getattr(args, "fit", None) is not None:
+        fit = [n.strip() for n in args.fit.split(",") if n.strip()]
+    held = dict(toml.get("set", {}))
+    held.update(common.pairs(getattr(args, "set", None), "--set"))
+    tip_law = held.pop("tip_law", None)
+    held = {n: v if isinstance(v, (int, float)) and not isinstance(v, bool) else common.number("--set", n, str(v))
+            for n, v in held.items()}
+    boxes = dict(toml.get("bounds", {}))
+    boxes.update(common.pairs(getattr(args, "bounds", None), "--bounds", _box))
+    return tuple(fit) if fit is not None else params_lib.DEFAULT_FIT, held, tip_law, boxes
+
+
+def apply_settings(scene, scene_cfg, held, tip_law):
+    """The scene configuration with the held values and the tip law set."""
+    if tip_law is not None:
+        scene_cfg = common.build_config_tissue(scene_cfg, {"tip_law": tip_law}, "set")
+    return params_lib.with_values(scene_cfg, held) if held else scene_cfg
 
 
 def configure(args, toml) -> identify_lib.IdentifyConfig:
     """The identification configuration from TOML, then flags."""
     base = identify_lib.IdentifyConfig()
     pso_cfg = common.build(pso.PSOConfig, base.pso, toml.get("pso", {}), "pso")
-    pso_cfg = common.build(pso.PSOConfig, pso_cfg, common.overrides(args, PSO_FLAGS), "pso")
+    flags = common.overrides(args, PSO_FLAGS)
+    if getattr(args, "reference", None) is not None and "fit_target" not in flags and \
+            "fit_target" not in toml.get("pso", {}):
+        flags["fit_target"] = 0.0
+    if "stall_iterations" in flags:
+        if flags["stall_iterations"] < 0:
+            raise InputError(f"--stall must be >= 0, got {flags['stall_iterations']}")
+        flags["stall_iterations"] = flags["stall_iterations"] or None
+    if flags.get("max_iterations", 0) > MAX_ITERATIONS:
+        raise InputError(f"--iterations {flags['max_iterations']} is beyond reason (at most {MAX_ITERATIONS})")
+    pso_cfg = common.build(pso.PSOConfig, pso_cfg, flags, "pso")
     objective = common.build(Objective, base.objective, toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
-    bounds = common.build(identify_lib.Bounds, base.bounds, toml.get("bounds", {}), "bounds")
-    top = {k: v for k, v in toml.items() if not isinstance(v, dict)}
-    top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed"}))
+    fit, _, _, boxes = settings(args, toml)
+    top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
+    top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed",
+                                       "noise_floor_factor": "noise_floor_factor"}))
     return common.build(identify_lib.IdentifyConfig, dataclasses.replace(
-        base, pso=pso_cfg, objective=objective, bounds=bounds), top, "top level")
+        base, pso=pso_cfg, objective=objective, fit=fit, bounds=identify_lib.Bounds(**boxes)), top, "top level")
+
+
+def _reference(args, toml, scene, scene_cfg, engine):
+    """The recording (``--reference`` in its format) or a twin reference, its source, the truth and warnings."""
+    if args.reference is None:
+        if formats.given(args):
+            raise InputError("the recording format flags (--columns, --x-unit, ...) need --reference")
+        ref, source, truth = simulate.reference(args, toml, scene, scene_cfg, engine=engine)
+        return ref, source, truth, []
+    for flag in ("depth", "rotation"):
+        if getattr(args, flag) is not None:
+            raise InputError(f"--{flag} describes the twin's puncture; with --reference the recording gives it")
+    if "protocol" in toml or "truth" in toml:
+        raise InputError("[protocol] and [truth] describe the twin reference; with --reference the recording "
+                         "gives them")
+    ref = recording.read(args.reference, formats.from_args(args))
+    notes = recording.check_plausible(ref, tuple(v * 1e3 for v in scene.feed_range))
+    return ref, {"file": str(Path(args.reference).resolve())}, None, notes
 
 
 def run(args):
     toml = common.load_toml(args.config)
-    common.check_sections(toml)
+    common.check_sections(toml, common.SECTIONS | {"fit", "set"})
     config = configure(args, toml)
-    scene, scene_cfg = common.scene_and_config(args, toml)
-    engine = rollout.MjxEngine(scene, scene_cfg.drive, devices=args.devices)
+    scene, scene_base = common.scene_and_config(args, toml)
+    fit, held, tip_law, boxes = settings(args, toml)
+    scene_cfg = apply_settings(scene, scene_base, held, tip_law)
+    params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
+    engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
         return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
-    reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, engine=engine)
-
+    twin_engine = engine if hasattr(engine, "traces") and engine.name == "mjx" else None
+    reference, source, truth, notes = _reference(args, toml, scene, scene_base, twin_engine)
     result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
-    per_repeat = [
-        {"k_N_per_mm": k, "c_Ns_per_mm": c, "fitness": f, "iterations": i, "converged": v}
-        for k, c, f, i, v in zip(result.k_N_per_mm, result.c_Ns_per_mm, result.fitness, result.iterations,
-                                 result.converged)
-    ]
-    out = {
-        "k_N_per_mm": result.k_mean,
-        "c_Ns_per_mm": result.c_mean,
-        "k_std_N_per_mm": float(np.std(result.k_N_per_mm)),
-        "c_std_Ns_per_mm": float(np.std(result.c_Ns_per_mm)),
-        "fitness_mean": float(np.mean(result.fitness)),
-        "converged_fraction": float(np.mean(result.converged)),
-        "repeats": per_repeat,
-        "force_only": result.force_only,
-        "warnings": result.warnings,
-        "wall_s": result.wall_s,
-        "compile_s": result.compile_s,
-        "rollout_steps": result.rollout_steps,
-        "rollout_steps_per_s": result.rollout_steps / max(result.wall_s - result.compile_s, 1e-9),
+    result.warnings[:0] = notes
+    context = {
         "device": results.device(),
+        "engine": engine.name,
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
         "config": config,
     }
-    if truth:
-        out["k_error_percent"] = 100 * (result.k_mean / truth["k_N_per_mm"] - 1)
-        out["c_error_percent"] = 100 * (result.c_mean / truth["c_Ns_per_mm"] - 1)
     if args.polish:
         polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))
-        out.update(polish.after_swarm(engine, reference, scene_cfg, config, result, polish_cfg, truth))
-    figures = {
-        "convergence.png": plots.convergence(result.history_fitness),
-        "trajectories.png": plots.trajectories(result.history_k, result.history_c, truth),
-        "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, truth),
-    }
-    history = {"history.npz": {"best_fitness": result.history_fitness, "best_k_N_per_mm": result.history_k,
-                               "best_c_Ns_per_mm": result.history_c}}
-    results.write(args.out, out, history, figures)
-    plots.close(figures)
-    print(f"k = {result.k_mean:.4f} N/mm (std {out['k_std_N_per_mm']:.4f}), c = {result.c_mean:.4f} N·s/mm "
-          f"(std {out['c_std_Ns_per_mm']:.4f}), {len(per_repeat)} repeat(s), {result.wall_s:.1f} s -> "
-          f"{args.out}/result.json")
-    for note in result.warnings:
+        section, result = polish.after_swarm(engine, reference, scene_cfg, config.objective, result, polish_cfg,
+                                             truth)
+        context.update(section)
+        result.warnings.extend(n for n in [section.get("uncertainty_warning")] if n)
+    result.save(args.out, context, truth)
+    print(f"{result.summary()} -> {args.out}/result.json")
+    for note in dict.fromkeys(result.warnings):
         print(f"warning: {note}")
     return 0

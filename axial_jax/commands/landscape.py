@@ -54,7 +54,10 @@ def run(args):
     common.check_sections(toml)
     objective = common.build(Objective, Objective(), toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
-    bounds = common.build(Bounds, Bounds(), toml.get("bounds", {}), "bounds")
+    boxes = toml.get("bounds", {})
+    if not isinstance(boxes, dict) or set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
+        raise InputError("config [bounds] of landscape takes k_N_per_mm and c_Ns_per_mm only")
+    bounds = Bounds(**boxes)
     scene, scene_cfg = common.scene_and_config(args, toml)
     reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
                                                   deformation_noise_mm=args.deformation_noise,

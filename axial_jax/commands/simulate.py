@@ -4,11 +4,10 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from axial_jax import drive, twin
+from axial_jax import drive, parameters, twin
 from axial_jax.commands import common
 from axial_jax.errors import InputError
 from axial_jax.reference import read_csv
-from axial_jax.tissue import Tissue
 
 
 def add_protocol(p):
@@ -38,13 +37,23 @@ def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, defo
     if args.reference is not None:
         return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
     truth = dict(common.PAPER_TRUTH, **toml.get("truth", {}))
-    tissue = common.build(Tissue, scene_cfg.tissue, truth, "truth")
+    truth_cfg = truth_config(scene_cfg, truth)
     prot = protocol(args, toml)
-    ref = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), prot, force_noise_N,
-                        deformation_noise_mm, seed, engine=engine)
+    ref = twin.simulate(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
     source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
                        "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
     return ref, source, truth
+
+
+def truth_config(scene_cfg, truth: dict):
+    """The twin's configuration at a truth given by parameter names (tip_law too)."""
+    truth = dict(truth)
+    if "tip_law" in truth:
+        scene_cfg = common.build_config_tissue(scene_cfg, {"tip_law": truth.pop("tip_law")}, "truth")
+    for name, value in truth.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"truth {name} must be a number, got {value!r}")
+    return parameters.with_values(scene_cfg, truth)
 
 
 def register(sub):
@@ -59,7 +68,11 @@ def register(sub):
                    help="force-sensor noise standard deviation, N (default 0)")
     p.add_argument("--deformation-noise", type=float, default=0.0, metavar="MM",
                    help="deformation-measurement noise standard deviation, mm (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
+    p.add_argument("--set", metavar="NAME=VALUE", action="append", default=None,
+                   help="the twin's truth of any named parameter, in its name's units (mm, s, N), e.g. "
+                        "friction_scale=1.2, contact_mm=15 (the recording's x where the tip meets the surface), "
+                        "force_bias_N=0.05, tip_law=exponential; repeatable or comma-separated")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
     p.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV path")
     p.set_defaults(func=run)
@@ -70,14 +83,20 @@ def run(args):
         value = getattr(args, name)
         if not 0 <= value < float("inf"):
             raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"--seed must be in [0, 2**32), got {args.seed}")
     toml = common.load_toml(args.config)
     scene, cfg = common.scene_and_config(args, toml)
-    tissue = common.build(Tissue, cfg.tissue, common.overrides(args, {"k": "k_N_per_mm", "c": "c_Ns_per_mm"}),
-                          "tissue")
-    cfg = dataclasses.replace(cfg, tissue=tissue)
-    ref = twin.simulate(scene, cfg, protocol(args, toml), args.noise, args.deformation_noise, args.seed)
+    truth = common.overrides(args, {"k": "k_N_per_mm", "c": "c_Ns_per_mm"})
+    for name, value in common.pairs(args.set, "--set").items():
+        truth[name] = value if name == "tip_law" else common.number("--set", name, value)
+    cfg = truth_config(cfg, truth)
+    prot = protocol(args, toml)
+    reach = scene.gap_mm
+    if reach + prot.depth_mm > scene.feed_range[1] * 1e3:
+        raise InputError(f"--depth {prot.depth_mm:g} mm needs {reach + prot.depth_mm:g} mm of feed (gap "
+                         f"{reach:g} mm), beyond the feed's {scene.feed_range[1] * 1e3:g} mm")
+    ref = twin.simulate(scene, cfg, prot, args.noise, args.deformation_noise, args.seed)
     ref.write_csv(Path(args.out))
     print(f"wrote {args.out}: {len(ref.t_s)} samples, final deformation {ref.deformation_mm[-1]:.3f} mm, "
           f"peak force {ref.force_N.max():.3f} N")

@@ -30,13 +30,12 @@ def run(args, toml, config, scene, scene_cfg, engine):
         raise InputError("--tissue draws its own references; it cannot be combined with --reference")
     trial_config = trials_lib.TrialConfig(tissue=args.tissue, vary_friction=args.tissue_friction, seed=config.seed)
     prot = protocol(args, toml)
-    bar = None if args.quiet else (lambda it, best: print(f"\riteration {it}: best J {best:.4g}", end="", flush=True))
-    out = experiments.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config, bar)
-    if bar:
-        print()
+    out = experiments.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
+                                      progress=not args.quiet)
     out.update(protocol=prot, trial_config=trial_config, config=config, device=results.device(),
                scene={"path": str(scene.path), "config": scene_cfg})
-    figures = {"tissue.png": plots.scatter(out["k_N_per_mm"], out["c_Ns_per_mm"])}
+    figures = {"tissue.png": plots.scatter(out["k_N_per_mm"], out["c_Ns_per_mm"], title=f"{args.tissue}: "
+                                           f"{args.trials} trials, each its own drawn truth", label="trials")}
     results.write(args.out, out, figures=figures)
     plots.close(figures)
     k, c = out["k_summary_N_per_mm"], out["c_summary_Ns_per_mm"]
