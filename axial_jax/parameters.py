@@ -50,6 +50,22 @@ FIXED_BOXES = {
 }
 """Default boxes that do not depend on the value."""
 
+PHYSICAL = {
+    "k_N_per_mm": (1e-3, 1e3),
+    "c_Ns_per_mm": (1e-4, 1e3),
+    "puncture_force_N": (1e-3, 100.0),
+    "cutting_force_N": (0.0, 100.0),
+    "tip_stiffness_N_per_mm": (1e-3, 1e4),
+    "tip_stiffening_per_mm": (1e-4, 100.0),
+    "friction_scale": (1e-3, 1e3),
+    "force_bias_N": (-10.0, 10.0),
+    "contact_mm": (-1000.0, 1000.0),
+    "depth_mm": (0.0, 1000.0),
+    "force_N": (0.0, 100.0),
+}
+"""What a needle insertion into soft tissue can plausibly have (ours, wide): values and boxes beyond
+these are slips (units, exponents), refused rather than searched. Layers use the last two."""
+
 CONTACT_SPAN_MM = 10.0
 """Half-width of contact_mm's default box around its value."""
 
@@ -102,10 +118,26 @@ def values(config: Config, gap_mm: float) -> dict:
     return out
 
 
+def physical_range(name: str) -> tuple:
+    """The plausible range of a parameter (:data:`PHYSICAL`)."""
+    m = _LAYER.match(name)
+    return PHYSICAL[m.group(2) if m else name]
+
+
+def _plausible(name, value, what="value"):
+    lo, hi = physical_range(name)
+    if not lo <= value <= hi:
+        raise InputError(f"{name} {what} {value:g} is outside the plausible range [{lo:g}, {hi:g}] of a needle "
+                         f"insertion (check its units: the name gives them)")
+
+
 def with_values(config: Config, new: dict) -> Config:
     """The configuration with some parameters set (friction_scale multiplies the friction levels)."""
-    for name in new:
+    for name, value in new.items():
         _check_name(name, config)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{name} must be a finite number, got {value!r}")
+        _plausible(name, value)
     t, f, rig = config.tissue, config.friction, config.rig
     tissue_fields = {n: v for n, v in new.items() if n in ("k_N_per_mm", "c_Ns_per_mm", "puncture_force_N",
                                                         "cutting_force_N", "tip_stiffness_N_per_mm",
@@ -288,6 +320,9 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
     lower, upper, log = [], [], []
     for name in fit:
         lo, hi = box_pair(name, bounds[name]) if name in bounds else default_box(name, vals[name])
+        if name in bounds:
+            _plausible(name, lo, "box low")
+            _plausible(name, hi, "box high")
         if (name not in bounds or name in held) and not lo <= vals[name] <= hi:
             raise InputError(f"{name} = {vals[name]:g} lies outside its box [{lo:g}, {hi:g}]: set it inside "
                              f"(--set) or widen the box (--bounds {name}=LO:HI)")
