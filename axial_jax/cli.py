@@ -4,6 +4,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 
 from axial_jax import outputs
 from axial_jax.errors import InputError
@@ -50,6 +51,8 @@ def _distributed():
 
 
 def main(argv=None) -> int:
+    # the library's warnings land in each result and its summary: printed once, by the command
+    warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
     try:
         args = parser().parse_args(argv)
         outputs.check(args)

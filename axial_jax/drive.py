@@ -14,6 +14,7 @@ on the linear displacement sensor corrects the feedforward command:
 A fractional lead error scales the nut's travel per commanded pulse.
 """
 
+import numbers
 from dataclasses import dataclass
 from math import ceil, pi
 from typing import NamedTuple
@@ -24,7 +25,14 @@ import numpy as np
 from axial_jax.errors import InputError
 
 
+def _number(value) -> bool:
+    """A real number and not a bool (TOML's ``true`` is no number)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def _check(name, value, low=0.0, strict=True):
+    if not _number(value):
+        raise InputError(f"{name} must be a number, got {value!r}")
     ok = (value > low if strict else value >= low) and value < float("inf")
     if not ok:
         bound = ">" if strict else ">="
@@ -59,8 +67,8 @@ class Drive:
         for name in ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
                      "rotation_bandwidth_hz"):
             _check(name, getattr(self, name))
-        if not (isinstance(self.microsteps, int) and self.microsteps > 0):
-            raise InputError(f"microsteps must be a positive integer, got {self.microsteps}")
+        if not (isinstance(self.microsteps, numbers.Integral) and _number(self.microsteps) and self.microsteps > 0):
+            raise InputError(f"microsteps must be a positive integer, got {self.microsteps!r}")
         for name in ("pid_kp", "pid_ki", "pid_kd"):
             _check(name, getattr(self, name), strict=False)
 
@@ -68,6 +76,10 @@ class Drive:
     def pulse_mm(self) -> float:
         """Feed travel per pulse, p·φ/(360·β)."""
         return self.pitch_mm * self.step_angle_deg / (360.0 * self.microsteps)
+
+
+MIN_VELOCITY_MM_S, MAX_VELOCITY_MM_S = 0.1, 100.0
+"""The rig's insertion velocities, mm/s (ours: around the paper's 2-30 mm/s; 140 mm at 0.1 mm/s is 1.4 M steps)."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +105,11 @@ class Protocol:
     def __post_init__(self):
         _check("depth_mm", self.depth_mm)
         _check("velocity_mm_s", self.velocity_mm_s)
+        if not MIN_VELOCITY_MM_S <= self.velocity_mm_s <= MAX_VELOCITY_MM_S:
+            raise InputError(f"insertion velocity {self.velocity_mm_s:g} mm/s (--velocity, velocity_mm_s) is "
+                             f"outside the rig's {MIN_VELOCITY_MM_S:g} to {MAX_VELOCITY_MM_S:g} mm/s")
+        if not isinstance(self.rotation, (bool, np.bool_)):
+            raise InputError(f"rotation must be true or false, got {self.rotation!r}")
         _check("rotation_frequency_hz", self.rotation_frequency_hz)
         _check("rotation_angle_deg", self.rotation_angle_deg, strict=False)
         _check("dwell_s", self.dwell_s, strict=False)
@@ -106,11 +123,25 @@ class Command(NamedTuple):
     theta: np.ndarray  # (T,) needle rotation angle, rad
 
 
+def check_reach(protocol: Protocol, gap_mm: float, feed_range_mm):
+    """The travel, gap + depth from the feed's zero, must fit the feed's range (lo, hi) in mm: never clipped."""
+    travel = gap_mm + protocol.depth_mm
+    if travel > feed_range_mm[1]:
+        raise InputError(f"--depth {protocol.depth_mm:g} mm needs {travel:g} mm of feed (gap {gap_mm:g} mm + "
+                         f"depth), beyond the feed's range, which ends at {feed_range_mm[1]:g} mm")
+
+
+def steps(protocol: Protocol, gap_mm: float, dt: float) -> int:
+    """Time steps of the commanded motion: the travel at the velocity, then the dwell."""
+    t_stop = (gap_mm + protocol.depth_mm) * 1e-3 / (protocol.velocity_mm_s * 1e-3)
+    return int(ceil((t_stop + protocol.dwell_s) / dt)) + 1
+
+
 def command(protocol: Protocol, gap_mm: float, dt: float) -> Command:
     """The commanded motion: ramp over gap + depth at the velocity, hold, rotate while moving."""
     travel = (gap_mm + protocol.depth_mm) * 1e-3
     t_stop = travel / (protocol.velocity_mm_s * 1e-3)
-    n = int(ceil((t_stop + protocol.dwell_s) / dt)) + 1
+    n = steps(protocol, gap_mm, dt)
     t = np.arange(n) * dt
     x = np.minimum(t * protocol.velocity_mm_s * 1e-3, travel)
     if protocol.rotation:

@@ -9,9 +9,10 @@ paper's k and c) are searched in the unit cube of their boxes.
 
 ``references`` is one recording or a list (one row each, e.g. a tissue's trials); every
 row gets ``repeats`` independent swarms, and all rows × repeats × particles are one batch
-of rollouts per iteration. A swarm stops at its fit target (the config's, raised to the
-recording's noise floor: :func:`noise_floor`), when its best fitness stalls, or at the
-iteration cap; each swarm's ``stop_reason`` says which.
+of rollouts per iteration. A swarm stops at its fit target (the config's; raised to a
+factor of the recording's noise floor, :func:`noise_floor`, when ``noise_floor_factor``
+is set), when its best fitness stalls, or at the iteration cap; each swarm's
+``stop_reason`` says which.
 """
 
 import math
@@ -455,7 +456,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     bar = tqdm(total=config.pso.max_iterations, desc="identify", unit="it", disable=not progress)
     bar.set_postfix_str("compiling")
     start = time.perf_counter()
-    if hasattr(engine, "batch"):
+    if isinstance(engine, rollout.TraceableEngine):
         xs = engine.inputs(signals)
         box = pset.box(xs[0].dtype)
         one = CandidateFitness(engine, objective, pset.free, pset.gap_mm)
@@ -501,7 +502,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         warnings=notes,
         references=refs,
     )
-    if hasattr(engine, "batch") and config.diagnostics:
+    if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         from axial_jax import uncertainty
 
         result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))

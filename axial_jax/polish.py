@@ -32,7 +32,7 @@ import numpy as np
 import optax
 
 from axial_jax import parameters as params_lib
-from axial_jax import uncertainty
+from axial_jax import rollout, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.identify import CandidateFitness
@@ -211,6 +211,8 @@ def after_swarm(engine, reference, scene_config, objective: Objective, swarm, po
     from axial_jax import identify
 
     polish_config = polish_config or PolishConfig()
+    if not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"the gradient polish needs a traceable engine (mjx or reduced), not {engine.name}")
     if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
         engine = type(engine)(engine.scene, engine.drive, devices=1)
     if swarm.force_only:

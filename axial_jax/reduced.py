@@ -158,8 +158,8 @@ class ReducedEngine:
         j, _ = self._run(params, signals, objective, prescribed, record=False)
         return j
 
-    def traces(self, params, signals, prescribed=True, controller=None, controller_state=None) -> Trace:
-        """Per-step sensor outputs of each rollout of the batch (prescribed motion)."""
+    def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
+        """Per-step sensor outputs of each rollout of the batch (prescribed motion only: pass prescribed=True)."""
         _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
                            controller_state)
         *arrays, cst = out

@@ -9,13 +9,15 @@ rollouts is a ``vmap`` over per-rollout :class:`~axial_jax.interaction.Params`
 and an ``mjx.Model`` whose Kelvin fields (tissue joint stiffness and damping)
 carry the batch axis, given by explicit ``in_axes``.
 
-An engine has two calls: :meth:`traces` (full per-step signals, O(batch × steps)
-memory, for references and plots) and :meth:`fitness` (the objective accumulated
-inside the scan, O(batch) memory, for the optimizer). Other engines (a native
-MuJoCo CPU engine) implement the same two calls.
+Every engine (:class:`Engine`: this one, :class:`axial_jax.reduced.ReducedEngine`,
+:class:`axial_jax.native.NativeEngine`) has :meth:`traces` (full per-step signals,
+O(batch × steps) memory, for references and plots) and :meth:`fitness` (the
+objective accumulated inside the scan, O(batch) memory); the JAX engines
+(:class:`TraceableEngine`) also have a traceable ``batch`` over device ``inputs``,
+which the swarm step, the polish and the intervals compile around.
 """
 
-from typing import NamedTuple, Protocol
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -89,14 +91,42 @@ def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, c
                  controller)
 
 
+@runtime_checkable
 class Engine(Protocol):
-    """What the identification and the experiments need of a rollout engine."""
+    """What every rollout engine offers (MJX, reduced, native): whole batches from host arrays.
+
+    ``name`` says which engine; ``scene`` and ``drive`` are what it simulates. ``traces`` returns
+    per-step signals (O(batch × steps) memory), ``fitness`` the objective accumulated in the loop
+    (O(batch)). An engine that cannot run a mode (the reduced engine: servo runs) raises InputError.
+    """
+
+    name: str
+    scene: Scene
+    drive: Drive
 
     def traces(self, params: interaction.Params, signals: Signals, prescribed: bool = False,
                controller: Controller = None, controller_state=None) -> Trace: ...
 
     def fitness(self, params: interaction.Params, signals: Signals, objective: fitness_lib.Objective,
                 prescribed: bool = True) -> jnp.ndarray: ...
+
+
+@runtime_checkable
+class TraceableEngine(Engine, Protocol):
+    """An engine whose batch is a JAX function (MJX, reduced): it can run inside ``jit``, ``vmap``
+    and ``jvp``, so the swarm step, the gradient polish and the intervals compile around it.
+
+    ``inputs`` puts signals on the device as scan inputs; ``batch`` runs a batch of params over
+    them (traceable), returning the objective and, if ``record``, the per-step outputs
+    ``(x, force, deformation, target, theta, ruptured, inserted, controller_state)``; ``mesh`` is
+    the device mesh the batch is laid out over.
+    """
+
+    mesh: object
+
+    def inputs(self, signals: Signals) -> tuple: ...
+
+    def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None): ...
 
 
 batch_size = interaction.batch_size

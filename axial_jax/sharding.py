@@ -10,6 +10,9 @@ same per-rollout program it would alone.
 Past one machine: call ``jax.distributed.initialize()`` in every process first
 (``axial-jax --distributed ...``); ``jax.devices()`` then spans all hosts and the
 same mesh covers them, with JAX's own multi-controller runtime.
+
+A batch too large for the devices' memory is refused before anything is allocated
+(:func:`check_batch`), with the numbers, instead of failing in XLA after the compile.
 """
 
 import math
@@ -21,6 +24,41 @@ from jax.sharding import Mesh, PartitionSpec
 from axial_jax.errors import InputError
 
 AXIS = "batch"
+
+FALLBACK_MEMORY_BYTES = 8 * 2**30
+"""The memory a batch may use where JAX reports none for the device (the CPU): 8 GiB."""
+
+TRACE_STEP_BYTES = 64
+"""Bytes one rollout keeps per recorded step: the trace's signals and a controller's state, float32."""
+
+
+def _size(n) -> str:
+    """A byte count in binary units, e.g. 2.89 KiB."""
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.3g} {unit}"
+        n /= 1024
+
+
+def rollout_bytes(model, steps=0) -> int:
+    """Bytes one rollout holds at least: its ``mjx.Data`` (measured) and ``steps`` recorded steps."""
+    from mujoco import mjx
+
+    data = mjx.make_data(model)
+    return sum(leaf.nbytes for leaf in jax.tree_util.tree_leaves(data)) + steps * TRACE_STEP_BYTES
+
+
+def check_batch(n_rollouts: int, bytes_per_rollout: int):
+    """Refuse a batch whose rollouts cannot fit: the devices' memory where JAX reports it, else 8 GiB."""
+    devices = jax.devices()
+    limit = (devices[0].memory_stats() or {}).get("bytes_limit")
+    cap = limit * len(devices) if limit else FALLBACK_MEMORY_BYTES
+    where = (f"the {_size(cap)} of memory of {len(devices)} {devices[0].platform} device(s)" if limit else
+             f"the {_size(cap)} allowed where JAX reports no device memory")
+    need = n_rollouts * bytes_per_rollout
+    if need > cap:
+        raise InputError(f"a batch of {n_rollouts:,} rollouts needs at least {_size(need)} "
+                         f"({_size(bytes_per_rollout)} each), beyond {where}; make the batch smaller")
 
 
 def mesh(devices=None) -> Mesh:

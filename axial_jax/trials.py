@@ -7,9 +7,9 @@ factors, not by fixed amounts):
 
 * ``phantom`` (the bionic prostate phantom): k ∈ [1.913, 2.418] N/mm and
   c ∈ [0.521, 1.001] N·s/mm, the spread of the paper's 20 phantom identifications
-  (DESIGN §5); friction scale ∈ [0.15, 2.6] (ours, calibrated with the scene's
+  (docs/model.md §8.1); friction scale ∈ [0.15, 2.6] (ours, calibrated with the scene's
   cutting force so the direct positioning and depth experiments land where the
-  paper's Figs. 16-17 did; it scales whatever friction the scene holds).
+  paper's Figs. 16-17 did, docs/model.md §7; it scales whatever friction the scene holds).
 * ``pig_kidney``: k ∈ [1.645, 2.631] N/mm and c ∈ [0.296, 1.222] N·s/mm (the
   paper's pig-kidney spread); friction scale ∈ [0.15, 3.0] (ours, wider: a real
   organ's surface varies more than a gel's).

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from axial_jax import drive, interaction, rollout
+from axial_jax import drive, interaction, rollout, sharding
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
 
@@ -15,7 +15,10 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     and deformation channels; displacement, rotation and target are exact. The rig's
     offsets (``config.rig``) are how it records: x counts from where the tip meets the
     surface at ``contact_mm``, and the force carries the sensor's tare ``force_bias_N``.
+    A protocol beyond the feed's reach, or too long to record, is refused before any work.
     """
+    drive.check_reach(protocol, scene.gap_mm, tuple(v * 1e3 for v in scene.feed_range))
+    sharding.check_batch(1, sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt)))
     engine = engine or rollout.MjxEngine(scene, config.drive)
     params = interaction.make_params(config.tissue, config.friction)
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)

@@ -57,7 +57,7 @@ def phases(tr, gap_mm, i):
 def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scene, scene_config, recorded):
     params, signals = case(name, scene_config, recorded)
     want = engine.traces(params, signals, prescribed=True)
-    got = reduced.traces(params, signals)
+    got = reduced.traces(params, signals, prescribed=True)
     np.testing.assert_array_equal(got.x_mm, want.x_mm)
     np.testing.assert_array_equal(got.theta_deg, want.theta_deg)
     np.testing.assert_array_equal(got.ruptured, want.ruptured)
@@ -77,7 +77,7 @@ def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
         mjx64, reduced64 = MjxEngine(scene, scene_config.drive), ReducedEngine(scene, scene_config.drive)
         params, signals = case("layered", scene_config, recorded, jnp.float64)
         want = mjx64.traces(params, signals, prescribed=True)
-        got = reduced64.traces(params, signals)
+        got = reduced64.traces(params, signals, prescribed=True)
         assert got.force_N.dtype == np.float64
         for channel in CHANNELS:
             a, b = getattr(got, channel), getattr(want, channel)

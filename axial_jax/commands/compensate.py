@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from axial_jax import compensation, experiments, plots, results, rollout
+from axial_jax import compensation, drive, experiments, plots, results, rollout, sharding
 from axial_jax import trials as trials_lib
 from axial_jax.commands import common
 from axial_jax.errors import InputError
@@ -48,7 +48,7 @@ def register(sub):
                    help="standard deviation of the feed's fractional lead error (default 0.0015)")
     p.add_argument("--force-noise", type=float, default=None, metavar="N",
                    help="standard deviation of the six-axis sensor's axial force noise, N (default 0.02)")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
     p.add_argument("--out", metavar="DIR", default="results/compensate",
                    help="result directory (default results/compensate)")
@@ -90,9 +90,16 @@ def depths(text) -> tuple:
     return values
 
 
+def check_batch(scene, experiment, depth_mm, trials):
+    """Refuse, before any work, a batch of direct and compensated punctures too large for the devices."""
+    protocol = drive.Protocol(depth_mm, experiment.velocity_mm_s, experiment.rotation, dwell_s=experiment.dwell_s)
+    per_rollout = sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt))
+    sharding.check_batch(2 * trials, per_rollout)
+
+
 def run(args):
-    if args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if not 0 <= args.seed < 2**32:
+        raise InputError(f"--seed must be in [0, 2**32), got {args.seed}")
     toml = common.load_toml(args.config)
     for key, value in toml.items():
         if isinstance(value, dict) and key not in {"tissue", "friction", "drive"}:
@@ -109,9 +116,12 @@ def run(args):
                               dwell_s=args.dwell)
     scene, scene_cfg = common.scene_and_config(args, toml)
     run_positioning, run_depth = args.experiment in ("positioning", "all"), args.experiment in ("depth", "all")
-    for selected, depth_mm in ((run_positioning, positioning.depth_mm), (run_depth, max(depth.depths_mm))):
+    for selected, experiment, depth_mm, trials in (
+            (run_positioning, positioning, positioning.depth_mm, positioning.trials),
+            (run_depth, depth, max(depth.depths_mm), len(depth.depths_mm) * depth.trials_per_depth)):
         if selected:
             experiments.check_reach(scene, depth_mm)
+            check_batch(scene, experiment, depth_mm, trials)
     engine = rollout.MjxEngine(scene, scene_cfg.drive)
 
     start = time.perf_counter()

@@ -6,7 +6,7 @@ from pathlib import Path
 
 from axial_jax import identify as identify_lib
 from axial_jax import parameters as params_lib
-from axial_jax import polish, pso, recording, results
+from axial_jax import polish, pso, recording, results, sharding
 from axial_jax.commands import common, formats
 from axial_jax.commands import tissue as tissue_identify
 from axial_jax.commands import simulate
@@ -154,13 +154,15 @@ def run(args):
     common.check_sections(toml, common.SECTIONS | {"fit", "set"})
     config = configure(args, toml)
     scene, scene_base = common.scene_and_config(args, toml)
+    rows = args.trials if args.tissue is not None else 1
+    sharding.check_batch(rows * config.repeats * config.pso.n_particles, sharding.rollout_bytes(scene.model))
     fit, held, tip_law, boxes = settings(args, toml)
     scene_cfg = apply_settings(scene, scene_base, held, tip_law)
     params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
         return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
-    twin_engine = engine if hasattr(engine, "traces") and engine.name == "mjx" else None
+    twin_engine = engine if engine.name == "mjx" else None
     reference, source, truth, notes = _reference(args, toml, scene, scene_base, twin_engine)
     result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     result.warnings[:0] = notes

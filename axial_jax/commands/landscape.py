@@ -2,7 +2,7 @@
 
 import dataclasses
 
-from axial_jax import interaction, results, rollout
+from axial_jax import interaction, results, rollout, sharding
 from axial_jax import landscape as landscape_lib
 from axial_jax.commands import common
 from axial_jax.commands import simulate
@@ -31,7 +31,8 @@ def register(sub):
                    help="twin reference only: force-sensor noise standard deviation, N (default 0)")
     p.add_argument("--deformation-noise", type=float, default=0.0, metavar="MM",
                    help="twin reference only: deformation noise standard deviation, mm (default 0)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the twin's sensor noise (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
     add_protocol(p)
     common.add_scene(p)
     p.add_argument("--out", metavar="DIR", default="results/landscape",
@@ -40,13 +41,27 @@ def register(sub):
     p.set_defaults(func=run)
 
 
+def check_twin_only(args, toml):
+    """With --reference the recording gives the puncture: the twin's flags and sections are refused, not ignored."""
+    for flag in ("depth", "velocity", "rotation", "seed"):
+        if getattr(args, flag) is not None:
+            raise InputError(f"--{flag} describes the twin reference; with --reference the recording gives it")
+    for flag in ("noise", "deformation_noise"):
+        if getattr(args, flag):
+            raise InputError(f"--{flag.replace('_', '-')} is the twin's sensor noise; with --reference the "
+                             "recording has its own")
+    if "protocol" in toml or "truth" in toml:
+        raise InputError("[protocol] and [truth] describe the twin reference; with --reference the recording "
+                         "gives them")
+
+
 def run(args):
     for name in ("noise", "deformation_noise"):
         value = getattr(args, name)
         if not 0 <= value < float("inf"):
             raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
-    if args.seed is not None and args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
+    if args.seed is not None and not 0 <= args.seed < 2**32:
+        raise InputError(f"--seed must be in [0, 2**32), got {args.seed}")
     for flag in ("grid_k", "grid_c"):
         if getattr(args, flag) < 2:
             raise InputError(f"--{flag.replace('_', '-')} must be >= 2, got {getattr(args, flag)}")
@@ -58,7 +73,10 @@ def run(args):
     if not isinstance(boxes, dict) or set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
         raise InputError("config [bounds] of landscape takes k_N_per_mm and c_Ns_per_mm only")
     bounds = Bounds(**boxes)
+    if args.reference is not None:
+        check_twin_only(args, toml)
     scene, scene_cfg = common.scene_and_config(args, toml)
+    sharding.check_batch(args.grid_k * args.grid_c, sharding.rollout_bytes(scene.model))
     reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
                                                   deformation_noise_mm=args.deformation_noise,
                                                   seed=args.seed or 0)

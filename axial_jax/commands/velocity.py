@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from axial_jax import cspso, plots, results, rollout
+from axial_jax import cspso, drive, plots, results, rollout, sharding
 from axial_jax import velocity as velocity_lib
 from axial_jax.commands import common
 from axial_jax.errors import InputError
@@ -42,7 +42,8 @@ def register(sub):
                    help="independent CS-PSO minimisations of each f(v) (default 10)")
     p.add_argument("--surface", action=argparse.BooleanOptionalAction, default=True,
                    help="the depth-velocity surface over 54-60 mm (default on; --no-surface skips it)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the trials and the searches (default 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the trials and the searches, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
     p.add_argument("--out", metavar="DIR", default="results/velocity",
                    help="result directory (default results/velocity)")
@@ -56,8 +57,6 @@ def configure(args, toml) -> velocity_lib.Study:
             raise InputError(f"unexpected top-level config key {key!r} (known sections: {', '.join(sorted(SECTIONS))})")
         if key not in SECTIONS:
             raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(SECTIONS))})")
-    if args.seed is not None and args.seed < 0:
-        raise InputError(f"--seed must be >= 0, got {args.seed}")
     base = velocity_lib.Study()
     variability = common.build(velocity_lib.Variability, base.variability, toml.get("variability", {}),
                                "variability")
@@ -66,7 +65,21 @@ def configure(args, toml) -> velocity_lib.Study:
     values = common.overrides(args, FLAGS)
     if not args.surface:
         values["surface_depths_mm"] = ()
-    return common.build(velocity_lib.Study, study, dict(values, variability=variability, cspso=search), "study")
+    study = common.build(velocity_lib.Study, study, dict(values, variability=variability, cspso=search), "study")
+    if not 0 <= study.seed < 2**32:
+        raise InputError(f"--seed must be in [0, 2**32), got {study.seed}")
+    return study
+
+
+def check_study(scene, study):
+    """Refuse, before any work, sweeps beyond the feed's reach or the rig's velocity, or too large a batch."""
+    deepest = max((study.depth_mm, *study.surface_depths_mm))
+    for depth_mm, velocities, n in ((study.depth_mm, study.coarse_mm_s, len(study.coarse_mm_s)),
+                                    (deepest, study.fine_range_mm_s, study.groups)):
+        protocols = [drive.Protocol(depth_mm, v, rotation=False, dwell_s=study.dwell_s) for v in velocities]
+        drive.check_reach(protocols[0], scene.gap_mm, tuple(v * 1e3 for v in scene.feed_range))
+        steps = max(drive.steps(p, scene.gap_mm, scene.dt) for p in protocols)
+        sharding.check_batch(n * study.runs, sharding.rollout_bytes(scene.model, steps))
 
 
 def _sweep(s):
@@ -98,6 +111,7 @@ def run(args):
         coarse = surface = None
     else:
         scene, scene_cfg = common.scene_and_config(args, toml)
+        check_study(scene, study)
         engine = rollout.MjxEngine(scene, scene_cfg.drive)
         r = velocity_lib.run(engine, scene, scene_cfg, study)
         coarse, fine, fit, best = r.coarse, r.fine, r.fit, r.optimum
