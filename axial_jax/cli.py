@@ -28,8 +28,11 @@ def _cache():
 
 
 def parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="axial-jax", description=__doc__.split(".")[0] + ": needle-tissue identification "
+    from axial_jax import __version__
+
+    p = _Parser(prog="axial-jax", description="The axial-jax command line: needle-tissue identification "
                 "and axial compensation (units: mm, s, N).")
+    p.add_argument("--version", action="version", version=f"axial-jax {__version__}")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() first, to run one command over several hosts "
                         "(every process runs the same command; the cluster is detected from the environment)")

@@ -25,7 +25,6 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from axial_jax import fitness as fitness_lib
 from axial_jax import parameters as params_lib
 from axial_jax import pso as pso_lib
 from axial_jax import rollout

@@ -33,8 +33,7 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import (Measurement, Signals, Trace, batch_size, broadcast, interact, step_inputs,
-                               trace_from_si)
+from axial_jax.rollout import Batched, Measurement, Signals, interact, step_inputs
 from axial_jax.scene import Scene
 
 
@@ -78,7 +77,7 @@ def _prescribed_only(prescribed):
         raise InputError("the reduced engine runs prescribed-motion rollouts only; use the mjx engine")
 
 
-class ReducedEngine:
+class ReducedEngine(Batched):
     """Prescribed-motion rollouts of the tissue joint alone in a fused JAX scan, exact to MJX's step."""
 
     name = "reduced"
@@ -143,25 +142,6 @@ class ReducedEngine:
         args = (params, xs, controller_state)
         return sharding.over_batch(self.mesh, jax.vmap(one, in_axes=axes), args, axes, params.k.shape[0])
 
-    def _run(self, params, signals, objective, prescribed, record, controller=None, controller_state=None):
+    def check_mode(self, prescribed):
+        """Servo runs need the drive's dynamics: MJX's."""
         _prescribed_only(prescribed)
-        key = (objective, record, controller, controller_state is None)
-        if key not in self._compiled:
-            self._compiled[key] = jax.jit(
-                lambda p, xs, cst: self.batch(p, xs, objective, True, record, controller, cst))
-        xs = self.inputs(signals)
-        n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        return self._compiled[key](broadcast(params, n), xs, controller_state)
-
-    def fitness(self, params, signals, objective, prescribed=True):
-        """The objective of each rollout of the batch, (B,)."""
-        j, _ = self._run(params, signals, objective, prescribed, record=False)
-        return j
-
-    def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
-        """Per-step sensor outputs of each rollout of the batch (prescribed motion only: pass prescribed=True)."""
-        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
-                           controller_state)
-        *arrays, cst = out
-        return trace_from_si(signals.t, *(np.asarray(a) for a in arrays),
-                             jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)

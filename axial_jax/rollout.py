@@ -163,7 +163,38 @@ def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed
     return state, frc, interaction.tissue_force(frc, tissue_velocity)
 
 
-class MjxEngine:
+class Batched:
+    """``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted program per
+    kind of call (objective, mode, recording, controller), reused across calls of the same shapes."""
+
+    def check_mode(self, prescribed: bool):
+        """Refuse a mode the engine cannot run (every mode by default)."""
+
+    def _run(self, params, signals, objective, prescribed, record, controller=None, controller_state=None):
+        self.check_mode(prescribed)
+        key = (objective, prescribed, record, controller, controller_state is None)
+        if key not in self._compiled:
+            self._compiled[key] = jax.jit(
+                lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
+        xs = self.inputs(signals)
+        n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
+        return self._compiled[key](broadcast(params, n), xs, controller_state)
+
+    def fitness(self, params, signals, objective, prescribed=True):
+        """The objective of each rollout of the batch, (B,)."""
+        j, _ = self._run(params, signals, objective, prescribed, record=False)
+        return j
+
+    def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
+        """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""
+        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
+                           controller_state)
+        *arrays, cst = out
+        return trace_from_si(signals.t, *(np.asarray(a) for a in arrays),
+                             jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)
+
+
+class MjxEngine(Batched):
     """Rollouts on MuJoCo MJX, jitted and vmapped over the batch."""
 
     name = "mjx"
@@ -268,25 +299,3 @@ class MjxEngine:
         axes = (in_axes, 0, xs_axis, cst_axis)
         return sharding.over_batch(self.mesh, jax.vmap(one, in_axes=axes), (model, params, xs, controller_state),
                                    axes, params.k.shape[0])
-
-    def _run(self, params, signals, objective, prescribed, record, controller=None, controller_state=None):
-        key = (objective, prescribed, record, controller, controller_state is None)
-        if key not in self._compiled:
-            self._compiled[key] = jax.jit(
-                lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
-        xs = self.inputs(signals)
-        n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        return self._compiled[key](broadcast(params, n), xs, controller_state)
-
-    def fitness(self, params, signals, objective, prescribed=True):
-        """The objective of each rollout of the batch, (B,)."""
-        j, _ = self._run(params, signals, objective, prescribed, record=False)
-        return j
-
-    def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
-        """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""
-        _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
-                           controller_state)
-        *arrays, cst = out
-        return trace_from_si(signals.t, *(np.asarray(a) for a in arrays),
-                             jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)

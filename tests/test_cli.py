@@ -140,3 +140,12 @@ def test_no_traceback_from_the_installed_entry_point(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines()[-1].startswith("axial-jax: error: reference file not found")
     assert "Traceback" not in proc.stderr
+
+
+def test_version_and_module_entry_point():
+    import axial_jax
+
+    proc = subprocess.run([sys.executable, "-m", "axial_jax", "--version"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"axial-jax {axial_jax.__version__}"
+    assert axial_jax.__version__ != "0+unknown"

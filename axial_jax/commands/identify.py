@@ -1,7 +1,6 @@
 """``axial-jax identify``: any set of tissue and rig parameters from a recorded (or twin) puncture."""
 
 import dataclasses
-import math
 from pathlib import Path
 
 from axial_jax import identify as identify_lib

@@ -1,7 +1,6 @@
 """``axial-jax simulate``: a reference puncture trace from the twin, as CSV."""
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from axial_jax import drive, parameters, twin

@@ -1,0 +1,7 @@
+"""``python -m axial_jax``: the ``axial-jax`` command line."""
+
+import sys
+
+from axial_jax.cli import main
+
+sys.exit(main())
