@@ -35,7 +35,8 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import Measurement, Trace, batch_size, step_inputs, trace_from_si
+from axial_jax.rollout import batch_size, step_inputs
+from axial_jax.signals import Measurement, Trace, trace_from_si
 from axial_jax.scene import Scene
 
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from axial_jax import atomic
 from axial_jax.errors import InputError
-from axial_jax.rollout import Signals
+from axial_jax.signals import Signals
 
 REQUIRED = ("t_s", "x_mm", "force_N")
 OPTIONAL = ("deformation_mm", "theta_deg", "target_mm")

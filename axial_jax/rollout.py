@@ -17,7 +17,7 @@ objective accumulated inside the scan, O(batch) memory); the JAX engines
 which the swarm step, the polish and the intervals compile around.
 """
 
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -28,46 +28,11 @@ from axial_jax import drive as drive_lib
 from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
+from axial_jax.signals import Measurement, Signals, Trace, signals_from_command, trace_from_si
 from axial_jax.scene import Scene
 
-
-class Signals(NamedTuple):
-    """Per-step inputs shared by a batch (SI), on the simulation's time grid."""
-
-    t: np.ndarray  # (T,) time, s
-    x: np.ndarray  # (T,) feed displacement: commanded (servo) or prescribed (recorded), m
-    theta: np.ndarray  # (T,) needle rotation angle, commanded or prescribed, rad
-    force: np.ndarray  # (T,) reference axial force, N (zeros when there is none)
-    deformation: np.ndarray  # (T,) reference tissue deformation, m (zeros when there is none)
-    weight: np.ndarray = None  # (T,) objective weight of each step, s (None: dt at every step)
-
-
-def signals_from_command(cmd: drive_lib.Command) -> Signals:
-    """Signals of a commanded puncture with no reference to compare against."""
-    zeros = np.zeros_like(cmd.t)
-    return Signals(cmd.t, cmd.x, cmd.theta, zeros, zeros)
-
-
-class Trace(NamedTuple):
-    """Per-step outputs of a batch of rollouts, (B, T) each, in mm·s·N."""
-
-    t_s: np.ndarray
-    x_mm: np.ndarray  # linear displacement sensor (feed)
-    force_N: np.ndarray  # six-axis sensor, axial, positive when the tissue resists insertion
-    deformation_mm: np.ndarray  # tissue deformation
-    target_mm: np.ndarray  # target point displacement
-    theta_deg: np.ndarray  # needle rotation angle
-    ruptured: np.ndarray  # surface punctured (bool)
-    inserted_mm: np.ndarray  # inserted length carrying friction
-    controller: object = None  # per-step controller state (leaves (B, T, ...)), if a controller ran
-
-
-class Measurement(NamedTuple):
-    """What the rig's sensors read at the end of the previous step (SI)."""
-
-    x: jnp.ndarray  # linear displacement sensor, m
-    force: jnp.ndarray  # six-axis sensor, axial, N (positive when the tissue resists insertion)
-    deformation: jnp.ndarray  # tissue deformation, m
+__all__ = ["Batched", "Controller", "Engine", "Measurement", "MjxEngine", "Signals", "Trace", "TraceableEngine",
+           "batch_size", "broadcast", "interact", "signals_from_command", "step_inputs", "trace_from_si"]
 
 
 class Controller(Protocol):
@@ -82,13 +47,6 @@ class Controller(Protocol):
 
     def command(self, state, t, x_command, measured: Measurement):
         """(new state, feed command in m) from the planned command x0(t) and the sensors."""
-
-
-def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, controller=None) -> Trace:
-    """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) outputs in SI."""
-    t = np.broadcast_to(np.asarray(t), x.shape)
-    return Trace(t, x * 1e3, force, deformation * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3,
-                 controller)
 
 
 @runtime_checkable
