@@ -17,7 +17,9 @@ compensated runs of the same trials are one batch.
 
 The controller reads the force through the sensor's noise (``force_noise_N``,
 seeded per rollout by the key in its state). It knows only the nominal ``k`` and
-its readings, never the trial's true tissue.
+its readings, never the trial's true tissue. A rollout may carry its own nominal ``k``
+and settle time in its state (a patient's identified tissue, :mod:`axial_jax.experiments`),
+so rollouts compensating different patients share one batch and one compiled controller.
 """
 
 from dataclasses import dataclass
@@ -51,20 +53,30 @@ class State(NamedTuple):
     stop_force: jnp.ndarray  # the force reading that stopped it, N
     hold: jnp.ndarray  # where the feed is frozen after a stop, m
     force: jnp.ndarray  # the force reading this step (with noise), N
+    k: jnp.ndarray  # this rollout's nominal k for Δx = Fj/k, N/m (0: the controller's)
+    settle_s: jnp.ndarray  # this rollout's settle time, s (negative: the controller's)
 
 
-def initial_state(key, compensate=True, dtype=jnp.float32) -> State:
-    """The state before the puncture of one rollout: its sensor-noise key and its mode."""
+def initial_state(key, compensate=True, dtype=jnp.float32, k_N_per_mm=None, settle_s=None) -> State:
+    """The state before the puncture of one rollout: its sensor-noise key, its mode and, optionally,
+    its own nominal k (N/mm) and settle time (s); None uses the controller's."""
     zero, never = jnp.zeros((), dtype), -jnp.ones((), dtype)
     false, none = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
+    k = zero if k_N_per_mm is None else jnp.asarray(k_N_per_mm, dtype) * 1e3
+    settle = never if settle_s is None else jnp.asarray(settle_s, dtype)
     return State(key=jnp.asarray(key), compensate=jnp.asarray(compensate, bool), previous=zero, offset=zero,
                  applied=zero, time=zero, corrections=none, arrived_s=never, done=false, stopped=false,
-                 reason=none, stop_time=never, stop_force=zero, hold=zero, force=zero)
+                 reason=none, stop_time=never, stop_force=zero, hold=zero, force=zero, k=k, settle_s=settle)
 
 
-def initial_states(keys, compensate, dtype=jnp.float32) -> State:
-    """Per-rollout initial states (leaves (n, ...)) from (n, 2) keys and (n,) modes."""
-    return jax.vmap(lambda k, m: initial_state(k, m, dtype))(jnp.asarray(keys), jnp.asarray(compensate, bool))
+def initial_states(keys, compensate, dtype=jnp.float32, k_N_per_mm=None, settle_s=None) -> State:
+    """Per-rollout initial states (leaves (n, ...)) from (n, 2) keys, (n,) modes and, optionally, (n,)
+    nominal k (N/mm) and settle times (s), where 0 and a negative time stand for the controller's."""
+    n = len(keys)
+    k = jnp.zeros(n) if k_N_per_mm is None else jnp.asarray(k_N_per_mm)
+    settle = -jnp.ones(n) if settle_s is None else jnp.asarray(settle_s)
+    return jax.vmap(lambda key, m, kk, ss: initial_state(key, m, dtype, kk, ss))(
+        jnp.asarray(keys), jnp.asarray(compensate, bool), k, settle)
 
 
 @dataclass(frozen=True)
@@ -135,8 +147,9 @@ class Compensation:
         preset = (x_command == s.previous) & (x_command > 0) & (applied == s.offset)
         at_setpoint = preset & (jnp.abs(measured.x - (x_command + applied)) <= self.arrival_tolerance_mm * 1e-3)
         arrived = jnp.where(at_setpoint, jnp.where(s.arrived_s < 0, t, s.arrived_s), -1.0)
-        judge = s.compensate & at_setpoint & (t - arrived >= self.settle_s) & ~s.done & ~stopped
-        dx = force / (self.k_N_per_mm * 1e3)  # Eq. 7
+        settle = jnp.where(s.settle_s < 0, self.settle_s, s.settle_s)
+        judge = s.compensate & at_setpoint & (t - arrived >= settle) & ~s.done & ~stopped
+        dx = force / jnp.where(s.k > 0, s.k, self.k_N_per_mm * 1e3)  # Eq. 7
         change = jnp.abs(dx - s.offset) >= self.tolerance_mm * 1e-3
         apply = judge & change
         offset = jnp.where(apply, dx, s.offset)
@@ -144,5 +157,5 @@ class Compensation:
         arrived = jnp.where(apply, -1.0, arrived).astype(dtype)
         done = s.done | (judge & (~change | (corrections >= self.max_corrections)))
         state = State(key, s.compensate, x_command, offset, applied, t, corrections, arrived, done, stopped,
-                      reason, stop_time, stop_force, hold, force)
+                      reason, stop_time, stop_force, hold, force, s.k, s.settle_s)
         return state, jnp.where(stopped, hold, x_command + applied).astype(dtype)

@@ -13,9 +13,16 @@ direct and the compensated puncture of each trial side by side in one batch: the
 same tissue, lead error and sensor-noise key. The compensated runs know only the
 nominal (identified) k and c in their :class:`~axial_jax.compensation.Compensation`;
 the controller reads the force through the trials' sensor noise.
+
+With a :class:`Cohort` the trials are patients' needles and a third mode joins:
+``patient`` compensates each patient's needles with the k (and c, for the settle
+time) identified from that patient's first needle(s), recorded on the twin before
+(:func:`identify_patients`). All modes run on the same needles in one batch.
 """
 
-from dataclasses import dataclass, replace
+import math
+import time
+from dataclasses import dataclass, field, replace
 
 import jax
 import jax.numpy as jnp
@@ -23,9 +30,11 @@ import numpy as np
 
 from axial_jax import compensation, drive, rollout
 from axial_jax import identify as identify_lib
+from axial_jax import pso as pso_lib
 from axial_jax import trials as trials_lib
 from axial_jax.errors import InputError
 from axial_jax.identify import IdentifyConfig
+from axial_jax.reduced import ReducedEngine
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
 
@@ -71,6 +80,74 @@ class Depth:
             drive.Protocol(d, self.velocity_mm_s, self.rotation, dwell_s=self.dwell_s)
 
 
+MODES = ("direct", "nominal", "patient")
+PREFIX = {"direct": "direct", "nominal": "compensated", "patient": "patient"}
+"""Result-key prefix of each mode (``nominal`` keeps the ``compensated_*`` keys of before patient mode)."""
+
+
+@dataclass(frozen=True)
+class Cohort:
+    """Patients, each punctured by several needles: one tissue per patient, one lead error and noise per needle.
+
+    Attributes:
+      patients: number of patients.
+      needles: needles per patient, the identification needles included.
+      identify_needles: the first M needles of each patient, inserted directly and recorded for the
+        identification (force, feed x and, if ``deformation``, the deformation); the others are compensated.
+      deformation: the rig measures the tissue deformation (the paper's: vision + laser).
+      fit: the free parameters of the identification (:mod:`axial_jax.parameters`); k must be one.
+      pso: the swarm of each patient's identification (its stall rule on).
+    """
+
+    patients: int = 10
+    needles: int = 10
+    identify_needles: int = 1
+    deformation: bool = True
+    fit: tuple = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(n_particles=40, max_iterations=80,
+                                                                             stall_iterations=15))
+
+    def __post_init__(self):
+        for name in ("patients", "needles", "identify_needles"):
+            _positive_int(name, getattr(self, name))
+        if self.identify_needles >= self.needles:
+            raise InputError(f"identify_needles ({self.identify_needles}) must be below needles ({self.needles}): "
+                             f"a patient needs at least one needle to compensate")
+        if not isinstance(self.deformation, bool):
+            raise InputError(f"deformation must be true or false, got {self.deformation!r}")
+        object.__setattr__(self, "fit", IdentifyConfig(fit=self.fit).fit)
+        if "k_N_per_mm" not in self.fit:
+            raise InputError(f"fit must include k_N_per_mm (the compensation uses it), got {', '.join(self.fit)}")
+        if not isinstance(self.pso, pso_lib.PSOConfig):
+            raise InputError(f"pso must be a PSOConfig, got {self.pso!r}")
+
+    @property
+    def compensated(self) -> int:
+        """Needles compensated per patient."""
+        return self.needles - self.identify_needles
+
+    def identify_config(self) -> IdentifyConfig:
+        return IdentifyConfig(pso=self.pso, fit=self.fit, repeats=1, diagnostics=True)
+
+
+def draw_cohort(trial_config: trials_lib.TrialConfig, cohort: Cohort) -> trials_lib.Trials:
+    """The cohort's needles, patient-major ((patients·needles,) leaves): each patient's tissue drawn once
+    from the preset, each needle's lead error and noise key from a seed derived from (seed, patient)."""
+    tissue = trials_lib.draw(trial_config, cohort.patients)
+    seed = lambda p: int(np.random.SeedSequence([trial_config.seed, p]).generate_state(1)[0])
+    needles = [trials_lib.draw(replace(trial_config, seed=seed(p)), cohort.needles) for p in range(cohort.patients)]
+    per = lambda a: np.repeat(np.asarray(a, float), cohort.needles)
+    return trials_lib.Trials(k_N_per_mm=per(tissue.k_N_per_mm), c_Ns_per_mm=per(tissue.c_Ns_per_mm),
+                             friction_scale=per(tissue.friction_scale),
+                             lead_error=np.concatenate([n.lead_error for n in needles]),
+                             noise_key=np.concatenate([n.noise_key for n in needles]))
+
+
+def _take(trials: trials_lib.Trials, index) -> trials_lib.Trials:
+    """Some of the trials (copies)."""
+    return trials_lib.Trials(*(np.array(a)[index] for a in trials))
+
+
 def _positive_int(name, value):
     if not isinstance(value, int) or isinstance(value, bool) or value < 1:
         raise InputError(f"{name} must be a positive integer, got {value!r}")
@@ -100,114 +177,234 @@ def check_reach(scene: Scene, depth_mm, margin_mm=20.0):
                          f"{scene.feed_range[1] * 1e3:g} mm")
 
 
-def _twice(tree):
-    """Every leaf repeated: the batch of the direct runs followed by the compensated ones."""
-    return jax.tree_util.tree_map(lambda a: np.concatenate([np.asarray(a), np.asarray(a)]), tree)
+def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
+         trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s, modes: dict) -> dict:
+    """Every mode's punctures of each trial, one batch of (modes·n), and their axial deviations (mm).
+
+    ``modes`` maps a mode name to ``(compensate, k_N_per_mm, settle_s)``: whether it compensates and
+    its per-trial nominal k and settle time ((n,) arrays, or None for the controller's). ``cmd``
+    holds the planned commands (x, theta (T,) or (n, T)); ``depths_mm`` (n,) the planned depths;
+    ``read_s`` (n,) when each deviation is read. Returns per mode a dict of (n,) arrays, and ``trace``.
+    """
+    n, m = len(trials.k_N_per_mm), len(modes)
+    repeat = lambda a: np.concatenate([np.asarray(a)] * m)
+    x = trials_lib.realised_travel(trials, cmd.x)
+    theta = np.broadcast_to(cmd.theta, x.shape)
+    zeros = np.zeros_like(cmd.t)
+    signals = rollout.Signals(cmd.t, repeat(x), repeat(theta), zeros, zeros)
+    per_trial = lambda value, default: np.full(n, default) if value is None else np.asarray(value, float)
+    states = compensation.initial_states(
+        repeat(trials.noise_key), np.repeat([on for on, _, _ in modes.values()], n),
+        k_N_per_mm=np.concatenate([per_trial(k, 0.0) for _, k, _ in modes.values()]),
+        settle_s=np.concatenate([per_trial(t, -1.0) for _, _, t in modes.values()]))
+    params = jax.tree_util.tree_map(repeat, trials_lib.params(trials, scene_config))
+    tr = engine.traces(params, signals, controller=controller, controller_state=states)
+    planned = scene.gap_mm + repeat(np.asarray(depths_mm, float))
+    read = np.minimum(np.round(repeat(np.asarray(read_s, float)) / scene.dt).astype(int), len(cmd.t) - 1)
+    rows = np.arange(m * n)
+    deviation = tr.x_mm[rows, read].astype(float) - planned - tr.target_mm[rows, read].astype(float)
+    st = tr.controller
+    out = {"trace": tr}
+    for i, mode in enumerate(modes):
+        part = slice(i * n, (i + 1) * n)
+        out[mode] = {"deviation_mm": deviation[part], "stopped": np.asarray(st.stopped[part, -1]),
+                     "reason": np.asarray(st.reason[part, -1]), "stop_time_s": np.asarray(st.stop_time[part, -1]),
+                     "stop_force_N": np.asarray(st.stop_force[part, -1]),
+                     "corrections": np.asarray(st.corrections[part, -1]), "converged": np.asarray(st.done[part, -1]),
+                     "peak_force_N": np.abs(tr.force_N[part]).max(1)}
+    return out
 
 
 def punctures(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
               trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s) -> dict:
-    """Direct and compensated punctures of each trial, one batch of 2n, and their axial deviations (mm).
-
-    ``cmd`` holds the planned commands (x, theta (T,) or (n, T)); ``depths_mm`` (n,) the planned
-    depths; ``read_s`` (n,) when each deviation is read.
-    """
-    n = len(trials.k_N_per_mm)
-    x = trials_lib.realised_travel(trials, cmd.x)
-    theta = np.broadcast_to(cmd.theta, x.shape)
-    zeros = np.zeros_like(cmd.t)
-    signals = rollout.Signals(cmd.t, _twice(x), _twice(theta), zeros, zeros)
-    states = compensation.initial_states(_twice(trials.noise_key), np.repeat([False, True], n))
-    tr = engine.traces(_twice(trials_lib.params(trials, scene_config)), signals, controller=controller,
-                       controller_state=states)
-    planned = scene.gap_mm + _twice(np.asarray(depths_mm, float))
-    read = np.minimum(np.round(_twice(np.asarray(read_s, float)) / scene.dt).astype(int), len(cmd.t) - 1)
-    rows = np.arange(2 * n)
-    deviation = tr.x_mm[rows, read].astype(float) - planned - tr.target_mm[rows, read].astype(float)
-    st = tr.controller
-    half = lambda a: (np.asarray(a[:n]), np.asarray(a[n:]))
-    return {
-        "deviation_mm": half(deviation),
-        "stopped": half(st.stopped[:, -1]),
-        "reason": half(st.reason[:, -1]),
-        "stop_time_s": half(st.stop_time[:, -1]),
-        "stop_force_N": half(st.stop_force[:, -1]),
-        "corrections": half(st.corrections[:, -1]),
-        "converged": half(st.done[:, -1]),
-        "peak_force_N": half(np.abs(tr.force_N).max(1)),
-        "trace": tr,
-    }
+    """Direct and compensated (nominal) punctures of each trial, one batch of 2n (:func:`runs`):
+    each quantity as a (direct, compensated) pair, and the batch's ``trace``."""
+    out = runs(engine, scene, scene_config, controller, trials, cmd, depths_mm, read_s,
+               {"direct": (False, None, None), "nominal": (True, None, None)})
+    pairs = {key: (out["direct"][key], out["nominal"][key]) for key in out["direct"]}
+    return dict(pairs, trace=out["trace"])
 
 
 def positioning(engine, scene, scene_config, controller, experiment: Positioning,
-                trial_config: trials_lib.TrialConfig) -> dict:
-    """Fig. 16: |deviation| of each puncture with and without compensation, and the coincidence rates."""
+                trial_config: trials_lib.TrialConfig, modes=("direct", "nominal"), cohort: "Cohort" = None,
+                identifier=None) -> dict:
+    """Fig. 16: |deviation| of each puncture in each mode, and the coincidence rates.
+
+    Without a cohort, ``experiment.trials`` drawn trials; with one, its compensated needles
+    (``identifier``: the identification's engine, default a reduced one).
+    """
     check_reach(scene, experiment.depth_mm)
-    controller = replace(controller, force_noise_N=trial_config.force_noise_N)
     protocol = drive.Protocol(experiment.depth_mm, experiment.velocity_mm_s, experiment.rotation,
                               dwell_s=experiment.dwell_s)
-    trials = trials_lib.draw(trial_config, experiment.trials)
-    cmd = drive.command(protocol, scene.gap_mm, scene.dt)
-    depths = np.full(experiment.trials, experiment.depth_mm)
-    read = stop_time(scene, protocol, depths) + experiment.dwell_s
-    runs = punctures(engine, scene, scene_config, controller, trials, cmd, depths, read)
-    direct, compensated = (np.abs(d) for d in runs["deviation_mm"])
-    return {
-        "depth_mm": experiment.depth_mm,
-        "threshold_mm": experiment.threshold_mm,
-        "direct_mm": direct,
-        "compensated_mm": compensated,
-        "direct_signed_mm": runs["deviation_mm"][0],
-        "compensated_signed_mm": runs["deviation_mm"][1],
-        "direct_coincidence": float(np.mean(direct < experiment.threshold_mm)),
-        "compensated_coincidence": float(np.mean(compensated < experiment.threshold_mm)),
-        **_safety(runs),
-        "trials": _trial_table(trials),
-    }
+    r = _compare(engine, scene, scene_config, controller, trial_config, protocol, (experiment.depth_mm,),
+                 experiment.trials, modes, cohort, identifier)
+    out = {"depth_mm": experiment.depth_mm, "threshold_mm": experiment.threshold_mm}
+    for mode in r["modes"]:
+        deviation = r["runs"][mode]["deviation_mm"]
+        out[ABS_KEY[mode]] = np.abs(deviation)
+        out[f"{PREFIX[mode]}_signed_mm"] = deviation
+        out[f"{PREFIX[mode]}_coincidence"] = float(np.mean(np.abs(deviation) < experiment.threshold_mm))
+    return {**out, **r["report"]}
 
 
-def depth(engine, scene, scene_config, controller, experiment: Depth, trial_config: trials_lib.TrialConfig) -> dict:
-    """Fig. 17: mean and spread of |deviation| against depth, with and without compensation."""
+def depth(engine, scene, scene_config, controller, experiment: Depth, trial_config: trials_lib.TrialConfig,
+          modes=("direct", "nominal"), cohort: "Cohort" = None, identifier=None) -> dict:
+    """Fig. 17: mean, spread and maximum of |deviation| against depth in each mode.
+
+    Without a cohort, ``experiment.trials_per_depth`` drawn trials; with one, its compensated
+    needles, each patient identified afresh at each depth from its first needles' punctures there.
+    """
     check_reach(scene, max(experiment.depths_mm))
-    controller = replace(controller, force_noise_N=trial_config.force_noise_N)
     protocol = drive.Protocol(experiment.depths_mm[-1], experiment.velocity_mm_s, experiment.rotation,
                               dwell_s=experiment.dwell_s)
-    per, n_depths = experiment.trials_per_depth, len(experiment.depths_mm)
-    depths = np.repeat(experiment.depths_mm, per)
-    drawn = trials_lib.draw(trial_config, per)
+    r = _compare(engine, scene, scene_config, controller, trial_config, protocol, experiment.depths_mm,
+                 experiment.trials_per_depth, modes, cohort, identifier)
+    out = {"depth_mm": list(experiment.depths_mm)}
+    for mode in r["modes"]:
+        deviation = np.abs(r["runs"][mode]["deviation_mm"]).reshape(len(experiment.depths_mm), -1)
+        prefix = PREFIX[mode]
+        out.update({f"{prefix}_mean_mm": deviation.mean(1), f"{prefix}_std_mm": deviation.std(1),
+                    f"{prefix}_max_mm": deviation.max(1), ABS_KEY[mode]: deviation})
+    return {**out, **r["report"]}
+
+
+ABS_KEY = {"direct": "direct_mm", "nominal": "compensated_mm", "patient": "patient_deviation_mm"}
+"""Result key of each mode's |deviation| per puncture."""
+
+
+def check_modes(modes) -> tuple:
+    """The modes in canonical order."""
+    modes = tuple(modes)
+    if not modes or len(set(modes)) != len(modes) or any(m not in MODES for m in modes):
+        raise InputError(f"modes must be distinct names among {', '.join(MODES)}, got {', '.join(modes) or 'none'}")
+    return tuple(m for m in MODES if m in modes)
+
+
+def _compare(engine, scene, scene_config, controller, trial_config, protocol, depths_mm, n, modes, cohort,
+             identifier) -> dict:
+    """Every mode's punctures of the same trials at every depth (depth-major), one batch, and the record.
+
+    The trials are n drawn ones, or the cohort's compensated needles (patient-major); the same
+    trials are punctured at every depth. ``protocol`` is the deepest puncture's.
+    """
+    modes = check_modes(modes)
+    if "patient" in modes and cohort is None:
+        raise InputError("patient mode needs a cohort (patients and their needles)")
+    controller = replace(controller, force_noise_N=trial_config.force_noise_N)
+    if cohort is None:
+        drawn = trials_lib.draw(trial_config, n)
+    else:
+        needles = draw_cohort(trial_config, cohort)
+        needle = np.arange(len(needles.k_N_per_mm)) % cohort.needles
+        drawn = _take(needles, needle >= cohort.identify_needles)
+    n, n_depths = len(drawn.k_N_per_mm), len(depths_mm)
     trials = jax.tree_util.tree_map(lambda a: np.concatenate([np.asarray(a)] * n_depths), drawn)
-    cmd = commands(scene, protocol, experiment.depths_mm)
-    cmd = drive.Command(cmd.t, np.repeat(cmd.x, per, axis=0), np.repeat(cmd.theta, per, axis=0))
-    read = stop_time(scene, protocol, depths) + experiment.dwell_s
-    runs = punctures(engine, scene, scene_config, controller, trials, cmd, depths, read)
-    direct, compensated = (np.abs(d).reshape(-1, per) for d in runs["deviation_mm"])
-    return {
-        "depth_mm": list(experiment.depths_mm),
-        "direct_mean_mm": direct.mean(1),
-        "compensated_mean_mm": compensated.mean(1),
-        "direct_std_mm": direct.std(1),
-        "compensated_std_mm": compensated.std(1),
-        "direct_mm": direct,
-        "compensated_mm": compensated,
-        **_safety(runs),
-        "trials": _trial_table(drawn),
-    }
+    cmd = commands(scene, protocol, depths_mm)
+    depths = np.repeat(depths_mm, n)
+    read = stop_time(scene, protocol, depths) + protocol.dwell_s
+    spec = {"direct": (False, None, None), "nominal": (True, None, None)}
+    report = {}
+    if "patient" in modes:
+        k, settle, patients, identification = identify_patients(engine, scene, scene_config, trial_config, cohort,
+                                                                needles, cmd, depths_mm, controller, identifier)
+        per_needle = lambda a: np.repeat(a, cohort.compensated, axis=1).ravel()
+        spec["patient"] = (True, per_needle(k), per_needle(settle))
+        report = {"patients": patients, "identification": identification,
+                  "needle_patient": np.repeat(np.arange(cohort.patients), cohort.compensated)}
+    rows = drive.Command(cmd.t, np.repeat(cmd.x, n, axis=0), np.repeat(cmd.theta, n, axis=0))
+    out = runs(engine, scene, scene_config, controller, trials, rows, depths, read, {m: spec[m] for m in modes})
+    report.update(_safety(out, modes), trials=_trial_table(drawn))
+    return {"modes": modes, "runs": out, "report": report}
 
 
-def _safety(runs) -> dict:
-    """How many runs the force threshold stopped, and the compensation loop's work."""
-    return {
-        "direct_stopped": runs["stopped"][0],
-        "compensated_stopped": runs["stopped"][1],
-        "direct_stop_reason": [compensation.STOP_REASONS[int(r)] for r in runs["reason"][0]],
-        "compensated_stop_reason": [compensation.STOP_REASONS[int(r)] for r in runs["reason"][1]],
-        "direct_stop_force_N": np.where(runs["stopped"][0], runs["stop_force_N"][0], np.nan),
-        "compensated_stop_force_N": np.where(runs["stopped"][1], runs["stop_force_N"][1], np.nan),
-        "direct_peak_force_N": runs["peak_force_N"][0],
-        "compensated_peak_force_N": runs["peak_force_N"][1],
-        "corrections": runs["corrections"][1],
-        "converged": runs["converged"][1],
-    }
+def identify_patients(engine, scene, scene_config, trial_config, cohort, needles, cmd, depths_mm, controller,
+                      identifier=None):
+    """Each patient identified at each depth from its first needles' direct punctures there.
+
+    The first ``identify_needles`` needles of each patient are punctured directly on the servo
+    twin (``engine``) along ``cmd`` (x, theta (depths, T)) and recorded with their sensor noise
+    (:func:`record`); each depth's recordings are one identification (one swarm per recording,
+    on ``identifier``, default the exact reduced engine). A patient's parameters pool its
+    recordings (:func:`_pooled`). It compensates with its identified k and a settle time of one
+    identified time constant c/k; when k is not determined (or not finite) it falls back to the
+    controller's nominal k and c, and c alone undetermined falls back to the nominal c.
+
+    Returns k (N/mm) and settle times (s), each (depths, patients), one record per (depth,
+    patient) and one per identification batch (``wall_s``: the swarms, their compile and the
+    intervals, for all patients of the depth at once; ``swarm_wall_s``: the swarms and compile).
+    Nothing here reads a needle's truth but the twin's recording and the record's ``truth``.
+    """
+    identifier = identifier or ReducedEngine(scene, scene_config.drive)
+    p_n, m = cohort.patients, cohort.identify_needles
+    first = _take(needles, [p * cohort.needles + j for p in range(p_n) for j in range(m)])
+    rows = jax.tree_util.tree_map(lambda a: np.concatenate([a] * len(depths_mm)), first)
+    planned = drive.Command(cmd.t, np.repeat(cmd.x, p_n * m, axis=0), np.repeat(cmd.theta, p_n * m, axis=0))
+    refs = record(engine, scene_config, trial_config, rows, planned, cohort.deformation)
+    k, settle = np.empty((len(depths_mm), p_n)), np.empty((len(depths_mm), p_n))
+    records, batches = [], []
+    for d, depth_mm in enumerate(depths_mm):
+        start = time.perf_counter()
+        result = identify_lib.identify(refs[d * p_n * m:(d + 1) * p_n * m], scene, scene_config,
+                                       cohort.identify_config(), engine=identifier, progress=False)
+        wall_s = time.perf_counter() - start
+        batches.append({"depth_mm": float(depth_mm), "swarms": len(result.fitness), "wall_s": wall_s,
+                        "swarm_wall_s": result.wall_s, "compile_s": result.compile_s,
+                        "iterations": result.iterations, "stop_reasons": result.stop_counts(),
+                        "warnings": result.warnings})
+        for p in range(p_n):
+            tables = [identify_lib.identifiability(result, r) for r in range(p * m, (p + 1) * m)]
+            identified = {name: _pooled([t[name] for t in tables]) for name in cohort.fit}
+            kk, cc = identified["k_N_per_mm"], identified.get("c_Ns_per_mm", {"identifiable": False})
+            fallback = not kk["identifiable"]
+            k_used = controller.k_N_per_mm if fallback else kk["value"]
+            c_used = cc["value"] if cc["identifiable"] and not fallback else controller.c_Ns_per_mm
+            k[d, p], settle[d, p] = k_used, c_used / k_used
+            i = p * cohort.needles
+            records.append({
+                "patient": p, "depth_mm": float(depth_mm), "identified": identified,
+                "truth": {"k_N_per_mm": float(needles.k_N_per_mm[i]), "c_Ns_per_mm": float(needles.c_Ns_per_mm[i]),
+                          "friction_scale": float(needles.friction_scale[i])},
+                "k_N_per_mm": float(k_used), "c_Ns_per_mm": float(c_used), "settle_s": float(settle[d, p]),
+                "fallback": fallback,
+                "why": f"k not determined ({kk.get('why', 'not identified')}): nominal k and c" if fallback else None,
+                "identify_wall_s": wall_s})
+    return k, settle, records, batches
+
+
+def _pooled(entries) -> dict:
+    """A parameter over one patient's recordings (:func:`axial_jax.identify.identifiability` entries).
+
+    Each recording is an independent measurement of the same tissue, so the estimate is the
+    inverse-variance mean of those that determine it (weights 1/half-width² of their 95 %
+    intervals) with the correspondingly narrower interval; one recording keeps its own.
+    """
+    good = [e for e in entries if e["identifiable"] and math.isfinite(e["value"])
+            and all(math.isfinite(v) for v in e["ci95"]) and e["ci95"][1] > e["ci95"][0]]
+    if not good:
+        e = entries[0]
+        why = e.get("why") or ("not finite" if not math.isfinite(e["value"]) else "not identified")
+        return {"value": e["value"], "ci95": e["ci95"], "identifiable": False, "why": why, "recordings": 0}
+    if len(good) == 1:
+        return {"value": good[0]["value"], "ci95": good[0]["ci95"], "identifiable": True, "recordings": 1}
+    w = np.array([4 / (e["ci95"][1] - e["ci95"][0]) ** 2 for e in good])
+    value = float(np.sum(w * np.array([e["value"] for e in good])) / np.sum(w))
+    half = float(np.sum(w) ** -0.5)
+    return {"value": value, "ci95": [value - half, value + half], "identifiable": True, "recordings": len(good)}
+
+
+def _safety(runs, modes) -> dict:
+    """Per mode how many runs the force threshold stopped, and the compensation loop's work."""
+    out = {}
+    for mode in modes:
+        r, prefix = runs[mode], PREFIX[mode]
+        out.update({f"{prefix}_stopped": r["stopped"],
+                    f"{prefix}_stop_reason": [compensation.STOP_REASONS[int(x)] for x in r["reason"]],
+                    f"{prefix}_stop_force_N": np.where(r["stopped"], r["stop_force_N"], np.nan),
+                    f"{prefix}_peak_force_N": r["peak_force_N"]})
+        if mode != "direct":
+            loop = "" if mode == "nominal" else f"{prefix}_"
+            out.update({f"{loop}corrections": r["corrections"], f"{loop}converged": r["converged"]})
+    return out
 
 
 def _trial_table(trials: trials_lib.Trials) -> dict:
@@ -216,13 +413,13 @@ def _trial_table(trials: trials_lib.Trials) -> dict:
             "friction_scale": trials.friction_scale, "lead_error": trials.lead_error}
 
 
-def tissue_references(engine, scene: Scene, scene_config: Config, protocol: drive.Protocol,
-                      trials: trials_lib.Trials, trial_config: trials_lib.TrialConfig) -> list:
-    """One twin recording per trial (its own tissue, lead error and seeded sensor noise).
+def record(engine, scene_config: Config, trial_config: trials_lib.TrialConfig, trials: trials_lib.Trials,
+           cmd: drive.Command, deformation=True) -> list:
+    """One twin recording per trial of its direct puncture along the planned ``cmd`` (x, theta (T,) or
+    (n, T)): its own tissue, lead error and seeded sensor noise; ``deformation``: the rig measures it.
 
     Force and deformation carry Gaussian noise; displacement and rotation are recorded exactly.
     """
-    cmd = drive.command(protocol, scene.gap_mm, scene.dt)
     x = trials_lib.realised_travel(trials, cmd.x)
     zeros = np.zeros_like(cmd.t)
     tr = engine.traces(trials_lib.params(trials, scene_config), rollout.Signals(cmd.t, x, cmd.theta, zeros, zeros))
@@ -230,10 +427,16 @@ def tissue_references(engine, scene: Scene, scene_config: Config, protocol: driv
     shape = tr.force_N.shape[1:]
     noise = lambda k: np.asarray(jax.vmap(lambda key: jax.random.normal(key, shape))(k), float)
     force = tr.force_N + trial_config.force_noise_N * noise(keys[:, 0])
-    deformation = tr.deformation_mm + trial_config.deformation_noise_mm * noise(keys[:, 1])
+    measured = tr.deformation_mm + trial_config.deformation_noise_mm * noise(keys[:, 1])
     return [Reference(t_s=np.asarray(cmd.t, float), x_mm=tr.x_mm[i].astype(float), force_N=force[i],
-                      deformation_mm=deformation[i], theta_deg=tr.theta_deg[i].astype(float))
+                      deformation_mm=measured[i] if deformation else None, theta_deg=tr.theta_deg[i].astype(float))
             for i in range(len(force))]
+
+
+def tissue_references(engine, scene: Scene, scene_config: Config, protocol: drive.Protocol,
+                      trials: trials_lib.Trials, trial_config: trials_lib.TrialConfig) -> list:
+    """One twin recording per trial of a direct puncture by ``protocol`` (:func:`record`)."""
+    return record(engine, scene_config, trial_config, trials, drive.command(protocol, scene.gap_mm, scene.dt))
 
 
 def identify_tissue(engine, scene: Scene, scene_config: Config, protocol: drive.Protocol,

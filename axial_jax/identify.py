@@ -15,6 +15,7 @@ is set), when its best fitness stalls, or at the iteration cap; each swarm's
 ``stop_reason`` says which.
 """
 
+import functools
 import math
 import time
 import warnings
@@ -525,13 +526,19 @@ def _r2(recorded, fitted):
     return 1.0 - float(np.sum(np.square(recorded - fitted))) / total if total > 0 else float("nan")
 
 
+@functools.lru_cache(maxsize=32)
+def _recorded(engine, objective):
+    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows)."""
+    return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True))
+
+
 def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:
     """How well the fitted twin reproduces a recording: R² and RMS per channel, and the fitted
     signals on the recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
     signals = reference.signals(engine.scene.dt)
     xs = engine.inputs(signals)
     params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype)[None])
-    _, out = jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True))(params, xs)
+    _, out = _recorded(engine, objective)(params, xs)
     force = reference.resample(np.asarray(out[1][0], float), engine.scene.dt)
     fit = {"force_r2": _r2(reference.force_N, force),
            "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),

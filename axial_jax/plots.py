@@ -111,6 +111,44 @@ def puncture(reference, title="Puncture"):
     return fig
 
 
+MODE_LABELS = {"direct": "direct", "nominal": "compensated, nominal k", "patient": "compensated, patient's k"}
+
+
+def positioning_modes(r, modes):
+    """|deviation| of each puncture against the threshold, one line per mode (Fig. 16)."""
+    from axial_jax.experiments import ABS_KEY, PREFIX
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for mode, marker in zip(modes, ("o-", "s-", "^-")):
+        values = np.asarray(r[ABS_KEY[mode]])
+        ax.plot(np.arange(1, len(values) + 1), values, marker, ms=4,
+                label=f"{MODE_LABELS[mode]} ({100 * r[f'{PREFIX[mode]}_coincidence']:.0f} % coincide, n={len(values)})")
+    ax.axhline(r["threshold_mm"], color="k", ls="--", lw=1, label=f"threshold {r['threshold_mm']:g} mm")
+    ax.set_xlabel("puncture (patient-major where a cohort)")
+    ax.set_ylabel("|axial deviation| (mm)")
+    ax.set_title(f"Positioning at {r['depth_mm']:g} mm")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def depth_modes(r, modes):
+    """Mean |deviation| against depth, error bars one standard deviation over the punctures, per mode (Fig. 17)."""
+    from axial_jax.experiments import ABS_KEY, PREFIX
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for mode, marker in zip(modes, ("o-", "s-", "^-")):
+        n = np.shape(r[ABS_KEY[mode]])[1]
+        ax.errorbar(r["depth_mm"], r[f"{PREFIX[mode]}_mean_mm"], yerr=r[f"{PREFIX[mode]}_std_mm"], fmt=marker,
+                    capsize=3, label=f"{MODE_LABELS[mode]} (n={n} per depth)")
+    ax.set_xlabel("puncture depth (mm)")
+    ax.set_ylabel("|axial deviation| (mm), mean ± 1 SD")
+    ax.set_title("Axial deviation against depth")
+    ax.legend(loc="best", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
 def close(figures):
     for fig in figures.values():
         plt.close(fig)

@@ -1,4 +1,5 @@
-"""``axial-jax compensate``: the positioning and depth experiments, direct against compensated."""
+"""``axial-jax compensate``: the positioning and depth experiments, direct against compensated
+with the nominal k and, per patient, with the k identified from the patient's first needles."""
 
 import json
 import time
@@ -21,12 +22,25 @@ def register(sub):
                        "compensation (Δx = Fj/k with the identified nominal k), on the same trials, and "
                        "write the deviations (mm), coincidence rates and figures like the paper's Figs. 16-17.")
     p.add_argument("--experiment", choices=EXPERIMENTS, default="all", help="which experiment (default all)")
+    p.add_argument("--mode", default="direct,nominal", metavar="MODE,...",
+                   help="comma-separated modes on the same punctures: direct, nominal (Δx = Fj/k with the "
+                   "nominal k), patient (each patient's k identified from its first needles; needs the "
+                   "cohort: --patients, --needles) (default direct,nominal)")
+    p.add_argument("--patients", type=common.positive_int, default=None,
+                   help="patient mode: patients, each with its own tissue drawn from --tissue (default 10)")
+    p.add_argument("--needles", type=common.positive_int, default=None,
+                   help="patient mode: needles per patient, the identification needles included (default 10)")
+    p.add_argument("--identify-needles", type=common.positive_int, default=None, metavar="M",
+                   help="patient mode: the first M needles of each patient are inserted directly and recorded; "
+                   "the patient's parameters pool their identifications (default 1)")
+    p.add_argument("--no-deformation", action="store_true",
+                   help="patient mode: the rig has no deformation channel; identify from force and feed x alone")
     p.add_argument("--trials", type=common.positive_int, default=20,
-                   help="punctures of the positioning experiment (default 20)")
+                   help="punctures of the positioning experiment without patient mode (default 20)")
     p.add_argument("--depth", type=float, default=30.0, metavar="MM",
                    help="depth of the positioning experiment, mm (default 30)")
     p.add_argument("--trials-per-depth", type=common.positive_int, default=10,
-                   help="punctures at each depth of the depth experiment (default 10)")
+                   help="punctures at each depth of the depth experiment without patient mode (default 10)")
     p.add_argument("--depths", default="50,55,60,65,70,75,80", metavar="MM,MM,...",
                    help="depths of the depth experiment, mm (default 50,55,...,80)")
     nominal = p.add_mutually_exclusive_group()
@@ -90,11 +104,27 @@ def depths(text) -> tuple:
     return values
 
 
-def check_batch(scene, experiment, depth_mm, trials):
-    """Refuse, before any work, a batch of direct and compensated punctures too large for the devices."""
+def modes(text) -> tuple:
+    """--mode: comma-separated mode names, in canonical order."""
+    return experiments.check_modes(tuple(m.strip() for m in text.split(",") if m.strip()))
+
+
+def cohort(args, selected) -> experiments.Cohort:
+    """The patient cohort of patient mode (None without it); its flags mean nothing elsewhere."""
+    flags = {"patients": args.patients, "needles": args.needles, "identify_needles": args.identify_needles}
+    given = {k: v for k, v in flags.items() if v is not None}
+    if "patient" not in selected:
+        if given or args.no_deformation:
+            raise InputError("--patients, --needles, --identify-needles and --no-deformation need --mode patient")
+        return None
+    return experiments.Cohort(**given, deformation=not args.no_deformation)
+
+
+def check_batch(scene, experiment, depth_mm, rollouts):
+    """Refuse, before any work, a batch of punctures too large for the devices."""
     protocol = drive.Protocol(depth_mm, experiment.velocity_mm_s, experiment.rotation, dwell_s=experiment.dwell_s)
     per_rollout = sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt))
-    sharding.check_batch(2 * trials, per_rollout)
+    sharding.check_batch(rollouts, per_rollout)
 
 
 def run(args):
@@ -104,6 +134,8 @@ def run(args):
     for key, value in toml.items():
         if isinstance(value, dict) and key not in {"tissue", "friction", "drive"}:
             raise InputError(f"unknown config section [{key}] (known: drive, friction, tissue)")
+    selected = modes(args.mode)
+    patients = cohort(args, selected)
     known = nominal(args)
     controller = compensation.Compensation(known["k_N_per_mm"], known["c_Ns_per_mm"],
                                            force_limit_N=args.force_limit)
@@ -116,66 +148,46 @@ def run(args):
                               dwell_s=args.dwell)
     scene, scene_cfg = common.scene_and_config(args, toml)
     run_positioning, run_depth = args.experiment in ("positioning", "all"), args.experiment in ("depth", "all")
-    for selected, experiment, depth_mm, trials in (
-            (run_positioning, positioning, positioning.depth_mm, positioning.trials),
-            (run_depth, depth, max(depth.depths_mm), len(depth.depths_mm) * depth.trials_per_depth)):
-        if selected:
+    per_depth = lambda n: n if patients is None else patients.patients * patients.compensated
+    for run_it, experiment, depth_mm, trials in (
+            (run_positioning, positioning, positioning.depth_mm, per_depth(positioning.trials)),
+            (run_depth, depth, max(depth.depths_mm), len(depth.depths_mm) * per_depth(depth.trials_per_depth))):
+        if run_it:
             experiments.check_reach(scene, depth_mm)
-            check_batch(scene, experiment, depth_mm, trials)
+            check_batch(scene, experiment, depth_mm, len(selected) * trials)
     engine = rollout.MjxEngine(scene, scene_cfg.drive)
 
     start = time.perf_counter()
-    out = {"nominal": known, "controller": controller, "trial_config": trial_config}
+    out = {"modes": list(selected), "nominal": known, "controller": controller, "trial_config": trial_config,
+           "cohort": patients}
     figures = {}
     if run_positioning:
-        out["positioning"] = experiments.positioning(engine, scene, scene_cfg, controller, positioning, trial_config)
+        out["positioning"] = experiments.positioning(engine, scene, scene_cfg, controller, positioning, trial_config,
+                                                     selected, patients)
         out["positioning_config"] = positioning
-        figures["positioning.png"] = figure_positioning(out["positioning"])
+        figures["positioning.png"] = plots.positioning_modes(out["positioning"], selected)
     if run_depth:
-        out["depth"] = experiments.depth(engine, scene, scene_cfg, controller, depth, trial_config)
+        out["depth"] = experiments.depth(engine, scene, scene_cfg, controller, depth, trial_config, selected, patients)
         out["depth_config"] = depth
-        figures["depth.png"] = figure_depth(out["depth"])
+        figures["depth.png"] = plots.depth_modes(out["depth"], selected)
     out.update(wall_s=time.perf_counter() - start, device=results.device(),
                scene={"path": str(scene.path), "config": scene_cfg})
     results.write(args.out, out, figures=figures)
     plots.close(figures)
     if "positioning" in out:
         r = out["positioning"]
-        print(f"positioning ({positioning.trials} punctures, {positioning.depth_mm:g} mm): coincidence "
-              f"{100 * r['direct_coincidence']:.0f} % direct, {100 * r['compensated_coincidence']:.0f} % "
-              f"compensated; mean |deviation| {np.mean(r['direct_mm']):.3f} -> {np.mean(r['compensated_mm']):.3f} mm")
+        coincide = ", ".join(f"{m} {100 * r[f'{experiments.PREFIX[m]}_coincidence']:.0f} %" for m in selected)
+        mean = ", ".join(f"{m} {np.mean(r[experiments.ABS_KEY[m]]):.3f} mm" for m in selected)
+        print(f"positioning ({len(r[experiments.ABS_KEY[selected[0]]])} punctures, {positioning.depth_mm:g} mm): "
+              f"coincidence {coincide}; mean |deviation| {mean}")
     if "depth" in out:
         r = out["depth"]
         print(f"depth {depth.depths_mm[0]:g}-{depth.depths_mm[-1]:g} mm: mean |deviation| "
-              f"{np.min(r['direct_mean_mm']):.3f}-{np.max(r['direct_mean_mm']):.3f} mm direct, "
-              f"{np.min(r['compensated_mean_mm']):.3f}-{np.max(r['compensated_mean_mm']):.3f} mm compensated")
+              + "; ".join(f"{m} {np.min(r[f'{experiments.PREFIX[m]}_mean_mm']):.3f}-"
+                          f"{np.max(r[f'{experiments.PREFIX[m]}_mean_mm']):.3f} mm" for m in selected))
+    for name in ("positioning", "depth"):
+        fallbacks = sum(p["fallback"] for p in out.get(name, {}).get("patients", []))
+        if fallbacks:
+            print(f"{name}: {fallbacks} patient identification(s) fell back to the nominal k")
     print(f"{out['wall_s']:.1f} s -> {args.out}/result.json")
     return 0
-
-
-def figure_positioning(r):
-    """Deviation of each puncture against the threshold, both methods (Fig. 16)."""
-    fig, ax = plots.plt.subplots(figsize=(7, 4))
-    n = np.arange(1, len(r["direct_mm"]) + 1)
-    ax.plot(n, r["direct_mm"], "o-", label=f"direct ({100 * r['direct_coincidence']:.0f} % coincide)")
-    ax.plot(n, r["compensated_mm"], "s-", label=f"compensated ({100 * r['compensated_coincidence']:.0f} % coincide)")
-    ax.axhline(r["threshold_mm"], color="k", ls="--", lw=1, label=f"threshold {r['threshold_mm']:g} mm")
-    ax.set_xlabel("puncture")
-    ax.set_ylabel("|axial deviation| (mm)")
-    ax.set_title(f"Positioning at {r['depth_mm']:g} mm")
-    ax.legend(loc="best")
-    ax.grid(True, alpha=0.3)
-    return fig
-
-
-def figure_depth(r):
-    """Mean deviation (± one standard deviation) against depth, both methods (Fig. 17)."""
-    fig, ax = plots.plt.subplots(figsize=(7, 4))
-    for key, label, marker in (("direct", "direct", "o-"), ("compensated", "compensated", "s-")):
-        ax.errorbar(r["depth_mm"], r[f"{key}_mean_mm"], yerr=r[f"{key}_std_mm"], fmt=marker, capsize=3, label=label)
-    ax.set_xlabel("puncture depth (mm)")
-    ax.set_ylabel("|axial deviation| (mm)")
-    ax.set_title("Axial deviation against depth")
-    ax.legend(loc="best")
-    ax.grid(True, alpha=0.3)
-    return fig

@@ -1,0 +1,142 @@
+"""Patient-specific compensation (issue 13): the cohort, patient mode, the truth it never reads, fallback, CLI."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_compensation import CONTROLLER, LOOP
+
+from axial_jax import cli, compensation, experiments, trials
+from axial_jax.errors import InputError
+from axial_jax.pso import PSOConfig
+from axial_jax.rollout import Measurement
+
+TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
+COHORT = experiments.Cohort(patients=2, needles=3,
+                            pso=PSOConfig(n_particles=16, max_iterations=20, stall_iterations=5))
+POSITIONING = experiments.Positioning(depth_mm=LOOP.depth_mm, dwell_s=LOOP.dwell_s)
+MODES = ("direct", "nominal", "patient")
+
+
+def test_cohort_draws_one_tissue_per_patient_and_its_own_needles():
+    a, b = experiments.draw_cohort(TRIALS, COHORT), experiments.draw_cohort(TRIALS, COHORT)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    for name in ("k_N_per_mm", "c_Ns_per_mm", "friction_scale"):
+        per = getattr(a, name).reshape(COHORT.patients, COHORT.needles)
+        assert (per == per[:, :1]).all() and per[0, 0] != per[1, 0]
+    assert len(set(a.lead_error)) == len(a.lead_error)
+    assert len({tuple(k) for k in a.noise_key}) == len(a.noise_key)
+    for bad in ({"identify_needles": 3, "needles": 3}, {"fit": ("c_Ns_per_mm",)}, {"patients": 0},
+                {"deformation": "no"}):
+        with pytest.raises(InputError):
+            experiments.Cohort(**bad)
+
+
+def test_a_rollouts_own_k_and_settle_time_replace_the_controllers():
+    ctl = compensation.Compensation(settle_s=1.0)
+    s = compensation.initial_state(jax.random.PRNGKey(0), True, k_N_per_mm=4.0, settle_s=0.0)
+    x = jnp.float32(0.03)
+    for t in (0.001, 0.002):
+        s, _ = ctl.command(s, jnp.float32(t), x, Measurement(x, jnp.float32(2.0), jnp.float32(0.0)))
+    assert float(s.offset) == pytest.approx(2.0 / 4e3, rel=1e-5)  # judged at once, with its own k
+
+
+@pytest.fixture(scope="module")
+def patient_run(engine, scene, scene_config, reduced):
+    return experiments.positioning(engine, scene, scene_config, CONTROLLER, POSITIONING, TRIALS, MODES, COHORT,
+                                   identifier=reduced)
+
+
+def test_patient_mode_identifies_each_patient_and_compensates_its_needles(patient_run):
+    r, n = patient_run, COHORT.patients * COHORT.compensated
+    for key in ("direct_mm", "compensated_mm", "patient_deviation_mm", "patient_signed_mm"):
+        assert r[key].shape == (n,)
+    np.testing.assert_array_equal(r["patient_deviation_mm"], np.abs(r["patient_signed_mm"]))
+    assert r["patient_coincidence"] == np.mean(r["patient_deviation_mm"] < r["threshold_mm"])
+    np.testing.assert_array_equal(r["needle_patient"], [0, 0, 1, 1])
+    assert not r["patient_stopped"].any() and r["patient_converged"].all()
+    assert r["patient_deviation_mm"].mean() < r["direct_mm"].mean() / 3
+    assert len(r["patients"]) == COHORT.patients
+    for p in r["patients"]:
+        k = p["identified"]["k_N_per_mm"]
+        assert not p["fallback"] and k["identifiable"] and k["ci95"][0] < k["value"] < k["ci95"][1]
+        assert p["k_N_per_mm"] == k["value"] and abs(k["value"] / p["truth"]["k_N_per_mm"] - 1) < 0.2
+        assert p["identify_wall_s"] > 0
+    assert r["identification"][0]["swarms"] == COHORT.patients
+
+
+def test_the_controller_never_reads_the_truth(monkeypatch, patient_run, engine, scene, scene_config, reduced):
+    """The drawn truth turned to garbage once the recordings exist changes nothing in patient mode."""
+    drawn, original = [], experiments.record
+
+    def draw(*args):
+        drawn.append(experiments.draw_cohort.__wrapped__(*args))
+        return drawn[-1]
+
+    def record(*args, **kwargs):
+        refs = original(*args, **kwargs)
+        for a in (drawn[0].k_N_per_mm, drawn[0].c_Ns_per_mm, drawn[0].friction_scale):
+            a[:] = 1e3
+        return refs
+
+    draw.__wrapped__ = experiments.draw_cohort
+    monkeypatch.setattr(experiments, "draw_cohort", draw)
+    monkeypatch.setattr(experiments, "record", record)
+    r = experiments.positioning(engine, scene, scene_config, CONTROLLER, POSITIONING, TRIALS, MODES, COHORT,
+                                identifier=reduced)
+    assert all(p["truth"]["k_N_per_mm"] == 1e3 for p in r["patients"])  # the garbage did land
+    np.testing.assert_array_equal(r["patient_signed_mm"], patient_run["patient_signed_mm"])
+    assert [p["k_N_per_mm"] for p in r["patients"]] == [p["k_N_per_mm"] for p in patient_run["patients"]]
+
+
+def test_an_undetermined_patient_falls_back_to_the_nominal_k(monkeypatch, engine, scene, scene_config, reduced):
+    original = experiments.identify_lib.identify
+
+    def failing(*args, **kwargs):
+        result = original(*args, **kwargs)
+        result.estimates[0] = np.nan  # patient 0's swarm
+        return result
+
+    monkeypatch.setattr(experiments.identify_lib, "identify", failing)
+    depth = experiments.Depth(depths_mm=(5.0, LOOP.depth_mm), trials_per_depth=1, dwell_s=LOOP.dwell_s)
+    r = experiments.depth(engine, scene, scene_config, CONTROLLER, depth, TRIALS, MODES, COHORT, identifier=reduced)
+    assert r["patient_deviation_mm"].shape == (2, COHORT.patients * COHORT.compensated)
+    np.testing.assert_allclose(r["patient_max_mm"], r["patient_deviation_mm"].max(1))
+    assert [(p["depth_mm"], p["patient"], p["fallback"]) for p in r["patients"]] == \
+        [(5.0, 0, True), (5.0, 1, False), (10.0, 0, True), (10.0, 1, False)]
+    fell = r["patients"][0]
+    assert fell["k_N_per_mm"] == CONTROLLER.k_N_per_mm and fell["why"].startswith("k not determined")
+    # patient 0's needles are compensated exactly as the nominal mode compensates them
+    first = r["needle_patient"] == 0
+    np.testing.assert_allclose(r["patient_deviation_mm"][:, first], r["compensated_mm"][:, first], atol=1e-6)
+
+
+def test_compensate_patient_mode_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = cli.main(["compensate", "--mode", "direct,nominal,patient", "--experiment", "positioning",
+                   "--patients", "2", "--needles", "3", "--depth", "10", "--dwell", "3", "--force-limit", "5",
+                   "--out", str(out)])
+    assert rc == 0
+    r = json.loads((out / "result.json").read_text())
+    assert r["modes"] == list(MODES) and r["cohort"]["patients"] == 2
+    p = r["positioning"]
+    assert {"direct_mm", "compensated_mm", "compensated_coincidence", "patient_coincidence",
+            "patient_deviation_mm", "patients"} <= set(p)
+    assert len(p["patient_deviation_mm"]) == 4 and len(p["patients"]) == 2
+    assert {"identified", "truth", "fallback", "identify_wall_s"} <= set(p["patients"][0])
+    assert (out / "positioning.png").stat().st_size > 0
+    assert "patient" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv", [["--mode", "patient,bogus"], ["--mode", ","], ["--patients", "2"],
+                                  ["--no-deformation"], ["--mode", "patient", "--patients", "0"],
+                                  ["--mode", "patient", "--needles", "2", "--identify-needles", "2"]])
+def test_compensate_patient_bad_input_exits_2_with_one_line(tmp_path, capsys, argv):
+    out = tmp_path / "bad"
+    assert cli.main(["compensate", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("axial-jax: error:") and "\n" not in err
+    assert not out.exists()
