@@ -47,6 +47,10 @@ IDENTIFIABLE_BOX = 0.05
 CORRELATED = 0.95
 """|correlation| above which two parameters are reported as traded against each other."""
 
+MISFIT = 2.0
+"""A fitted force deviating by more than this many times the recording's own noise (RMS against σ, and
+above 1 % of the force's range) means the twin does not explain the recording."""
+
 
 class Bounds:
     """Search boxes by parameter name, (low, high) in the name's units; unnamed ones keep their default."""
@@ -144,6 +148,7 @@ class Result:
     wall_s: float
     compile_s: float
     warnings: list
+    diagnostics_s: float = 0.0  # the fit and intervals after the swarm (not in wall_s)
     uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
     fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
     references: list = None  # the recordings, one per row
@@ -232,6 +237,7 @@ class Result:
                      for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
                                                  self.target, self.row)],
             force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
+            diagnostics_s=self.diagnostics_s,
             rollout_steps=self.rollout_steps,
             rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
             parameter_set=self.parameters,
@@ -505,11 +511,14 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         from axial_jax import uncertainty
 
+        started = time.perf_counter()
         result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
                        for r, ref in enumerate(refs)]
         result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
                               for r, ref in enumerate(refs)]
         notes.extend(identifiability_notes(result))
+        notes.extend(misfit_notes(result))
+        result.diagnostics_s = time.perf_counter() - started
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
@@ -589,6 +598,23 @@ def identifiability(result: Result, row: int = 0) -> dict:
         if name not in out:
             out[name] = {"value": value, "free": False, "std": None, "ci95": None, "identifiable": None}
     return out
+
+
+def misfit_notes(result: Result) -> list:
+    """One line when the fitted twin misses a recording by more than its noise explains."""
+    from axial_jax.recording import noise_std
+
+    missed = []
+    for ref, fit in zip(result.references, result.fits):
+        sigma, rms = noise_std(ref.force_N), fit["force_rms_N"]
+        if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(ref.force_N)):
+            missed.append((rms, sigma))
+    if not missed:
+        return []
+    rms, sigma = missed[0]
+    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): its force misses by "
+            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; free more parameters (friction_scale, "
+            f"contact_mm, force_bias_N, cutting_force_N, layers) or check the model"]
 
 
 def identifiability_notes(result: Result) -> list:

@@ -53,9 +53,11 @@ def test_six_parameters_recovered_jointly_with_a_deformation_channel(scene, scen
     assert _relative(est, truth, "friction_scale") < 0.05 and _relative(est, truth, "cutting_force_N") < 0.05
     assert abs(est["contact_mm"] - truth["contact_mm"]) < 0.1 and abs(est["force_bias_N"] - truth["force_bias_N"]) < 0.01
     # against the scene's defaults the same recording biases c badly: the nuisances matter
-    wrong = identify.identify(ref, scene, scene_config, identify.IdentifyConfig(pso=SWARM, seed=1, diagnostics=False),
+    wrong = identify.identify(ref, scene, scene_config, identify.IdentifyConfig(pso=SWARM, seed=1),
                               engine=reduced, progress=False)
     assert abs(wrong.c_mean / truth["c_Ns_per_mm"] - 1) > 0.10 or abs(wrong.k_mean / truth["k_N_per_mm"] - 1) > 0.03
+    assert any("does not explain" in w for w in wrong.warnings)  # and it says so
+    assert not any("does not explain" in w for w in polished.warnings + swarm.warnings)
     fit = polished.fits[0]
     assert fit["force_r2"] > 0.99 and fit["deformation_r2"] > 0.99
 
