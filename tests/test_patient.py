@@ -133,7 +133,8 @@ def test_compensate_patient_mode_end_to_end(tmp_path, capsys):
 
 @pytest.mark.parametrize("argv", [["--mode", "patient,bogus"], ["--mode", ","], ["--patients", "2"],
                                   ["--no-deformation"], ["--mode", "patient", "--patients", "0"],
-                                  ["--mode", "patient", "--needles", "2", "--identify-needles", "2"]])
+                                  ["--mode", "patient", "--needles", "2", "--identify-needles", "2"],
+                                  ["--mode", "patient", "--trials", "5"]])
 def test_compensate_patient_bad_input_exits_2_with_one_line(tmp_path, capsys, argv):
     out = tmp_path / "bad"
     assert cli.main(["compensate", *argv, "--out", str(out)]) == 2

@@ -35,11 +35,11 @@ def register(sub):
                    "the patient's parameters pool their identifications (default 1)")
     p.add_argument("--no-deformation", action="store_true",
                    help="patient mode: the rig has no deformation channel; identify from force and feed x alone")
-    p.add_argument("--trials", type=common.positive_int, default=20,
+    p.add_argument("--trials", type=common.positive_int, default=None,
                    help="punctures of the positioning experiment without patient mode (default 20)")
     p.add_argument("--depth", type=float, default=30.0, metavar="MM",
                    help="depth of the positioning experiment, mm (default 30)")
-    p.add_argument("--trials-per-depth", type=common.positive_int, default=10,
+    p.add_argument("--trials-per-depth", type=common.positive_int, default=None,
                    help="punctures at each depth of the depth experiment without patient mode (default 10)")
     p.add_argument("--depths", default="50,55,60,65,70,75,80", metavar="MM,MM,...",
                    help="depths of the depth experiment, mm (default 50,55,...,80)")
@@ -117,6 +117,9 @@ def cohort(args, selected) -> experiments.Cohort:
         if given or args.no_deformation:
             raise InputError("--patients, --needles, --identify-needles and --no-deformation need --mode patient")
         return None
+    if args.trials is not None or args.trials_per_depth is not None:
+        raise InputError("--trials and --trials-per-depth size the experiments without patient mode; with "
+                         "--mode patient the cohort does (--patients, --needles)")
     return experiments.Cohort(**given, deformation=not args.no_deformation)
 
 
@@ -142,9 +145,9 @@ def run(args):
     trial_config = trials_lib.TrialConfig(
         tissue=args.tissue, seed=args.seed,
         **common.overrides(args, {"lead_error": "lead_error_std", "force_noise": "force_noise_N"}))
-    positioning = experiments.Positioning(depth_mm=args.depth, trials=args.trials, threshold_mm=args.threshold,
+    positioning = experiments.Positioning(depth_mm=args.depth, trials=args.trials or 20, threshold_mm=args.threshold,
                                           dwell_s=args.dwell)
-    depth = experiments.Depth(depths_mm=depths(args.depths), trials_per_depth=args.trials_per_depth,
+    depth = experiments.Depth(depths_mm=depths(args.depths), trials_per_depth=args.trials_per_depth or 10,
                               dwell_s=args.dwell)
     scene, scene_cfg = common.scene_and_config(args, toml)
     run_positioning, run_depth = args.experiment in ("positioning", "all"), args.experiment in ("depth", "all")
