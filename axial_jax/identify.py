@@ -28,9 +28,10 @@ from tqdm.auto import tqdm
 
 from axial_jax import parameters as params_lib
 from axial_jax import pso as pso_lib
-from axial_jax import rollout
+from axial_jax import rollout, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
+from axial_jax.recording import noise_std
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
 
@@ -157,11 +158,15 @@ class Result:
     def names(self) -> tuple:
         return self.parameters.free
 
+    def _column(self, array, name) -> np.ndarray:
+        """A parameter's slice of ``array`` (…, S), or its fixed value where it was not identified."""
+        if name in self.names:
+            return array[..., self.names.index(name)].astype(float)
+        return np.full(array.shape[:-1], self.parameters.value(name))
+
     def values(self, name) -> np.ndarray:
         """(n,) each swarm's value of a parameter (its fixed value if it was not identified)."""
-        if name in self.names:
-            return self.estimates[:, self.names.index(name)].astype(float)
-        return np.full(len(self.fitness), self.parameters.value(name))
+        return self._column(self.estimates, name)
 
     @property
     def k_N_per_mm(self):
@@ -185,16 +190,11 @@ class Result:
 
     @property
     def history_k(self):
-        return self._history("k_N_per_mm")
+        return self._column(self.history, "k_N_per_mm")
 
     @property
     def history_c(self):
-        return self._history("c_Ns_per_mm")
-
-    def _history(self, name):
-        if name in self.names:
-            return self.history[:, :, self.names.index(name)]
-        return np.full(self.history_fitness.shape, self.parameters.value(name))
+        return self._column(self.history, "c_Ns_per_mm")
 
     def row_best(self, row=0) -> np.ndarray:
         """(S,) the estimate of a reference's best swarm (lowest fitness): robust to a repeat stuck elsewhere."""
@@ -296,17 +296,16 @@ class Result:
         return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
 
 
-def noise_floor(reference: Reference, objective: Objective, dt: float) -> float:
+def noise_floor(reference: Reference, objective: Objective, signals: rollout.Signals) -> float:
     """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
 
     Each channel's per-sample noise σ is estimated from the recording (robust second
     differences, :func:`axial_jax.recording.noise_std`); a step averaging n samples then
-    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE).
+    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE). ``signals``
+    is the recording on the simulation grid (:meth:`Reference.signals`), whose step weights are
+    n × the sample interval.
     """
-    from axial_jax.recording import noise_std
-
-    signals = reference.signals(dt)
-    n = reference.samples_per_step(dt).astype(float)
+    n = np.rint(signals.weight / reference.sample_interval_s)
     has = n > 0
     floor = np.zeros_like(n)
     channels = ((objective.use_force, reference.force_N, objective.force_scale_N),
@@ -448,7 +447,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     signals_rows = [r.signals(dt) for r in refs]
     signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
     base = params_lib.base_params(scene_config, scene.gap_mm)
-    floors = np.array([noise_floor(r, objective, dt) for r in refs])
+    floors = np.array([noise_floor(r, objective, s) for r, s in zip(refs, signals_rows)])
     target = np.full(rows, config.pso.fit_target)
     if config.noise_floor_factor is not None:
         target = np.maximum(target, config.noise_floor_factor * floors)
@@ -509,8 +508,6 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         references=refs,
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
-        from axial_jax import uncertainty
-
         started = time.perf_counter()
         result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
                        for r, ref in enumerate(refs)]
@@ -602,8 +599,6 @@ def identifiability(result: Result, row: int = 0) -> dict:
 
 def misfit_notes(result: Result) -> list:
     """One line when the fitted twin misses a recording by more than its noise explains."""
-    from axial_jax.recording import noise_std
-
     missed = []
     for ref, fit in zip(result.references, result.fits):
         sigma, rms = noise_std(ref.force_N), fit["force_rms_N"]

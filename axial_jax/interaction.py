@@ -28,6 +28,7 @@ yield falls back to the cutting force (a force drop, as at the capsule).
 from typing import NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from axial_jax import friction, units
 
@@ -93,9 +94,8 @@ def broadcast(params: Params, n: int, xp=jnp) -> Params:
 
 def batch_size(params: Params) -> int:
     """The batch size of a params pytree (1 if no leaf has a batch axis)."""
-    sizes = [v.shape[0] if name in LAYER_FIELDS and v.ndim == 2 else (1 if name in LAYER_FIELDS else v.size)
-             for name, v in zip(Params._fields, (jnp.asarray(v) for v in params))]
-    return max(int(s) for s in sizes)
+    own = lambda name: 1 if name in LAYER_FIELDS else 0  # a leaf's own dimensions, before any batch axis
+    return max(int(np.shape(v)[0]) if np.ndim(v) > own(name) else 1 for name, v in zip(Params._fields, params))
 
 
 class State(NamedTuple):

@@ -139,9 +139,7 @@ def with_values(config: Config, new: dict) -> Config:
             raise InputError(f"{name} must be a finite number, got {value!r}")
         _plausible(name, value)
     t, f, rig = config.tissue, config.friction, config.rig
-    tissue_fields = {n: v for n, v in new.items() if n in ("k_N_per_mm", "c_Ns_per_mm", "puncture_force_N",
-                                                        "cutting_force_N", "tip_stiffness_N_per_mm",
-                                                        "tip_stiffening_per_mm")}
+    tissue_fields = {n: v for n, v in new.items() if n in _TISSUE_FIELDS}
     layers = list(t.layers)
     for name, v in new.items():
         m = _LAYER.match(name)
@@ -150,17 +148,11 @@ def with_values(config: Config, new: dict) -> Config:
             layers[i] = replace(layers[i], **{m.group(2): float(v)})
     tissue = replace(t, **tissue_fields, layers=tuple(layers))
     if "friction_scale" in new:
-        s = _positive("friction_scale", new["friction_scale"])
+        s = float(new["friction_scale"])  # positive: its plausible range is
         f = replace(f, coulomb_N_per_mm=f.coulomb_N_per_mm * s, static_N_per_mm=f.static_N_per_mm * s,
                     viscous_Ns_per_mm2=f.viscous_Ns_per_mm2 * s)
     rig = replace(rig, **{n: float(new[n]) for n in OFFSETS if n in new})
     return replace(config, tissue=tissue, friction=f, rig=rig)
-
-
-def _positive(name, value):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise InputError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
 
 
 def default_box(name: str, value: float) -> tuple:

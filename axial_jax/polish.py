@@ -32,10 +32,9 @@ import numpy as np
 import optax
 
 from axial_jax import parameters as params_lib
-from axial_jax import rollout, uncertainty
+from axial_jax import identify, rollout, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import CandidateFitness
 
 
 @dataclass(frozen=True)
@@ -148,7 +147,7 @@ def make_step(objective_fn, config: PolishConfig):
 
 def row_objective(engine, objective: Objective, base, pset: params_lib.ParameterSet, box: params_lib.Box):
     """u (S,), scan inputs of one row -> its least-squares objective (a batch of one rollout)."""
-    fitness = CandidateFitness(engine, least_squares(objective), pset.free, pset.gap_mm)
+    fitness = identify.CandidateFitness(engine, least_squares(objective), pset.free, pset.gap_mm)
     return lambda u, xs: fitness(jax.nn.sigmoid(u)[None], xs, base, box)[0]
 
 
@@ -208,8 +207,6 @@ def after_swarm(engine, reference, scene_config, objective: Objective, swarm, po
     ``condition_number``, ``noise_std``, and a ``polish`` section with the before/after values,
     least-squares (ISE) and paper (ITAE-kind) fitness, and costs; and the polished swarm result.
     """
-    from axial_jax import identify
-
     polish_config = polish_config or PolishConfig()
     if not isinstance(engine, rollout.TraceableEngine):
         raise InputError(f"the gradient polish needs a traceable engine (mjx or reduced), not {engine.name}")
@@ -222,7 +219,7 @@ def after_swarm(engine, reference, scene_config, objective: Objective, swarm, po
     base = params_lib.base_params(scene_config, engine.scene.gap_mm)
     res = polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
     box = pset.box(xs[0].dtype)
-    fitness = jax.jit(CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness = jax.jit(identify.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
     fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
     polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]

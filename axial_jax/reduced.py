@@ -83,17 +83,13 @@ class ReducedEngine(Batched):
     name = "reduced"
 
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
-        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
-        self.scene = scene
-        self.drive = drive
-        self.mesh = sharding.mesh(devices)
+        super().__init__(scene, drive, devices)
         model = scene.tuned_model(drive)
         self.dtype = jax.dtypes.canonicalize_dtype(np.float64)
         self._mass = _tissue_inertia(model, scene)
         self._hub = _hub_force_model(model, scene)
         self._q0 = float(model.qpos0[scene.qpos["tissue"]])
         self._spring = float(model.qpos_spring[scene.qpos["tissue"]])
-        self._compiled = {}
 
     def _rollout(self, p, xs, objective, record, cst):
         """One puncture; returns the accumulated objective and (if record) per-step outputs as MJX's."""

@@ -63,10 +63,10 @@ class Reference:
         return float(np.median(np.diff(self.t_s)))
 
     def _grid(self, dt):
-        """The simulation grid (time since the first sample) and each sample's nearest step."""
+        """Each sample's time since the first, the simulation grid on that clock, each sample's nearest step."""
         since = self.t_s - self.t_s[0]
         t = np.arange(int(math.floor(since[-1] / dt + 1e-9)) + 1) * dt
-        return t, np.clip(np.rint(since / dt).astype(np.int64), 0, len(t) - 1)
+        return since, t, np.clip(np.rint(since / dt).astype(np.int64), 0, len(t) - 1)
 
     def signals(self, dt: float) -> Signals:
         """The recording on a simulation grid of step dt, in SI.
@@ -79,8 +79,7 @@ class Reference:
         sampled on the grid itself this is every step with weight dt. Time counts from the
         first sample.
         """
-        t, step = self._grid(dt)
-        since = self.t_s - self.t_s[0]
+        since, t, step = self._grid(dt)
         at = lambda a: np.interp(t, since, a) if a is not None else np.zeros_like(t)
         count = np.bincount(step, minlength=len(t)).astype(float)
         mean = lambda a: (np.bincount(step, weights=a, minlength=len(t)) / np.maximum(count, 1)
@@ -89,17 +88,12 @@ class Reference:
         return Signals(t, at(self.x_mm) * 1e-3, np.deg2rad(at(self.theta_deg)), mean(self.force_N),
                        mean(self.deformation_mm) * 1e-3, weight)
 
-    def samples_per_step(self, dt: float) -> np.ndarray:
-        """How many recorded samples each simulation step stands for (0 where none)."""
-        t, step = self._grid(dt)
-        return np.bincount(step, minlength=len(t))
-
     def resample(self, values, dt: float) -> np.ndarray:
         """Per-step values of a simulation (…, T) at the recording's samples (…, N), by linear interpolation."""
-        t, _ = self._grid(dt)
+        since, t, _ = self._grid(dt)
         values = np.asarray(values)
         flat = values.reshape(-1, values.shape[-1])
-        out = np.stack([np.interp(self.t_s - self.t_s[0], t, row) for row in flat])
+        out = np.stack([np.interp(since, t, row) for row in flat])
         return out.reshape(*values.shape[:-1], len(self.t_s))
 
     def write_csv(self, path):

@@ -125,6 +125,13 @@ class Batched:
     """``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted program per
     kind of call (objective, mode, recording, controller), reused across calls of the same shapes."""
 
+    def __init__(self, scene: Scene, drive: Drive, devices=None):
+        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
+        self.scene = scene
+        self.drive = drive
+        self.mesh = sharding.mesh(devices)
+        self._compiled = {}
+
     def check_mode(self, prescribed: bool):
         """Refuse a mode the engine cannot run (every mode by default)."""
 
@@ -158,13 +165,9 @@ class MjxEngine(Batched):
     name = "mjx"
 
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
-        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
-        self.scene = scene
-        self.drive = drive
-        self.mesh = sharding.mesh(devices)
+        super().__init__(scene, drive, devices)
         self.mx = mjx.put_model(scene.tuned_model(drive))
         self.d0 = mjx.make_data(self.mx)
-        self._compiled = {}
 
     def _model(self, k, c):
         """The batched model (Kelvin fields per rollout) and its in_axes."""

@@ -92,6 +92,19 @@ def build_config_tissue(cfg, values: dict, section: str):
     return dataclasses.replace(cfg, tissue=build(Tissue, cfg.tissue, values, section))
 
 
+def with_settings(cfg, values: dict, source: str):
+    """The configuration with named parameters (:mod:`axial_jax.parameters`) and ``tip_law`` set;
+    values may be numbers or their text; ``source`` (a flag or section) names them in errors."""
+    from axial_jax import parameters
+
+    values = dict(values)
+    if "tip_law" in values:
+        cfg = build_config_tissue(cfg, {"tip_law": values.pop("tip_law")}, source)
+    numbers = {n: v if isinstance(v, (int, float)) and not isinstance(v, bool) else number(source, n, str(v))
+               for n, v in values.items()}
+    return parameters.with_values(cfg, numbers) if numbers else cfg
+
+
 def engine(args, scene, scene_cfg):
     """The rollout engine ``--engine`` names (default MJX), over ``--devices``."""
     from axial_jax import native, reduced, rollout

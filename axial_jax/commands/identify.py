@@ -83,26 +83,16 @@ def _box(name, text):
 
 
 def settings(args, toml):
-    """(fit names, {name: value} to hold, tip law or None, {name: box}) from TOML, then flags."""
+    """(fit names, {name: value} to hold (tip_law among them), {name: box}) from TOML, then flags."""
     fit_section = toml.get("fit", {})
     fit = fit_section.get("names") if isinstance(fit_section, dict) else fit_section
     if getattr(args, "fit", None) is not None:
         fit = [n.strip() for n in args.fit.split(",") if n.strip()]
     held = dict(toml.get("set", {}))
     held.update(common.pairs(getattr(args, "set", None), "--set"))
-    tip_law = held.pop("tip_law", None)
-    held = {n: v if isinstance(v, (int, float)) and not isinstance(v, bool) else common.number("--set", n, str(v))
-            for n, v in held.items()}
     boxes = dict(toml.get("bounds", {}))
     boxes.update(common.pairs(getattr(args, "bounds", None), "--bounds", _box))
-    return tuple(fit) if fit is not None else params_lib.DEFAULT_FIT, held, tip_law, boxes
-
-
-def apply_settings(scene, scene_cfg, held, tip_law):
-    """The scene configuration with the held values and the tip law set."""
-    if tip_law is not None:
-        scene_cfg = common.build_config_tissue(scene_cfg, {"tip_law": tip_law}, "set")
-    return params_lib.with_values(scene_cfg, held) if held else scene_cfg
+    return tuple(fit) if fit is not None else params_lib.DEFAULT_FIT, held, boxes
 
 
 def configure(args, toml) -> identify_lib.IdentifyConfig:
@@ -122,7 +112,7 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
     pso_cfg = common.build(pso.PSOConfig, pso_cfg, flags, "pso")
     objective = common.build(Objective, base.objective, toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
-    fit, _, _, boxes = settings(args, toml)
+    fit, _, boxes = settings(args, toml)
     top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
     top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed",
                                        "noise_floor_factor": "noise_floor_factor"}))
@@ -155,8 +145,8 @@ def run(args):
     scene, scene_base = common.scene_and_config(args, toml)
     rows = args.trials if args.tissue is not None else 1
     sharding.check_batch(rows * config.repeats * config.pso.n_particles, sharding.rollout_bytes(scene.model))
-    fit, held, tip_law, boxes = settings(args, toml)
-    scene_cfg = apply_settings(scene, scene_base, held, tip_law)
+    fit, held, boxes = settings(args, toml)
+    scene_cfg = common.with_settings(scene_base, held, "--set")
     params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:

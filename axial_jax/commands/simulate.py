@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from axial_jax import drive, parameters, twin
+from axial_jax import drive, twin
 from axial_jax.commands import common
 from axial_jax.errors import InputError
 from axial_jax.reference import read_csv
@@ -36,23 +36,12 @@ def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, defo
     if args.reference is not None:
         return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
     truth = dict(common.PAPER_TRUTH, **toml.get("truth", {}))
-    truth_cfg = truth_config(scene_cfg, truth)
+    truth_cfg = common.with_settings(scene_cfg, truth, "truth")
     prot = protocol(args, toml)
     ref = twin.simulate(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
     source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
                        "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
     return ref, source, truth
-
-
-def truth_config(scene_cfg, truth: dict):
-    """The twin's configuration at a truth given by parameter names (tip_law too)."""
-    truth = dict(truth)
-    if "tip_law" in truth:
-        scene_cfg = common.build_config_tissue(scene_cfg, {"tip_law": truth.pop("tip_law")}, "truth")
-    for name, value in truth.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"truth {name} must be a number, got {value!r}")
-    return parameters.with_values(scene_cfg, truth)
 
 
 def register(sub):
@@ -87,14 +76,9 @@ def run(args):
     toml = common.load_toml(args.config)
     scene, cfg = common.scene_and_config(args, toml)
     truth = common.overrides(args, {"k": "k_N_per_mm", "c": "c_Ns_per_mm"})
-    for name, value in common.pairs(args.set, "--set").items():
-        truth[name] = value if name == "tip_law" else common.number("--set", name, value)
-    cfg = truth_config(cfg, truth)
+    truth.update(common.pairs(args.set, "--set"))
+    cfg = common.with_settings(cfg, truth, "--set")
     prot = protocol(args, toml)
-    reach = scene.gap_mm
-    if reach + prot.depth_mm > scene.feed_range[1] * 1e3:
-        raise InputError(f"--depth {prot.depth_mm:g} mm needs {reach + prot.depth_mm:g} mm of feed (gap "
-                         f"{reach:g} mm), beyond the feed's {scene.feed_range[1] * 1e3:g} mm")
     ref = twin.simulate(scene, cfg, prot, args.noise, args.deformation_noise, args.seed)
     ref.write_csv(Path(args.out))
     print(f"wrote {args.out}: {len(ref.t_s)} samples, final deformation {ref.deformation_mm[-1]:.3f} mm, "
