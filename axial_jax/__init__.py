@@ -2,8 +2,8 @@
 
 The public API, in the order data flows: scene -> rollout -> fitness ->
 optimizer -> results -> reports. Units: mm·s·N at every user-facing surface,
-SI inside MJCF/MJX. Identification: ``axial_jax.identify.identify`` (the module
-``identify`` holds it, with its ``IdentifyConfig`` and ``Result``).
+SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scene_config,
+IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification`).
 """
 
 import contextlib
@@ -24,7 +24,7 @@ from axial_jax.errors import InputError
 from axial_jax.experiments import Depth, Positioning
 from axial_jax.fitness import Objective
 from axial_jax.friction import Friction
-from axial_jax.identify import Bounds, IdentifyConfig, Result
+from axial_jax.identification import Bounds, IdentifyConfig, Result, identify
 from axial_jax.interaction import Params, make_params
 from axial_jax.native import NativeEngine
 from axial_jax.parameters import ParameterSet
@@ -42,6 +42,6 @@ __all__ = [
     "Bounds", "Compensation", "Depth", "Drive", "Engine", "Format", "Friction", "IdentifyConfig", "InputError",
     "Layer", "Measurement", "MjxEngine", "NativeEngine", "Objective", "ParameterSet", "Params", "PSOConfig",
     "Positioning", "Protocol", "ReducedEngine", "Reference", "Result", "Rig", "Scene", "Signals", "Tissue",
-    "TissuePreset", "Trace", "TraceableEngine", "TrialConfig", "__version__", "bundled_path", "make_params",
-    "read", "read_csv", "simulate",
+    "TissuePreset", "Trace", "TraceableEngine", "TrialConfig", "__version__", "bundled_path", "identify",
+    "make_params", "read", "read_csv", "simulate",
 ]

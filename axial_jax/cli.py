@@ -17,8 +17,9 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(message)
 
 
-def _cache():
-    """A persistent JAX compilation cache, so repeated runs skip most compiles."""
+def compile_cache():
+    """A persistent JAX compilation cache (``AXIAL_JAX_CACHE``, empty for none), so repeated runs skip
+    most compiles; the benchmarks share it."""
     import jax
 
     path = os.environ.get("AXIAL_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax"))
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
         outputs.check(args)
         if args.distributed:
             _distributed()
-        _cache()
+        compile_cache()
         return args.func(args) or 0
     except InputError as e:
         print(f"axial-jax: error: {e}", file=sys.stderr)

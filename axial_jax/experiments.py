@@ -20,6 +20,7 @@ time) identified from that patient's first needle(s), recorded on the twin befor
 (:func:`identify_patients`). All modes run on the same needles in one batch.
 """
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -28,12 +29,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import compensation, drive, rollout
-from axial_jax import identify as identify_lib
+from axial_jax import compensation, drive, rollout, sharding
+from axial_jax import identification as identify_lib
 from axial_jax import pso as pso_lib
 from axial_jax import trials as trials_lib
 from axial_jax.errors import InputError
-from axial_jax.identify import IdentifyConfig
+from axial_jax.identification import IdentifyConfig
 from axial_jax.reduced import ReducedEngine
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
@@ -324,7 +325,7 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
     The first ``identify_needles`` needles of each patient are punctured directly on the servo
     twin (``engine``) along ``cmd`` (x, theta (depths, T)) and recorded with their sensor noise
     (:func:`record`); each depth's recordings are one identification (one swarm per recording,
-    on ``identifier``, default the exact reduced engine). A patient's parameters pool its
+    on ``identifier``, default the exact reduced engine on the host CPU). A patient's parameters pool its
     recordings (:func:`_pooled`). It compensates with its identified k and a settle time of one
     identified time constant c/k; when k is not determined (or not finite) it falls back to the
     controller's nominal k and c, and c alone undetermined falls back to the nominal c.
@@ -334,7 +335,11 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
     intervals, for all patients of the depth at once; ``swarm_wall_s``: the swarms and compile).
     Nothing here reads a needle's truth but the twin's recording and the record's ``truth``.
     """
-    identifier = identifier or ReducedEngine(scene, scene_config.drive)
+    placed = contextlib.nullcontext
+    if identifier is None:  # a few small swarms, chains of small steps: on the host CPU
+        placed = sharding.on_host
+        with placed():
+            identifier = ReducedEngine(scene, scene_config.drive, devices=sharding.host_devices())
     p_n, m = cohort.patients, cohort.identify_needles
     first = _take(needles, [p * cohort.needles + j for p in range(p_n) for j in range(m)])
     rows = jax.tree_util.tree_map(lambda a: np.concatenate([a] * len(depths_mm)), first)
@@ -344,8 +349,9 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
     records, batches = [], []
     for d, depth_mm in enumerate(depths_mm):
         start = time.perf_counter()
-        result = identify_lib.identify(refs[d * p_n * m:(d + 1) * p_n * m], scene, scene_config,
-                                       cohort.identify_config(), engine=identifier, progress=False)
+        with placed():
+            result = identify_lib.identify(refs[d * p_n * m:(d + 1) * p_n * m], scene, scene_config,
+                                           cohort.identify_config(), engine=identifier, progress=False)
         wall_s = time.perf_counter() - start
         batches.append({"depth_mm": float(depth_mm), "swarms": len(result.fitness), "wall_s": wall_s,
                         "swarm_wall_s": result.wall_s, "compile_s": result.compile_s,
@@ -372,7 +378,7 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
 
 
 def _pooled(entries) -> dict:
-    """A parameter over one patient's recordings (:func:`axial_jax.identify.identifiability` entries).
+    """A parameter over one patient's recordings (:func:`axial_jax.identification.identifiability` entries).
 
     Each recording is an independent measurement of the same tissue, so the estimate is the
     inverse-variance mean of those that determine it (weights 1/half-width² of their 95 %
@@ -444,7 +450,7 @@ def identify_tissue(engine, scene: Scene, scene_config: Config, protocol: drive.
     """Fig. 14: n identifications, each against its own trial's reference, as one batch of n swarms.
 
     Swarm r's particles are rollouts driven by reference r's recorded motion and compared
-    with its force and deformation (:func:`axial_jax.identify.identify` with one row per
+    with its force and deformation (:func:`axial_jax.identify` with one row per
     trial). The identification knows the scene's nominal friction and puncture forces,
     never the trial's: the spread it reports includes that mismatch.
     """
@@ -476,3 +482,136 @@ def identify_tissue(engine, scene: Scene, scene_config: Config, protocol: drive.
         "history_fitness": result.history_fitness,
         "warnings": result.warnings,
     }
+
+
+def rollouts(setup, modes, cohort: Cohort = None) -> int:
+    """Punctures of one experiment's batch: every mode's, at every depth."""
+    per_depth = setup.trials if isinstance(setup, Positioning) else setup.trials_per_depth
+    if cohort is not None:
+        per_depth = cohort.patients * cohort.compensated
+    depths = 1 if isinstance(setup, Positioning) else len(setup.depths_mm)
+    return len(check_modes(modes)) * depths * per_depth
+
+
+@dataclass
+class Compensated:
+    """A compensation study (``axial-jax compensate``): each experiment's record and what it ran with (mm·s·N).
+
+    ``positioning`` and ``depth`` are the records of :func:`positioning` and :func:`depth`
+    (None when not run); ``nominal`` the k and c the controller knows and where they came from.
+    """
+
+    modes: tuple
+    nominal: dict
+    controller: compensation.Compensation
+    trial_config: trials_lib.TrialConfig
+    cohort: Cohort
+    positioning: dict
+    positioning_config: Positioning
+    depth: dict
+    depth_config: Depth
+    scene: dict
+    device: str
+    wall_s: float
+
+    @property
+    def warnings(self) -> list:
+        """Patients whose identification fell back to the nominal k, per experiment."""
+        out = []
+        for name in ("positioning", "depth"):
+            fallbacks = sum(p["fallback"] for p in (getattr(self, name) or {}).get("patients", []))
+            if fallbacks:
+                out.append(f"{name}: {fallbacks} patient identification(s) fell back to the nominal k")
+        return out
+
+    def to_dict(self) -> dict:
+        """The result as ``result.json`` holds it."""
+        out = {"command": "compensate", "modes": list(self.modes), "nominal": self.nominal,
+               "controller": self.controller, "trial_config": self.trial_config, "cohort": self.cohort}
+        for name in ("positioning", "depth"):
+            if getattr(self, name) is not None:
+                out[name], out[f"{name}_config"] = getattr(self, name), getattr(self, f"{name}_config")
+        return dict(out, wall_s=self.wall_s, device=self.device, scene=self.scene, warnings=self.warnings)
+
+    def figures(self) -> dict:
+        """Fig. 16 (``positioning.png``) and Fig. 17 (``depth.png``) of the experiments run."""
+        from axial_jax import plots
+
+        tissue, k = self.trial_config.tissue, self.nominal["k_N_per_mm"]
+        figures = {}
+        if self.positioning is not None:
+            figures["positioning.png"] = plots.positioning_modes(
+                self.positioning, self.modes, _what(self.positioning_config, tissue, k, self.cohort))
+        if self.depth is not None:
+            figures["depth.png"] = plots.depth_modes(self.depth, self.modes,
+                                                     _what(self.depth_config, tissue, k, self.cohort))
+        return figures
+
+    def save(self, out_dir):
+        """Write ``result.json`` and the figures as one whole result directory."""
+        from axial_jax import plots, results
+
+        figures = self.figures()
+        try:
+            results.write(out_dir, self.to_dict(), figures=figures)
+        finally:
+            plots.close(figures)
+
+    def summary(self) -> str:
+        """One line: each experiment's coincidence and mean |deviation| per mode, and the time."""
+        parts = []
+        if self.positioning is not None:
+            r, setup = self.positioning, self.positioning_config
+            coincide = " → ".join(f"{m} {100 * r[f'{PREFIX[m]}_coincidence']:.0f} %" for m in self.modes)
+            mean = ", ".join(f"{m} {np.mean(r[ABS_KEY[m]]):.3f} mm" for m in self.modes)
+            parts.append(f"positioning ({len(r[ABS_KEY[self.modes[0]]])} punctures, {setup.depth_mm:g} mm): "
+                         f"coincidence {coincide}; mean |deviation| {mean}")
+        if self.depth is not None:
+            r, d = self.depth, self.depth_config.depths_mm
+            parts.append(f"depth {d[0]:g}-{d[-1]:g} mm: mean |deviation| " + ", ".join(
+                f"{m} {np.min(r[f'{PREFIX[m]}_mean_mm']):.3f}-{np.max(r[f'{PREFIX[m]}_mean_mm']):.3f} mm"
+                for m in self.modes))
+        return "; ".join(parts) + f"; {self.wall_s:.1f} s"
+
+
+def _what(setup, tissue, k_N_per_mm, cohort) -> str:
+    """A figure's subtitle: the puncture, the trials and the controller's k."""
+    motion = "rotation" if setup.rotation else "direct"
+    who = f"{cohort.patients} patients × {cohort.compensated} needles" if cohort else f"{tissue} trials"
+    return (f"{motion} puncture at {setup.velocity_mm_s:g} mm/s, read {setup.dwell_s:g} s after the stop; "
+            f"{who}; nominal k {k_N_per_mm:g} N/mm")
+
+
+def compensate(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
+               trial_config: trials_lib.TrialConfig, setups, modes=("direct", "nominal"), cohort: Cohort = None,
+               nominal: dict = None, progress=False) -> Compensated:
+    """Run each experiment of ``setups`` (a :class:`Positioning`, a :class:`Depth`, or both) in every mode.
+
+    ``nominal`` records where the controller's k and c came from (default: the controller's own);
+    ``progress`` shows each batch on stderr (:mod:`axial_jax.progress`).
+    """
+    from axial_jax import progress as progress_lib
+    from axial_jax import results
+
+    modes = check_modes(modes)
+    kinds = {Positioning: "positioning", Depth: "depth"}
+    chosen = {kinds[type(s)]: s for s in setups if type(s) in kinds}
+    if not chosen or len(chosen) != len(tuple(setups)):
+        raise InputError("setups must hold one Positioning, one Depth, or one of each")
+    per_experiment = 2 if "patient" in modes else 1  # patient mode records its first needles first
+    bar = progress_lib.Progress("compensate", per_experiment * len(chosen), "batch", enabled=progress)
+    counted = progress_lib.Counting(engine, bar)
+    records = {}
+    start = time.perf_counter()
+    with bar:
+        for i, (name, setup) in enumerate(chosen.items()):
+            bar.phase(f"{name}: {rollouts(setup, modes, cohort)} punctures" + (", compiling" if i == 0 else ""))
+            run = positioning if name == "positioning" else depth
+            records[name] = run(counted, scene, scene_config, controller, setup, trial_config, modes, cohort)
+        bar.close(f"{len(chosen)} experiment(s) done")
+    nominal = nominal or {"k_N_per_mm": controller.k_N_per_mm, "c_Ns_per_mm": controller.c_Ns_per_mm,
+                          "source": "controller"}
+    return Compensated(modes, nominal, controller, trial_config, cohort, records.get("positioning"),
+                       chosen.get("positioning"), records.get("depth"), chosen.get("depth"),
+                       {"path": str(scene.path), "config": scene_config}, results.device(),
+                       time.perf_counter() - start)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 
 from axial_jax.errors import InputError
+from axial_jax.finite import sanitize  # noqa: F401 (the rollouts guard J with it: fitness.sanitize)
 
 KINDS = ("itae", "iae", "ise")
 
@@ -56,8 +57,3 @@ def increment(objective: Objective, t, force_error_N, deformation_error_m, weigh
         ef, ed = xp.abs(ef), xp.abs(ed)
     term = ef * objective.use_force + ed * objective.use_deformation
     return (t if objective.kind == "itae" else 1.0) * term * weight
-
-
-def sanitize(j, xp=jnp):
-    """A NaN or infinite fitness (a diverged rollout) becomes +inf, so it never wins."""
-    return xp.where(xp.isfinite(j), j, xp.inf)

@@ -13,7 +13,7 @@ import numpy as np
 from axial_jax import parameters as params_lib
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds
+from axial_jax.identification import Bounds
 
 
 class Landscape(NamedTuple):

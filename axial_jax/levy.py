@@ -1,4 +1,4 @@
-"""Symmetric alpha-stable (Levy) variates for the Levy-flight step of the PSO.
+"""Symmetric alpha-stable (Levy) variates, and the Levy flight of the PSO and CS–PSO.
 
 The paper draws Levy steps with stability index beta = 2. We sample them by the
 Chambers-Mallows-Stuck (CMS) method rather than Mantegna's algorithm, because
@@ -53,3 +53,9 @@ def stable(key, alpha, shape, dtype=jnp.float32):
     )
     # sin(αV) has the sign of V because |αV| < π.
     return jnp.sign(v) * jnp.minimum(jnp.exp(log_abs), jnp.finfo(dtype).max)
+
+
+def flight(key, x, best, alpha, beta):
+    """Levy-flight candidates around each particle, scaled by its distance to the best
+    (Eqs. 11-13; Yang & Deb's cuckoo egg): ``x + α·(x − best)·L(β)``, L drawn by :func:`stable`."""
+    return x + alpha * (x - best) * stable(key, beta, x.shape, x.dtype)

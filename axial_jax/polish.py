@@ -32,7 +32,7 @@ import numpy as np
 import optax
 
 from axial_jax import parameters as params_lib
-from axial_jax import identify, rollout, uncertainty
+from axial_jax import identification, rollout, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 
@@ -147,7 +147,7 @@ def make_step(objective_fn, config: PolishConfig):
 
 def row_objective(engine, objective: Objective, base, pset: params_lib.ParameterSet, box: params_lib.Box):
     """u (S,), scan inputs of one row -> its least-squares objective (a batch of one rollout)."""
-    fitness = identify.CandidateFitness(engine, least_squares(objective), pset.free, pset.gap_mm)
+    fitness = identification.CandidateFitness(engine, least_squares(objective), pset.free, pset.gap_mm)
     return lambda u, xs: fitness(jax.nn.sigmoid(u)[None], xs, base, box)[0]
 
 
@@ -197,9 +197,12 @@ def polish(engine, xs, start, pset: params_lib.ParameterSet, objective: Objectiv
     )
 
 
-def after_swarm(engine, reference, scene_config, objective: Objective, swarm, polish_config: PolishConfig = None,
-                truth=None):
+def after_swarm(swarm: identification.Result, *, engine, reference, scene_config, objective: Objective,
+                polish_config: PolishConfig = None, truth: dict = None):
     """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
+
+    ``swarm`` is the identification's result against ``reference`` on ``engine`` (traceable) with
+    ``scene_config`` and ``objective``; ``truth`` (a twin's, by parameter name) adds the errors.
 
     Returns the ``result.json`` entries: ``parameters`` (every free parameter's polished value,
     std, 95 % interval and identifiability), the legacy ``k_N_per_mm``/``c_Ns_per_mm`` with
@@ -219,12 +222,12 @@ def after_swarm(engine, reference, scene_config, objective: Objective, swarm, po
     base = params_lib.base_params(scene_config, engine.scene.gap_mm)
     res = polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
     box = pset.box(xs[0].dtype)
-    fitness = jax.jit(identify.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness = jax.jit(identification.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
     fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
     polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
     unc = polished.uncertainty[0]
-    table = identify.identifiability(polished)
+    table = identification.identifiability(polished)
     out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": unc["noise_std"]}
     for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
         if name in pset.free:
@@ -246,7 +249,7 @@ def after_swarm(engine, reference, scene_config, objective: Objective, swarm, po
         "wall_s": res.wall_s,
         "compile_s": res.compile_s,
     }
-    notes = [uncertainty.warning(unc["uncertainty"])] + identify.identifiability_notes(polished)
+    notes = [uncertainty.warning(unc["uncertainty"])] + identification.identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
                      "intervals assume the least-squares optimum")

@@ -33,7 +33,8 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import Batched, Measurement, Signals, interact, step_inputs
+from axial_jax.rollout import (Batched, Measurement, MjxEngine, Signals, constant_inertia, interact,
+                               step_inputs)
 from axial_jax.scene import Scene
 
 
@@ -85,6 +86,9 @@ class ReducedEngine(Batched):
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
         super().__init__(scene, drive, devices)
         model = scene.tuned_model(drive)
+        if not constant_inertia(model):
+            raise InputError("the reduced engine needs a scene whose inertia does not change with its "
+                             "configuration (its hub-force model is measured once)")
         self.dtype = jax.dtypes.canonicalize_dtype(np.float64)
         self._mass = _tissue_inertia(model, scene)
         self._hub = _hub_force_model(model, scene)
@@ -141,3 +145,12 @@ class ReducedEngine(Batched):
     def check_mode(self, prescribed):
         """Servo runs need the drive's dynamics: MJX's."""
         _prescribed_only(prescribed)
+
+
+def auto(scene: Scene, drive: Drive = Drive(), devices=None):
+    """The engine of prescribed-motion fits (``--engine auto``): this exact reduced engine where the
+    scene admits it, MJX where it does not (the same fitness, 10-1000x slower)."""
+    try:
+        return ReducedEngine(scene, drive, devices)
+    except InputError:
+        return MjxEngine(scene, drive, devices)

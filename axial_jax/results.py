@@ -5,10 +5,12 @@ so a failed run leaves no half-written result behind.
 """
 
 import dataclasses
+import datetime
 import json
 import math
 import platform
 from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
@@ -18,14 +20,38 @@ PACKAGES = ("axial_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "opta
 
 
 def versions() -> dict:
-    """Versions of Python and of the packages that produce a result."""
+    """Versions of Python and of the packages that produce a result, and the source's git commit."""
     out = {"python": platform.python_version()}
     for name in PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = None
+    out["commit"] = commit()
     return out
+
+
+def commit(root: Path = Path(__file__).resolve().parents[1]):
+    """The git commit checked out in ``root`` (the source tree axial_jax runs from), read from ``.git``
+    itself; None outside a checkout. Uncommitted changes are not seen."""
+    git = root / ".git"
+    try:
+        if git.is_file():  # a worktree: "gitdir: PATH"
+            git = (root / git.read_text().split(":", 1)[1].strip()).resolve()
+        head = (git / "HEAD").read_text().strip()
+        if not head.startswith("ref: "):
+            return head or None
+        ref = head[5:]
+        common = (git / (git / "commondir").read_text().strip()).resolve() if (git / "commondir").is_file() else git
+        for base in (git, common):
+            if (base / ref).is_file():
+                return (base / ref).read_text().strip()
+        for line in (common / "packed-refs").read_text().splitlines():
+            if line.endswith(f" {ref}"):
+                return line.split()[0]
+    except (OSError, IndexError, UnicodeDecodeError):
+        pass
+    return None
 
 
 def device() -> str:
@@ -66,7 +92,7 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, text
 
     Args:
       out_dir: the result directory.
-      result: the JSON object; ``versions`` is added if missing.
+      result: the JSON object; ``created`` (the UTC date and time) and ``versions`` are added if missing.
       arrays: {file name: {array name: array}} saved with ``np.savez``.
       figures: {file name: matplotlib figure} saved as PNG.
       texts: {file name: text} saved as UTF-8 (e.g. CSV tables).
@@ -79,6 +105,7 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, text
         return
     outputs.replaceable(out_dir, "result directory")
     result = dict(result)
+    result.setdefault("created", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"))
     result.setdefault("versions", versions())
     with atomic.directory(out_dir) as stage:
         for name, content in (arrays or {}).items():

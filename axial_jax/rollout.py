@@ -21,6 +21,7 @@ from typing import Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from mujoco import mjx
 
@@ -28,6 +29,7 @@ from axial_jax import drive as drive_lib
 from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
+from axial_jax.errors import InputError
 from axial_jax.signals import Measurement, Signals, Trace, signals_from_command, trace_from_si
 from axial_jax.scene import Scene
 
@@ -121,6 +123,50 @@ def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed
     return state, frc, interaction.tissue_force(frc, tissue_velocity)
 
 
+def constant_inertia(model, samples: int = 8, seed: int = 0) -> bool:
+    """Whether the model's joint-space inertia is the same in every configuration and its bias forces
+    vanish (a contact-free chain of slides and hinges about axes through the bodies'
+    centres of mass, as the bundled scene): then the step need not recompute them."""
+    d = mujoco.MjData(model)
+    rng = np.random.default_rng(seed)
+
+    def state():
+        mujoco.mj_forward(model, d)
+        inertia = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, d, inertia)
+        return inertia, np.abs(d.qfrc_bias).max(initial=0.0)
+
+    inertia0, _ = state()
+    scale = max(float(np.abs(inertia0).max()), 1e-300)
+    for _ in range(samples):
+        d.qpos[:] = model.qpos0 + rng.uniform(-0.1, 0.1, model.nq)
+        d.qvel[:] = rng.normal(size=model.nv)
+        inertia, bias = state()
+        if np.abs(inertia - inertia0).max() > 1e-12 * scale or bias > 1e-12:
+            return False
+    return True
+
+
+def _actuator_velocity(m, d):
+    return d.tree_replace({"_impl.actuator_velocity": d._impl.actuator_moment @ d.qvel})
+
+
+LEAN_FORWARD = (("kinematics", mjx.kinematics), ("com_pos", mjx.com_pos), ("transmission", mjx.transmission),
+                ("sensor_pos", mjx.sensor_pos), ("actuator_velocity", _actuator_velocity), ("com_vel", mjx.com_vel),
+                ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation),
+                ("fwd_acceleration", mjx.fwd_acceleration))
+"""The stages of :func:`lean_forward`, each under its own name in profiles."""
+
+
+def lean_forward(m, d):
+    """``mjx.forward`` less what :func:`constant_inertia` makes constant: the inertia and its factor
+    and the (vanishing) bias forces stay as the initial data computed them."""
+    for name, stage in LEAN_FORWARD:
+        with jax.named_scope(name):
+            d = stage(m, d)
+    return d.replace(qacc=d.qacc_smooth)
+
+
 class Batched:
     """``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted program per
     kind of call (objective, mode, recording, controller), reused across calls of the same shapes."""
@@ -164,10 +210,22 @@ class MjxEngine(Batched):
 
     name = "mjx"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1):
+        """``lean``: the step skips what this scene's chain makes constant (None: wherever
+        :func:`constant_inertia` holds); ``unroll``: timesteps per iteration of the compiled scan."""
         super().__init__(scene, drive, devices)
-        self.mx = mjx.put_model(scene.tuned_model(drive))
-        self.d0 = mjx.make_data(self.mx)
+        model = scene.tuned_model(drive)
+        if lean is None:
+            lean = constant_inertia(model)
+        elif lean and not constant_inertia(model):
+            raise InputError("lean MJX step: this scene's inertia or bias forces depend on the configuration")
+        if not (isinstance(unroll, int) and unroll >= 1):
+            raise InputError(f"unroll must be a positive integer, got {unroll!r}")
+        self.lean, self.unroll = lean, unroll
+        self.mx = mjx.put_model(model)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        self.d0 = mjx.put_data(model, data)
 
     def _model(self, k, c):
         """The batched model (Kelvin fields per rollout) and its in_axes."""
@@ -193,7 +251,8 @@ class MjxEngine(Batched):
         dtype = self.d0.qpos.dtype
 
         def step(carry, inp):
-            d, ist, pid, cst, meas, j = carry
+            (qpos, qvel), ist, pid, cst, meas, j = carry
+            d = self.d0.replace(qpos=qpos, qvel=qvel)
             t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = inp
             if prescribed:
                 x_prev, x, x_next = (v + p.contact_shift for v in (x_prev, x, x_next))
@@ -207,35 +266,40 @@ class MjxEngine(Batched):
                     cst, x = controller.command(cst, t, x, meas)
                 pid = drive_lib.pid_step(self.drive, pid, x - d.qpos[fq])
                 target = drive_lib.motor_target(self.drive, jnp.clip(x + pid.u, lo, hi), p.lead_error)
-            ist, frc, tissue_force = interact(s, p, ist, d.qpos[fq], d.qvel[fv], d.qvel[rv], d.qpos[tq],
-                                              d.qvel[tv])
+            with jax.named_scope("interaction"):
+                ist, frc, tissue_force = interact(s, p, ist, d.qpos[fq], d.qvel[fv], d.qvel[rv], d.qpos[tq],
+                                                  d.qvel[tv])
             xfrc = jnp.zeros_like(d.xfrc_applied)
             xfrc = xfrc.at[needle, 0].set(frc.axial).at[needle, 3].set(frc.torque)
             xfrc = xfrc.at[tissue, 0].set(tissue_force)
             ctrl = d.ctrl.at[s.actuator["feed_motor"]].set(target).at[s.actuator["rotation_motor"]].set(th)
             d = d.replace(ctrl=ctrl.astype(dtype), xfrc_applied=xfrc.astype(dtype))
             m_step = m.replace(dof_damping=m.dof_damping.at[tv].add(frc.damping.astype(dtype)))
-            d = mjx.forward(m_step, d)
-            if prescribed:
-                d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
-                              .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
-            d = mjx.sensor_acc(m_step, d)
+            with jax.named_scope("dynamics"):
+                d = (lean_forward if self.lean else mjx.forward)(m_step, d)
+                if prescribed:
+                    d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
+                                  .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
+                with jax.named_scope("sensor_acc"):
+                    d = mjx.sensor_acc(m_step, d)
             meas = Measurement(d.sensordata[sens["displacement"]], d.sensordata[sens["hub_force"]] + p.force_bias,
                                d.sensordata[sens["deformation"]])
-            j = j + fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, weight)
+            with jax.named_scope("objective"):
+                j = j + fitness_lib.increment(objective, t, meas.force - f_ref, meas.deformation - e_ref, weight)
             out = None
             if record:
                 out = (meas.x, meas.force, meas.deformation, d.sensordata[sens["target"]] - s.target0,
                        d.qpos[rq], ist.ruptured, frc.inserted, cst)
-            d = mjx.euler(m_step, d)
-            return (d, ist, pid, cst, meas, j), out
+            with jax.named_scope("euler"):
+                d = mjx.euler(m_step, d)
+            return ((d.qpos, d.qvel), ist, pid, cst, meas, j), out
 
         zero = jnp.zeros((), dtype)
         if cst is None:
             cst = controller.init(dtype) if controller is not None else zero
-        carry = (self.d0, interaction.init(dtype), drive_lib.pid_init(dtype), cst, Measurement(zero, zero, zero),
-                 zero)
-        (*_, j), out = jax.lax.scan(step, carry, xs)
+        carry = ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
+                 Measurement(zero, zero, zero), zero)
+        (*_, j), out = jax.lax.scan(step, carry, xs, unroll=self.unroll)
         return fitness_lib.sanitize(j), out
 
     def inputs(self, signals: Signals):

@@ -61,6 +61,28 @@ def check_batch(n_rollouts: int, bytes_per_rollout: int):
                          f"({_size(bytes_per_rollout)} each), beyond {where}; make the batch smaller")
 
 
+def host():
+    """The host CPU device, or None where JAX has no CPU backend."""
+    try:
+        return jax.devices("cpu")[0]
+    except RuntimeError:
+        return None
+
+
+def host_devices():
+    """``devices`` for an engine on the host CPU (None, all devices, where there is no CPU backend)."""
+    return None if host() is None else [host()]
+
+
+def on_host():
+    """Arrays and computations made inside go to the host CPU (the default device where there is none).
+
+    For work that is one long chain of small steps, one reference rollout or a few small swarms:
+    there an accelerator waits on its kernel launches, and a CPU core runs the chain sooner.
+    """
+    return jax.default_device(host())
+
+
 def mesh(devices=None) -> Mesh:
     """A batch mesh over ``devices``: None for all, an int n for the first n, or a list of devices."""
     available = jax.devices()

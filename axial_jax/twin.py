@@ -16,13 +16,18 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     offsets (``config.rig``) are how it records: x counts from where the tip meets the
     surface at ``contact_mm``, and the force carries the sensor's tare ``force_bias_N``.
     A protocol beyond the feed's reach, or too long to record, is refused before any work.
+    Without an ``engine`` the puncture runs on MJX on the host CPU.
     """
     drive.check_reach(protocol, scene.gap_mm, tuple(v * 1e3 for v in scene.feed_range))
     sharding.check_batch(1, sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt)))
-    engine = engine or rollout.MjxEngine(scene, config.drive)
     params = interaction.make_params(config.tissue, config.friction)
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)
-    tr = engine.traces(params, rollout.signals_from_command(cmd))
+    if engine is None:  # one rollout, a chain of small steps: on the host CPU
+        with sharding.on_host():
+            engine = rollout.MjxEngine(scene, config.drive, devices=sharding.host_devices())
+            tr = engine.traces(params, rollout.signals_from_command(cmd))
+    else:
+        tr = engine.traces(params, rollout.signals_from_command(cmd))
     rng = np.random.default_rng(seed)
     force = tr.force_N[0] + config.rig.force_bias_N + rng.normal(0.0, force_noise_N, tr.force_N.shape[1])
     deformation = tr.deformation_mm[0] + rng.normal(0.0, deformation_noise_mm, tr.t_s.shape[1])

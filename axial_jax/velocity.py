@@ -25,6 +25,7 @@ minimisation.
 
 import csv
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
@@ -322,3 +323,105 @@ def analyse(velocity_mm_s, deviation_mm, degree, config: cspso_lib.CSPSOConfig, 
     for i, u in enumerate(ux):
         runs[i, : count[i]] = d[v == u]
     return Sweep(ux, mean, std, runs), fit, optimum(fit, config, jax.random.key(seed), searches)
+
+
+PAPER = {"optimal_velocity_mm_s": [12.2, 12.6], "chosen_velocity_mm_s": 12.3, "r2": 0.9879,
+         "coarse": "deviation falls from 2 to 10 mm/s and rises from 10 to 30 mm/s"}
+"""The paper's findings, stored beside every velocity result for comparison."""
+
+
+@dataclass
+class StudyResult:
+    """A velocity study (``axial-jax velocity``) on the twin or on measured data (mm·s·N).
+
+    ``coarse`` and ``surface`` (the twin's :class:`Result`) are None for measured data.
+    """
+
+    study: Study
+    source: dict
+    coarse: Sweep
+    fine: Sweep
+    fit: polyfit.Fit
+    optimum: Optimum
+    surface: Result
+    device: str
+    wall_s: float
+
+    def to_dict(self) -> dict:
+        """The result as ``result.json`` holds it."""
+        sweep = lambda s: None if s is None else {"velocity_mm_s": s.velocity_mm_s, "deviation_mm": s.deviation_mm,
+                                                  "std_mm": s.std_mm, "runs_mm": s.runs_mm}
+        f, o = self.fit, self.optimum
+        out = {"command": "velocity", "source": self.source, "coarse": sweep(self.coarse), "fine": sweep(self.fine),
+               "fit": {"degree": f.degree, "coefficients": f.coefficients,
+                       "coefficients_order": "highest power first; f(v) in mm with v in mm/s",
+                       "r2": f.r2, "velocity_range_mm_s": f.domain},
+               "optimal_velocity_mm_s": o.velocity_mm_s, "optimal_deviation_mm": o.deviation_mm,
+               "optimal_velocity_std_mm_s": o.velocity_std_mm_s, "searches_velocity_mm_s": o.searches_mm_s,
+               "grid_optimal_velocity_mm_s": o.grid_velocity_mm_s, "surface": None}
+        r = self.surface
+        if r is not None and r.surface:
+            out["surface"] = {"depth_mm": r.surface_depths_mm, "velocity_mm_s": r.surface[0][0].velocity_mm_s,
+                              "deviation_mm": np.stack([s.deviation_mm for s, _, _ in r.surface]),
+                              "optimal_velocity_mm_s": [o.velocity_mm_s for _, _, o in r.surface],
+                              "optimal_deviation_mm": [o.deviation_mm for _, _, o in r.surface],
+                              "r2": [f.r2 for _, f, _ in r.surface],
+                              "coefficients": [f.coefficients for _, f, _ in r.surface]}
+        if self.device is not None:
+            out["device"] = self.device
+        return dict(out, wall_s=self.wall_s, study=self.study, paper=PAPER)
+
+    def figures(self) -> dict:
+        """Fig. 11 (``velocity_fine.png``) and, on the twin, Fig. 10 and Fig. 12."""
+        from axial_jax import plots
+
+        where = "measured data" if self.coarse is None else f"twin, direct puncture to {self.study.depth_mm:g} mm"
+        figures = {"velocity_fine.png": plots.velocity_fine(self.fine, self.fit, self.optimum, where)}
+        if self.coarse is not None:
+            figures["velocity_coarse.png"] = plots.velocity_coarse(self.coarse, self.study.depth_mm)
+        if self.surface is not None and self.surface.surface:
+            figures["velocity_surface.png"] = plots.velocity_surface(self.surface)
+        return figures
+
+    def save(self, out_dir):
+        """Write ``result.json`` and the figures as one whole result directory."""
+        from axial_jax import plots, results
+
+        figures = self.figures()
+        try:
+            results.write(out_dir, self.to_dict(), figures=figures)
+        finally:
+            plots.close(figures)
+
+    def summary(self) -> str:
+        """One line: the optimal velocity with its spread over the searches, the fit and the time."""
+        o, f = self.optimum, self.fit
+        return (f"optimal velocity {o.velocity_mm_s:.3f} mm/s (std {o.velocity_std_mm_s:.3f} over "
+                f"{len(o.searches_mm_s)} searches), deviation {o.deviation_mm:.4f} mm, fit degree {f.degree} "
+                f"R² {f.r2:.4f}, {self.wall_s:.1f} s")
+
+
+def study_twin(engine, scene: Scene, scene_config: Config, study: Study, progress=False) -> StudyResult:
+    """The whole study on the twin (:func:`run`); ``progress`` shows each sweep on stderr."""
+    from axial_jax import progress as progress_lib
+    from axial_jax import results
+
+    start = time.perf_counter()
+    sweeps = 2 + len(study.surface_depths_mm)
+    with progress_lib.Progress("velocity", sweeps, "sweep", enabled=progress) as bar:
+        bar.phase(f"compiling; a coarse sweep of {len(study.coarse_mm_s) * study.runs} punctures, then "
+                  f"{sweeps - 1} fine sweep(s) of {study.groups * study.runs}")
+        r = run(progress_lib.Counting(engine, bar), scene, scene_config, study)
+        bar.close(f"{sweeps} sweeps done")
+    source = {"twin": {"depth_mm": study.depth_mm, "scene": str(scene.path), "config": scene_config}}
+    return StudyResult(study, source, r.coarse, r.fine, r.fit, r.optimum, r, results.device(),
+                       time.perf_counter() - start)
+
+
+def study_data(path, study: Study) -> StudyResult:
+    """The fit and the minimum of measured ``velocity_mm_s,deviation_mm`` data (:func:`read_csv`, :func:`analyse`)."""
+    start = time.perf_counter()
+    v, d = read_csv(path)
+    fine, fit, best = analyse(v, d, study.degree, study.cspso, study.seed, study.searches)
+    return StudyResult(study, {"file": str(Path(path).resolve()), "rows": len(v)}, None, fine, fit, best, None,
+                       None, time.perf_counter() - start)

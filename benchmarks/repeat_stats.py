@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
-from axial_jax import drive, plots, pso, reduced, results, rollout, twin
-from axial_jax import identify as identify_lib
+from axial_jax import cli, drive, plots, pso, reduced, results, rollout, twin
+from axial_jax import identification as identify_lib
 from axial_jax.commands.common import PAPER_TRUTH, positive_int
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
@@ -174,7 +174,9 @@ def run(args):
 
 def main(argv=None) -> int:
     try:
-        run(parser().parse_args(argv))
+        args = parser().parse_args(argv)
+        cli.compile_cache()
+        run(args)
         return 0
     except InputError as e:
         print(f"repeat_stats: error: {e}", file=sys.stderr)

@@ -1,9 +1,9 @@
 """Shared fixtures: one scene and one engine per test process, so compiles are reused."""
 
 import os
-from pathlib import Path
 
 import jax
+import mujoco
 import pytest
 
 from axial_jax.drive import Protocol
@@ -14,19 +14,9 @@ if os.environ.get("AXIAL_JAX_CACHE"):
     jax.config.update("jax_compilation_cache_dir", os.environ["AXIAL_JAX_CACHE"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="session", autouse=True)
-def clean_checkout():
-    """MuJoCo logs its warnings (the diverged rollouts some tests make on purpose) to MUJOCO_LOG.TXT in
-    the working directory; the suite leaves the checkout as it found it."""
-    logs = [ROOT / "MUJOCO_LOG.TXT", Path.cwd() / "MUJOCO_LOG.TXT"]
-    before = {p: p.exists() for p in logs}
-    yield
-    for path, existed in before.items():
-        if not existed and path.exists():
-            path.unlink()
+# MuJoCo writes its warnings (the diverged rollouts some tests make on purpose) to MUJOCO_LOG.TXT in the
+# working directory unless a handler takes them: taken here, so the suite leaves the checkout as it found it.
+mujoco.set_mju_user_warning(lambda message: None)
 
 
 SHORT = Protocol(depth_mm=10.0, velocity_mm_s=12.3, rotation=True, dwell_s=0.5)

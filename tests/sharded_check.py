@@ -6,7 +6,7 @@ import sys
 import jax
 import numpy as np
 
-from axial_jax import drive, fitness, identify, interaction, pso, rollout, twin
+from axial_jax import drive, fitness, identification, interaction, pso, rollout, twin
 from axial_jax.scene import Scene
 
 
@@ -26,9 +26,9 @@ def main():
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)
     t1 = one.traces(params, rollout.signals_from_command(cmd))
     t4 = four.traces(params, rollout.signals_from_command(cmd))
-    config = identify.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
-    r1 = identify.identify(ref, scene, cfg, config, engine=one, progress=False)
-    r4 = identify.identify(ref, scene, cfg, config, engine=four, progress=False)
+    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
+    r1 = identification.identify(ref, scene, cfg, config, engine=one, progress=False)
+    r4 = identification.identify(ref, scene, cfg, config, engine=four, progress=False)
     json.dump({
         "devices": len(jax.devices()),
         "fitness_max_rel_diff": float(np.max(np.abs(j1 - j4) / np.abs(j1))),

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from axial_jax import cli
+from axial_jax import cli, progress
+from axial_jax.errors import InputError
 from axial_jax.reference import read_csv
 
 SMALL = ["--particles", "12", "--repeats", "2", "--iterations", "3", "--quiet"]
@@ -31,9 +32,13 @@ def test_simulate_writes_the_documented_columns(reference_csv):
     assert ref.force_N.max() > 1.0 and ref.deformation_mm[-1] > 0
 
 
-def test_identify_end_to_end(reference_csv, tmp_path):
+def test_identify_end_to_end(reference_csv, tmp_path, capsys):
     out = tmp_path / "run"
     assert cli.main(["identify", "--reference", str(reference_csv), "--out", str(out), *SMALL]) == 0
+    printed = capsys.readouterr()
+    # one summary line on stdout; with --quiet, stderr holds the warnings alone (the 3-iteration cap's)
+    assert len(printed.out.splitlines()) == 1 and printed.out.endswith(f"-> {out}/result.json\n")
+    assert printed.err and all(line.startswith("axial-jax: warning: ") for line in printed.err.splitlines())
     result = json.loads((out / "result.json").read_text())
     for key in ("k_N_per_mm", "c_Ns_per_mm", "k_std_N_per_mm", "c_std_Ns_per_mm", "repeats", "wall_s",
                 "rollout_steps", "rollout_steps_per_s", "device", "config", "versions"):
@@ -43,6 +48,7 @@ def test_identify_end_to_end(reference_csv, tmp_path):
                                          "stop_reason", "fit_target", "reference"}
     assert 1.612 <= result["k_N_per_mm"] <= 3.164 and 0.1 <= result["c_Ns_per_mm"] <= 2.0
     assert result["config"]["pso"]["n_particles"] == 12 and result["versions"]["mujoco"]
+    assert result["engine"] == "reduced"  # --engine auto: the bundled scene admits the exact reduced engine
     history = np.load(out / "history.npz")
     assert history["best_fitness"].shape == (3, 2)
     for fig in ("convergence.png", "trajectories.png", "scatter.png"):
@@ -149,3 +155,57 @@ def test_version_and_module_entry_point():
                           timeout=120)
     assert proc.returncode == 0 and proc.stdout.strip() == f"axial-jax {axial_jax.__version__}"
     assert axial_jax.__version__ != "0+unknown"
+
+
+BATCH_COMMANDS = ("identify", "landscape", "compensate", "velocity")
+
+
+@pytest.mark.parametrize("command", BATCH_COMMANDS)
+def test_every_batch_command_takes_quiet_and_devices(command, capsys):
+    args = cli.parser().parse_args([command, "--quiet", "--devices", "1"])
+    assert args.quiet and args.devices == 1
+    with pytest.raises(InputError, match="positive integer"):
+        cli.parser().parse_args([command, "--devices", "0"])
+    cli.parser().parse_args(["simulate", "--quiet", "--out", "x.csv"])
+    help_text = cli.parser().format_help()
+    assert "``" not in help_text and "axial-jax" in help_text
+
+
+def test_progress_goes_to_stderr_as_lines_and_quiet_silences_it(tmp_path, capsys, monkeypatch):
+    """Outside a terminal a command writes a start line, its phases and its end state; never a \\r."""
+    monkeypatch.setattr(progress, "DELAY_S", 0.0)  # however fast the compile cache makes it
+    argv = ["simulate", "--depth", "5", "--no-rotation", "--out", str(tmp_path / "a.csv")]
+    assert cli.main(argv) == 0
+    printed = capsys.readouterr()
+    assert printed.out.startswith("wrote ") and len(printed.out.splitlines()) == 1
+    lines = printed.err.splitlines()
+    assert lines[0] == "twin: 1 puncture to run" and lines[1].startswith("twin: compiling and simulating 5 mm")
+    assert lines[2].startswith("twin: ") and "samples (1/1 puncture, " in lines[2] and "\r" not in printed.err
+    assert cli.main([*argv, "--quiet"]) == 0
+    printed = capsys.readouterr()
+    assert printed.err == "" and len(printed.out.splitlines()) == 1
+
+
+def test_velocity_data_refuses_devices(tmp_path, capsys):
+    data = tmp_path / "v.csv"
+    data.write_text("velocity_mm_s,deviation_mm\n10,1\n11,0.9\n12,0.8\n13,0.9\n14,1\n")
+    assert cli.main(["velocity", "--data", str(data), "--devices", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "--devices" in capsys.readouterr().err
+
+
+def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
+    from axial_jax import velocity
+
+    data = tmp_path / "v.csv"
+    v = np.repeat(np.linspace(10, 15, 11), 2)
+    data.write_text("velocity_mm_s,deviation_mm\n" + "".join(f"{x},{1.8 + 0.01 * (x - 12.4) ** 2}\n" for x in v))
+    assert cli.main(["velocity", "--data", str(data), "--searches", "2", "--out", str(tmp_path / "cli")]) == 0
+    line = capsys.readouterr().out
+    result = velocity.study_data(data, velocity.Study(searches=2))
+    result.save(tmp_path / "py")
+    assert line.rsplit(", ", 1)[0] == result.summary().rsplit(", ", 1)[0]  # the same line but its time
+    written = [json.loads((tmp_path / d / "result.json").read_text()) for d in ("cli", "py")]
+    for r in written:
+        del r["wall_s"], r["created"]
+    assert written[0] == written[1] and written[0]["command"] == "velocity"
+    assert sorted(p.name for p in (tmp_path / "py").iterdir()) == ["result.json", "velocity_fine.png"]

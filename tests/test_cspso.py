@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from minima import outside_corner, rastrigin, rosenbrock
 
 from axial_jax import cspso
 from axial_jax.errors import InputError
@@ -15,18 +16,6 @@ REPEATS = 4
 def tilted_double_well(x):
     """(x² − 1)² + 0.3·x: a local minimum near +0.96 and the global one near −1.04."""
     return jnp.polyval(jnp.array([1.0, 0.0, -2.0, 0.3, 1.0]), x[:, 0])
-
-
-def rosenbrock(x):
-    return (1 - x[:, 0]) ** 2 + 100 * (x[:, 1] - x[:, 0] ** 2) ** 2
-
-
-def rastrigin(x):
-    return 10 * x.shape[-1] + jnp.sum(x**2 - 10 * jnp.cos(2 * jnp.pi * x), axis=-1)
-
-
-def outside_corner(x):
-    return jnp.sum((x - 10) ** 2, axis=-1)
 
 
 def nan_left(x):

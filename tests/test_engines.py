@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import drive, identify, interaction, pso, rollout, twin
+from axial_jax import drive, identification, interaction, pso, rollout, twin
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
@@ -43,8 +43,8 @@ def test_every_engine_states_the_interface_and_agrees_on_fitness_and_traces(name
 
 @pytest.mark.parametrize("name", ENGINES)
 def test_identify_runs_on_every_engine(name, engines, recording, scene, scene_config):
-    config = identify.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2), seed=4)
-    result = identify.identify(recording, scene, scene_config, config, engine=engines[name], progress=False)
+    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2), seed=4)
+    result = identification.identify(recording, scene, scene_config, config, engine=engines[name], progress=False)
     assert result.names == ("k_N_per_mm", "c_Ns_per_mm") and result.history_fitness.shape == (2, 1)
     assert np.all(np.isfinite(result.fitness))
     assert (result.fits is not None) == (name != "native")

@@ -9,7 +9,7 @@ from test_compensation import CONTROLLER, LOOP
 
 from axial_jax import cli, drive, experiments, parameters, trials
 from axial_jax.errors import InputError
-from axial_jax.identify import IdentifyConfig
+from axial_jax.identification import IdentifyConfig
 from axial_jax.pso import PSOConfig
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)

@@ -5,14 +5,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from axial_jax import identify, pso, twin
+from axial_jax import identification, pso, twin
 from axial_jax.errors import InputError
 from axial_jax.reference import Reference
 from conftest import SHORT
 
 TRUTH = dict(k_N_per_mm=2.165, c_Ns_per_mm=0.754)
 # One configuration for every identification here, so the swarm step compiles once.
-CONFIG = identify.IdentifyConfig(
+CONFIG = identification.IdentifyConfig(
     pso=pso.PSOConfig(n_particles=30, max_iterations=15, fit_target=1e-3), repeats=2, seed=3)
 
 
@@ -27,7 +27,7 @@ def _errors(result):
 
 def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
     ref = _reference(scene, scene_config, engine)
-    result = identify.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
+    result = identification.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
     k_err, c_err = _errors(result)
     assert k_err < 0.01 and c_err < 0.02
     assert result.converged.all() and (result.iterations <= CONFIG.pso.max_iterations).all()
@@ -38,7 +38,7 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
 
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
     ref = _reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=1)
-    result = identify.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
+    result = identification.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
     k_err, c_err = _errors(result)
     assert k_err < 0.05 and c_err < 0.05
     assert result.compile_s == 0.0  # the step compiled for the noise-free test is reused
@@ -49,7 +49,7 @@ def test_force_only_reference_falls_back_and_says_so(scene, scene_config, engine
     force_only = Reference(ref.t_s, ref.x_mm, ref.force_N, theta_deg=ref.theta_deg)
     config = dataclasses.replace(CONFIG, pso=dataclasses.replace(CONFIG.pso, max_iterations=2))
     with pytest.warns(UserWarning, match="poorly determined"):
-        result = identify.identify(force_only, scene, scene_config, config, engine=engine, progress=False)
+        result = identification.identify(force_only, scene, scene_config, config, engine=engine, progress=False)
     assert result.force_only and "poorly determined" in result.warnings[0]
 
 
@@ -57,7 +57,7 @@ def test_reference_beyond_the_limit_switch_is_rejected(scene, scene_config, engi
     ref = _reference(scene, scene_config, engine)
     far = Reference(ref.t_s, ref.x_mm + 500.0, ref.force_N, ref.deformation_mm)
     with pytest.raises(InputError, match="limit switch"):
-        identify.identify(far, scene, scene_config, CONFIG, engine=engine, progress=False)
+        identification.identify(far, scene, scene_config, CONFIG, engine=engine, progress=False)
 
 
 @pytest.mark.parametrize("bounds, message", [
@@ -67,4 +67,4 @@ def test_reference_beyond_the_limit_switch_is_rejected(scene, scene_config, engi
 ])
 def test_bad_bounds(bounds, message):
     with pytest.raises(InputError, match=message):
-        identify.Bounds(**bounds)
+        identification.Bounds(**bounds)

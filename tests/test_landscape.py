@@ -9,7 +9,7 @@ from conftest import SHORT
 from axial_jax import cli, interaction, landscape, twin
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds
+from axial_jax.identification import Bounds
 
 # a box whose grid centre is the paper's truth (k = 2.165 N/mm, c = 0.754 N·s/mm)
 BOX = Bounds(k_N_per_mm=(1.865, 2.465), c_Ns_per_mm=(0.554, 0.954))

@@ -42,3 +42,22 @@ def test_runs_small(path, tmp_path, monkeypatch):
     pngs = [o["data"]["image/png"] for o in outputs if "image/png" in o.get("data", {})]
     assert pngs and all(base64.b64decode(p)[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
     assert not [o for o in outputs if o.output_type == "error"]
+    # a reader sees results and notes, never a warning or a progress bar's debris on stderr
+    assert [o.text for o in outputs if o.output_type == "stream" and o.name == "stderr"] == []
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids)
+def test_the_size_follows_the_device(path, monkeypatch):
+    """small for the test suite, a few minutes on a CPU by default, the paper's on a GPU."""
+    import jax
+
+    cell = next(c for c in nbformat.read(path, as_version=4).cells if "parameters" in c.metadata.get("tags", []))
+    for small, backend, size in (("1", "cpu", "small"), (None, "cpu", "cpu"), (None, "gpu", "paper")):
+        if small:
+            monkeypatch.setenv("AXIAL_JAX_NOTEBOOK_SMALL", small)
+        else:
+            monkeypatch.delenv("AXIAL_JAX_NOTEBOOK_SMALL", raising=False)
+        monkeypatch.setattr(jax, "default_backend", lambda: backend)
+        namespace = {}
+        exec(cell.source, namespace)
+        assert namespace["SIZE"] == size

@@ -9,7 +9,7 @@ from conftest import SHORT
 from axial_jax import interaction, parameters, polish, rollout, twin, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import CandidateFitness
+from axial_jax.identification import CandidateFitness
 
 TRUTH = np.array([2.165, 0.754])
 # before rupture the tissue is pushed, after it cut and dragged, then the needle stops (SHORT covers all)

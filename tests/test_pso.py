@@ -1,4 +1,5 @@
-"""Adaptive PSO + Levy flight: benchmarks, robustness, bounds, determinism, config.
+"""Adaptive PSO + Levy flight: benchmarks, robustness, bounds, determinism, config (the core both
+swarms share: tests/test_swarm.py).
 
 Benchmarks run 2-D, 4 repeats batched, 40 particles, at most 500 iterations.
 On 1000 seeds each, that swarm reached the targets below every time (Rosenbrock
@@ -11,29 +12,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from minima import outside_corner, rastrigin, rosenbrock, sphere
 
 from axial_jax import pso
 from axial_jax.errors import InputError
 
 REPEATS = 4
 BENCH = pso.PSOConfig(n_particles=40, max_iterations=500, fit_target=1e-6)
-
-
-def sphere(x):
-    return jnp.sum(x**2, axis=-1)
-
-
-def rosenbrock(x):
-    return (1 - x[:, 0]) ** 2 + 100 * (x[:, 1] - x[:, 0] ** 2) ** 2
-
-
-def rastrigin(x):
-    return 10 * x.shape[-1] + jnp.sum(x**2 - 10 * jnp.cos(2 * jnp.pi * x), axis=-1)
-
-
-def outside_corner(x):
-    """Lowest outside the box [-1, 1]^2, so the swarm presses on the bounds."""
-    return jnp.sum((x - 10) ** 2, axis=-1)
 
 
 def nan_where_best(x):
@@ -108,7 +93,7 @@ def test_particles_stay_in_box_and_velocity_is_clamped(bounds):
         for v in (states.v, states.proposal_v):
             assert np.all(np.abs(v) <= v_max * (1 + 1e-6))
         fastest = max(fastest, float(np.max(np.abs(states.v))))
-        levy_used |= bool(np.any(states.levy))
+        levy_used |= bool(np.any(states.extra.levy))
     assert fastest == pytest.approx(v_max)  # the clamp was hit, not just respected
     assert levy_used
     np.testing.assert_allclose(states.gbest_x, 1.0, atol=1e-3)  # the corner nearest (10, 10)
@@ -118,7 +103,7 @@ def test_same_seed_same_result_and_repeats_differ():
     first = pso.minimize(sphere, jax.random.key(3), [-5, -5], [5, 5], BENCH, REPEATS)
     again = pso.minimize(sphere, jax.random.key(3), [-5, -5], [5, 5], BENCH, REPEATS)
     other = pso.minimize(sphere, jax.random.key(4), [-5, -5], [5, 5], BENCH, REPEATS)
-    for a, b in zip(plain(first), plain(again)):
+    for a, b in zip(jax.tree.leaves(plain(first)), jax.tree.leaves(plain(again))):
         np.testing.assert_array_equal(a, b)
     assert not np.array_equal(first.gbest_x, other.gbest_x)
     # Each repeat has its own PRNG stream: no two repeats share a trajectory.
@@ -143,7 +128,7 @@ def test_converged_repeat_is_frozen_while_others_continue():
     # Everything but the tell counter stays as it was at convergence.
     frozen = [plain(s)._replace(iteration=s.iteration * 0) for s in history[at:]]
     for later in frozen[1:]:
-        for a, b in zip(frozen[0], later):
+        for a, b in zip(jax.tree.leaves(frozen[0]), jax.tree.leaves(later)):
             np.testing.assert_array_equal(a[early], b[early])
     # Meanwhile a slower repeat kept moving.
     slow = int(np.argmax(first_done))
@@ -154,24 +139,14 @@ def test_levy_candidate_accepted_only_if_strictly_better():
     config = pso.PSOConfig(n_particles=2, max_iterations=10)
     state = pso.init(jax.random.key(6), jnp.array([-1.0]), jnp.array([1.0]), config)
     state = state._replace(
-        x=jnp.array([[0.5], [0.5]]), f=jnp.array([1.0, 1.0]), levy=jnp.array([True, True]),
-        stall=jnp.array([3, 3], jnp.int32), iteration=jnp.array(4, jnp.int32))
+        x=jnp.array([[0.5], [0.5]]), f=jnp.array([1.0, 1.0]), iteration=jnp.array(4, jnp.int32),
+        extra=state.extra._replace(levy=jnp.array([True, True]), stall=jnp.array([3, 3], jnp.int32)))
     candidates = jnp.array([[0.1], [0.2]])
     told = jax.jit(pso.tell, static_argnums=3)(state, candidates, jnp.array([0.5, 1.0]), config)
     np.testing.assert_array_equal(told.x, [candidates[0], state.x[1]])  # equal f is rejected
     np.testing.assert_array_equal(told.f, [0.5, 1.0])
     np.testing.assert_array_equal(told.v, state.v)
-    np.testing.assert_array_equal(told.stall, [0, 0])
-
-
-def test_adaptive_inertia_eq_14():
-    config = pso.PSOConfig()
-    # Finite f: min 0, mean 1.5. Linear from w_min at 0 to w_max at 1.5, w_max above / NaN.
-    w = pso.inertia(jnp.array([0.0, 1.0, 2.0, 3.0, jnp.nan]), config)
-    np.testing.assert_allclose(w, [0.2, 0.2 + 1.0 / 1.5, 1.2, 1.2, 1.2], rtol=1e-6)
-    # f_avg == f_min: w_min, not 0/0.
-    w = pso.inertia(jnp.array([1.0, 1.0, jnp.inf]), config)
-    np.testing.assert_allclose(w, [0.2, 0.2, 1.2])
+    np.testing.assert_array_equal(told.extra.stall, [0, 0])
 
 
 def test_float64():

@@ -91,3 +91,47 @@ def test_fitness_memory_does_not_grow_with_rollout_length(engine, scene, scene_c
     (n1, m1), (n2, m2) = sizes
     assert n2 > 2 * n1
     assert m2 < 1.2 * m1 + 4096
+
+
+def test_lean_step_equals_the_generic_mjx_step(servo, engine, scene, scene_config):
+    """The lean step (inertia and bias forces kept from the initial state) is the generic mjx.forward
+    step to the bit, in servo and prescribed mode, with and without an unrolled scan."""
+    params, cmd, tr = servo
+    assert engine.lean
+    generic = MjxEngine(scene, scene_config.drive, lean=False)
+    other = generic.traces(params, rollout.signals_from_command(cmd))
+    for a, b in zip((tr.x_mm, tr.force_N, tr.deformation_mm, tr.target_mm), (other.x_mm, other.force_N,
+                                                                            other.deformation_mm, other.target_mm)):
+        np.testing.assert_array_equal(a, b)
+    recorded = rollout.Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                               tr.deformation_mm[0] * 1e-3)
+    batch = rollout.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
+    j = np.asarray(engine.fitness(batch, recorded, fitness.Objective()))
+    np.testing.assert_array_equal(j, np.asarray(generic.fitness(batch, recorded, fitness.Objective())))
+    unrolled = MjxEngine(scene, scene_config.drive, unroll=2)
+    np.testing.assert_allclose(np.asarray(unrolled.fitness(batch, recorded, fitness.Objective())), j, rtol=1e-5,
+                               atol=1e-7)
+
+
+def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(scene, scene_config, monkeypatch):
+    """A pendulum's inertia changes with its angle; the bundled chain's does not. Where it changes,
+    lean=True is refused, lean=None takes the generic step and auto picks MJX over the reduced engine."""
+    import mujoco
+
+    from axial_jax import reduced
+    from axial_jax.errors import InputError
+
+    pendulum = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><body><joint type='hinge' axis='0 1 0'/><geom type='capsule' fromto='0 0 0 0 0 -0.3' "
+        "size='0.02'/><body pos='0 0 -0.3'><joint type='hinge' axis='0 1 0'/><geom type='capsule' "
+        "fromto='0 0 0 0 0 -0.3' size='0.02'/></body></body></worldbody></mujoco>")
+    assert not rollout.constant_inertia(pendulum)
+    assert rollout.constant_inertia(scene.tuned_model(scene_config.drive))
+    monkeypatch.setattr(rollout, "constant_inertia", lambda model: False)
+    monkeypatch.setattr(reduced, "constant_inertia", lambda model: False)
+    with pytest.raises(InputError, match="inertia"):
+        MjxEngine(scene, scene_config.drive, lean=True)
+    assert not MjxEngine(scene, scene_config.drive).lean
+    assert reduced.auto(scene, scene_config.drive).name == "mjx"
+    with pytest.raises(InputError, match="unroll"):
+        MjxEngine(scene, scene_config.drive, unroll=0)

@@ -3,6 +3,7 @@
 import argparse
 import dataclasses
 import math
+import sys
 import tomllib
 from pathlib import Path
 
@@ -75,6 +76,18 @@ def add_devices(parser):
                         help="lay the rollout batch over the first N devices (default: all visible devices)")
 
 
+def add_quiet(parser):
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (the bar on a terminal, its start and end lines elsewhere); "
+                             "the summary line and the warnings still print")
+
+
+def warn(notes):
+    """Each distinct warning once, on stderr."""
+    for note in dict.fromkeys(notes):
+        print(f"axial-jax: warning: {note}", file=sys.stderr)
+
+
 def scene_and_config(args, toml: dict):
     """The scene and its physical configuration, with [tissue], [friction], [drive] from TOML applied."""
     scene = Scene(args.scene)
@@ -106,7 +119,8 @@ def with_settings(cfg, values: dict, source: str):
 
 
 def engine(args, scene, scene_cfg):
-    """The rollout engine ``--engine`` names (default MJX), over ``--devices``."""
+    """The rollout engine ``--engine`` names (MJX for a command without the flag), over ``--devices``;
+    auto: the exact reduced engine where the scene admits it, else MJX."""
     from axial_jax import native, reduced, rollout
 
     name = getattr(args, "engine", "mjx")
@@ -115,7 +129,7 @@ def engine(args, scene, scene_cfg):
         if devices is not None:
             raise InputError("--devices lays out an MJX or reduced batch; the native engine uses CPU threads")
         return native.NativeEngine(scene, scene_cfg.drive)
-    cls = reduced.ReducedEngine if name == "reduced" else rollout.MjxEngine
+    cls = {"auto": reduced.auto, "reduced": reduced.ReducedEngine, "mjx": rollout.MjxEngine}[name]
     return cls(scene, scene_cfg.drive, devices=devices)
 
 

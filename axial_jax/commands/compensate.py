@@ -2,12 +2,9 @@
 with the nominal k and, per patient, with the k identified from the patient's first needles."""
 
 import json
-import time
 from pathlib import Path
 
-import numpy as np
-
-from axial_jax import compensation, drive, experiments, plots, results, rollout, sharding
+from axial_jax import compensation, drive, experiments, sharding
 from axial_jax import trials as trials_lib
 from axial_jax.commands import common
 from axial_jax.errors import InputError
@@ -64,8 +61,10 @@ def register(sub):
                    help="standard deviation of the six-axis sensor's axial force noise, N (default 0.02)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
+    common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/compensate",
                    help="result directory (default results/compensate)")
+    common.add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -145,52 +144,22 @@ def run(args):
     trial_config = trials_lib.TrialConfig(
         tissue=args.tissue, seed=args.seed,
         **common.overrides(args, {"lead_error": "lead_error_std", "force_noise": "force_noise_N"}))
-    positioning = experiments.Positioning(depth_mm=args.depth, trials=args.trials or 20, threshold_mm=args.threshold,
-                                          dwell_s=args.dwell)
-    depth = experiments.Depth(depths_mm=depths(args.depths), trials_per_depth=args.trials_per_depth or 10,
-                              dwell_s=args.dwell)
+    setups = []
+    if args.experiment in ("positioning", "all"):
+        setups.append(experiments.Positioning(depth_mm=args.depth, trials=args.trials or 20,
+                                              threshold_mm=args.threshold, dwell_s=args.dwell))
+    if args.experiment in ("depth", "all"):
+        setups.append(experiments.Depth(depths_mm=depths(args.depths), trials_per_depth=args.trials_per_depth or 10,
+                                        dwell_s=args.dwell))
     scene, scene_cfg = common.scene_and_config(args, toml)
-    run_positioning, run_depth = args.experiment in ("positioning", "all"), args.experiment in ("depth", "all")
-    per_depth = lambda n: n if patients is None else patients.patients * patients.compensated
-    for run_it, experiment, depth_mm, trials in (
-            (run_positioning, positioning, positioning.depth_mm, per_depth(positioning.trials)),
-            (run_depth, depth, max(depth.depths_mm), len(depth.depths_mm) * per_depth(depth.trials_per_depth))):
-        if run_it:
-            experiments.check_reach(scene, depth_mm)
-            check_batch(scene, experiment, depth_mm, len(selected) * trials)
-    engine = rollout.MjxEngine(scene, scene_cfg.drive)
-
-    start = time.perf_counter()
-    out = {"modes": list(selected), "nominal": known, "controller": controller, "trial_config": trial_config,
-           "cohort": patients}
-    figures = {}
-    if run_positioning:
-        out["positioning"] = experiments.positioning(engine, scene, scene_cfg, controller, positioning, trial_config,
-                                                     selected, patients)
-        out["positioning_config"] = positioning
-        figures["positioning.png"] = plots.positioning_modes(out["positioning"], selected)
-    if run_depth:
-        out["depth"] = experiments.depth(engine, scene, scene_cfg, controller, depth, trial_config, selected, patients)
-        out["depth_config"] = depth
-        figures["depth.png"] = plots.depth_modes(out["depth"], selected)
-    out.update(wall_s=time.perf_counter() - start, device=results.device(),
-               scene={"path": str(scene.path), "config": scene_cfg})
-    results.write(args.out, out, figures=figures)
-    plots.close(figures)
-    if "positioning" in out:
-        r = out["positioning"]
-        coincide = ", ".join(f"{m} {100 * r[f'{experiments.PREFIX[m]}_coincidence']:.0f} %" for m in selected)
-        mean = ", ".join(f"{m} {np.mean(r[experiments.ABS_KEY[m]]):.3f} mm" for m in selected)
-        print(f"positioning ({len(r[experiments.ABS_KEY[selected[0]]])} punctures, {positioning.depth_mm:g} mm): "
-              f"coincidence {coincide}; mean |deviation| {mean}")
-    if "depth" in out:
-        r = out["depth"]
-        print(f"depth {depth.depths_mm[0]:g}-{depth.depths_mm[-1]:g} mm: mean |deviation| "
-              + "; ".join(f"{m} {np.min(r[f'{experiments.PREFIX[m]}_mean_mm']):.3f}-"
-                          f"{np.max(r[f'{experiments.PREFIX[m]}_mean_mm']):.3f} mm" for m in selected))
-    for name in ("positioning", "depth"):
-        fallbacks = sum(p["fallback"] for p in out.get(name, {}).get("patients", []))
-        if fallbacks:
-            print(f"{name}: {fallbacks} patient identification(s) fell back to the nominal k")
-    print(f"{out['wall_s']:.1f} s -> {args.out}/result.json")
+    for setup in setups:
+        deepest = setup.depth_mm if isinstance(setup, experiments.Positioning) else max(setup.depths_mm)
+        experiments.check_reach(scene, deepest)
+        check_batch(scene, setup, deepest, experiments.rollouts(setup, selected, patients))
+    engine = common.engine(args, scene, scene_cfg)
+    result = experiments.compensate(engine, scene, scene_cfg, controller, trial_config, setups, selected, patients,
+                                    known, progress=not args.quiet)
+    result.save(args.out)
+    print(f"{result.summary()} -> {args.out}/result.json")
+    common.warn(result.warnings)
     return 0

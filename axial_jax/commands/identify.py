@@ -3,9 +3,9 @@
 import dataclasses
 from pathlib import Path
 
-from axial_jax import identify as identify_lib
+from axial_jax import identification as identify_lib
 from axial_jax import parameters as params_lib
-from axial_jax import polish, pso, recording, results, sharding
+from axial_jax import polish, progress, pso, recording, results, sharding
 from axial_jax.commands import common, formats
 from axial_jax.commands import tissue as tissue_identify
 from axial_jax.commands import simulate
@@ -56,9 +56,11 @@ def register(sub):
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
                    help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
-    p.add_argument("--engine", choices=("mjx", "reduced", "native"), default="mjx",
-                   help="rollout engine: mjx (MuJoCo MJX, default), reduced (exact prescribed-motion engine, "
-                        "fastest), native (MuJoCo C on CPU threads)")
+    p.add_argument("--engine", choices=("auto", "mjx", "reduced", "native"), default="auto",
+                   help="rollout engine of the swarm and the diagnostics: auto (default: reduced where the "
+                        "scene admits it, else mjx), mjx (MuJoCo MJX), reduced (the exact prescribed-motion "
+                        "engine, verified against MJX), native (MuJoCo C on CPU threads); the twin reference "
+                        "always runs on MJX")
     add_protocol(p)
     formats.add_arguments(p)
     tissue_identify.add_arguments(p)
@@ -66,7 +68,7 @@ def register(sub):
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/identify",
                    help="result directory (default results/identify)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    common.add_quiet(p)
     p.add_argument("--polish", action="store_true",
                    help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
                         "and report 95%% intervals of every free parameter (default off)")
@@ -120,12 +122,12 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
         base, pso=pso_cfg, objective=objective, fit=fit, bounds=identify_lib.Bounds(**boxes)), top, "top level")
 
 
-def _reference(args, toml, scene, scene_cfg, engine):
+def _reference(args, toml, scene, scene_cfg):
     """The recording (``--reference`` in its format) or a twin reference, its source, the truth and warnings."""
     if args.reference is None:
         if formats.given(args):
             raise InputError("the recording format flags (--columns, --x-unit, ...) need --reference")
-        ref, source, truth = simulate.reference(args, toml, scene, scene_cfg, engine=engine)
+        ref, source, truth = simulate.reference(args, toml, scene, scene_cfg)
         return ref, source, truth, []
     for flag in ("depth", "rotation"):
         if getattr(args, flag) is not None:
@@ -151,25 +153,32 @@ def run(args):
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
         return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
-    twin_engine = engine if engine.name == "mjx" else None
-    reference, source, truth, notes = _reference(args, toml, scene, scene_base, twin_engine)
+    reference, source, truth, notes = _reference(args, toml, scene, scene_base)
     result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     result.warnings[:0] = notes
     context = {
+        "command": "identify",
         "device": results.device(),
         "engine": engine.name,
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
         "config": config,
     }
+    polished = ""
     if args.polish:
         polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))
-        section, result = polish.after_swarm(engine, reference, scene_cfg, config.objective, result, polish_cfg,
-                                             truth)
+        with progress.Progress("polish", 1, "batch", enabled=not args.quiet) as bar:
+            bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
+                      "and the intervals")
+            section, result = polish.after_swarm(result, engine=engine, reference=reference, scene_config=scene_cfg,
+                                                 objective=config.objective, polish_config=polish_cfg, truth=truth)
+            done = section["polish"]
+            bar.update(1)
+            bar.close(f"{done['gradient_passes']} L-BFGS steps, " + ("converged" if done["converged"] else "at the cap"))
         context.update(section)
         result.warnings.extend(n for n in [section.get("uncertainty_warning")] if n)
+        polished = f" + polish {done['wall_s']:.1f} s"
     result.save(args.out, context, truth)
-    print(f"{result.summary()} -> {args.out}/result.json")
-    for note in dict.fromkeys(result.warnings):
-        print(f"warning: {note}")
+    print(f"{result.summary()}{polished} -> {args.out}/result.json")
+    common.warn(result.warnings)
     return 0

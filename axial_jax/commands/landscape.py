@@ -1,15 +1,16 @@
 """``axial-jax landscape``: the identification fitness over a (k, c) grid, as one batch."""
 
 import dataclasses
+from pathlib import Path
 
-from axial_jax import interaction, results, rollout, sharding
+from axial_jax import interaction, progress, results, sharding
 from axial_jax import landscape as landscape_lib
 from axial_jax.commands import common
 from axial_jax.commands import simulate
 from axial_jax.commands.simulate import add_protocol
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identify import Bounds, check_reference
+from axial_jax.identification import Bounds, check_reference
 from axial_jax.plots import close
 
 
@@ -35,9 +36,10 @@ def register(sub):
                    help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
     add_protocol(p)
     common.add_scene(p)
+    common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/landscape",
                    help="result directory (default results/landscape)")
-    p.add_argument("--quiet", action="store_true", help="no summary line")
+    common.add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -83,12 +85,18 @@ def run(args):
     check_reference(reference, scene)
     if not reference.has_deformation:
         objective = dataclasses.replace(objective, use_deformation=False)
-    engine = rollout.MjxEngine(scene, scene_cfg.drive)
+    engine = common.engine(args, scene, scene_cfg)
     xs = engine.inputs(reference.signals(scene.dt))
     base = interaction.make_params(scene_cfg.tissue, scene_cfg.friction)
-    land = landscape_lib.grid(engine, xs, base, objective, bounds, args.grid_k, args.grid_c)
+    rollouts = args.grid_k * args.grid_c
+    with progress.Progress("landscape", rollouts, "rollout", enabled=not args.quiet) as bar:
+        bar.phase("compiling and evaluating the grid as one batch")
+        land = landscape_lib.grid(engine, xs, base, objective, bounds, args.grid_k, args.grid_c)
+        bar.update(rollouts)
+        bar.close("grid evaluated")
     k, c, j = land.minimum
     out = {
+        "command": "landscape",
         "min_k_N_per_mm": k,
         "min_c_Ns_per_mm": c,
         "min_fitness": j,
@@ -101,12 +109,13 @@ def run(args):
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
     }
-    figures = {"landscape.png": landscape_lib.figure(land, truth)}
+    where = "twin reference" if truth else Path(source["file"]).name
+    figures = {"landscape.png": landscape_lib.figure(
+        land, truth, title=f"Fitness {objective.kind.upper()} over {args.grid_k}×{args.grid_c} grid: {where}")}
     arrays = {"landscape.npz": {"k_N_per_mm": land.k_N_per_mm, "c_Ns_per_mm": land.c_Ns_per_mm,
                                 "fitness": land.fitness}}
     results.write(args.out, out, arrays, figures)
     close(figures)
-    if not args.quiet:
-        print(f"grid minimum k = {k:.4f} N/mm, c = {c:.4f} N·s/mm, J = {j:.4g} "
-              f"over {args.grid_k}x{args.grid_c} -> {args.out}/result.json")
+    print(f"grid minimum k = {k:.4f} N/mm, c = {c:.4f} N·s/mm, J = {j:.4g} "
+          f"over {args.grid_k}x{args.grid_c} -> {args.out}/result.json")
     return 0

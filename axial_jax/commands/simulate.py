@@ -3,7 +3,7 @@
 import argparse
 from pathlib import Path
 
-from axial_jax import drive, twin
+from axial_jax import drive, progress, twin
 from axial_jax.commands import common
 from axial_jax.errors import InputError
 from axial_jax.reference import read_csv
@@ -28,6 +28,16 @@ def protocol(args, toml):
     return common.build(drive.Protocol, base, common.overrides(args, PROTOCOL_FLAGS), "protocol")
 
 
+def twin_puncture(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=None, quiet=False):
+    """One twin puncture, with its compile and run shown on stderr unless ``quiet``."""
+    with progress.Progress("twin", 1, "puncture", enabled=not quiet) as bar:
+        bar.phase(f"compiling and simulating {prot.depth_mm:g} mm at {prot.velocity_mm_s:g} mm/s")
+        ref = twin.simulate(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
+        bar.update(1)
+        bar.close(f"{len(ref.t_s)} samples")
+    return ref
+
+
 def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, deformation_noise_mm=0.0, seed=0):
     """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's).
 
@@ -38,7 +48,7 @@ def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, defo
     truth = dict(common.PAPER_TRUTH, **toml.get("truth", {}))
     truth_cfg = common.with_settings(scene_cfg, truth, "truth")
     prot = protocol(args, toml)
-    ref = twin.simulate(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
+    ref = twin_puncture(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine, args.quiet)
     source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
                        "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
     return ref, source, truth
@@ -63,6 +73,7 @@ def register(sub):
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
     p.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV path")
+    common.add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -79,7 +90,7 @@ def run(args):
     truth.update(common.pairs(args.set, "--set"))
     cfg = common.with_settings(cfg, truth, "--set")
     prot = protocol(args, toml)
-    ref = twin.simulate(scene, cfg, prot, args.noise, args.deformation_noise, args.seed)
+    ref = twin_puncture(scene, cfg, prot, args.noise, args.deformation_noise, args.seed, quiet=args.quiet)
     ref.write_csv(Path(args.out))
     print(f"wrote {args.out}: {len(ref.t_s)} samples, final deformation {ref.deformation_mm[-1]:.3f} mm, "
           f"peak force {ref.force_N.max():.3f} N")

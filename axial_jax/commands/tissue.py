@@ -4,8 +4,6 @@ Each of N identifications runs against its own twin reference, drawn from the ti
 preset (:mod:`axial_jax.trials`), and all N swarms are one batched job.
 """
 
-import numpy as np
-
 from axial_jax import experiments, plots, results
 from axial_jax import trials as trials_lib
 from axial_jax.commands import common
@@ -32,14 +30,17 @@ def run(args, toml, config, scene, scene_cfg, engine):
     prot = protocol(args, toml)
     out = experiments.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
                                       progress=not args.quiet)
-    out.update(protocol=prot, trial_config=trial_config, config=config, device=results.device(),
-               scene={"path": str(scene.path), "config": scene_cfg})
-    figures = {"tissue.png": plots.scatter(out["k_N_per_mm"], out["c_Ns_per_mm"], title=f"{args.tissue}: "
-                                           f"{args.trials} trials, each its own drawn truth", label="trials")}
-    results.write(args.out, out, figures=figures)
-    plots.close(figures)
+    out = {"command": "identify --tissue", **out, "protocol": prot, "trial_config": trial_config, "config": config,
+           "device": results.device(), "scene": {"path": str(scene.path), "config": scene_cfg}}
+    figures = {"tissue.png": plots.tissue(out)}
+    try:
+        results.write(args.out, out, figures=figures)
+    finally:
+        plots.close(figures)
     k, c = out["k_summary_N_per_mm"], out["c_summary_Ns_per_mm"]
+    stops = ", ".join(f"{out['stop_reason'].count(r)} {r}" for r in dict.fromkeys(out["stop_reason"]))
     print(f"{args.tissue}: {args.trials} identifications, k = {k['mean']:.3f} N/mm [{k['min']:.3f}, {k['max']:.3f}], "
-          f"c = {c['mean']:.3f} N·s/mm [{c['min']:.3f}, {c['max']:.3f}], {out['wall_s']:.1f} s -> "
-          f"{args.out}/result.json; converged {int(np.sum(out['converged']))}/{args.trials}")
+          f"c = {c['mean']:.3f} N·s/mm [{c['min']:.3f}, {c['max']:.3f}] (range over the trials); stops: {stops}; "
+          f"{out['wall_s']:.1f} s -> {args.out}/result.json")
+    common.warn(out["warnings"])
     return 0

@@ -1,18 +1,11 @@
 """``axial-jax velocity``: the puncture-velocity study (paper Figs. 10-12), on the twin or on measured data."""
 
 import argparse
-import time
-from pathlib import Path
 
-import numpy as np
-
-from axial_jax import cspso, drive, plots, results, rollout, sharding
+from axial_jax import cspso, drive, sharding
 from axial_jax import velocity as velocity_lib
 from axial_jax.commands import common
 from axial_jax.errors import InputError
-
-PAPER = {"optimal_velocity_mm_s": [12.2, 12.6], "chosen_velocity_mm_s": 12.3, "r2": 0.9879,
-         "coarse": "deviation falls from 2 to 10 mm/s and rises from 10 to 30 mm/s"}
 
 FLAGS = {"depth": "depth_mm", "degree": "degree", "seed": "seed", "groups": "groups", "runs": "runs",
          "searches": "searches"}
@@ -45,8 +38,10 @@ def register(sub):
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the trials and the searches, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
+    common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/velocity",
                    help="result directory (default results/velocity)")
+    common.add_quiet(p)
     p.set_defaults(func=run)
 
 
@@ -82,111 +77,18 @@ def check_study(scene, study):
         sharding.check_batch(n * study.runs, sharding.rollout_bytes(scene.model, steps))
 
 
-def _sweep(s):
-    return {"velocity_mm_s": s.velocity_mm_s, "deviation_mm": s.deviation_mm, "std_mm": s.std_mm,
-            "runs_mm": s.runs_mm}
-
-
-def _fit(f):
-    return {"degree": f.degree, "coefficients": f.coefficients,
-            "coefficients_order": "highest power first; f(v) in mm with v in mm/s",
-            "r2": f.r2, "velocity_range_mm_s": f.domain}
-
-
-def _optimum(o):
-    return {"optimal_velocity_mm_s": o.velocity_mm_s, "optimal_deviation_mm": o.deviation_mm,
-            "optimal_velocity_std_mm_s": o.velocity_std_mm_s, "searches_velocity_mm_s": o.searches_mm_s,
-            "grid_optimal_velocity_mm_s": o.grid_velocity_mm_s}
-
-
 def run(args):
     toml = common.load_toml(args.config)
     study = configure(args, toml)
-    start = time.time()
     if args.data is not None:
-        v, d = velocity_lib.read_csv(args.data)
-        fine, fit, best = velocity_lib.analyse(v, d, study.degree, study.cspso, study.seed, study.searches)
-        out = {"source": {"file": str(Path(args.data).resolve()), "rows": len(v)}, "coarse": None,
-               "fine": _sweep(fine), "fit": _fit(fit), **_optimum(best), "surface": None}
-        coarse = surface = None
+        if args.devices is not None:
+            raise InputError("--devices lays out the twin's sweeps; --data runs none")
+        result = velocity_lib.study_data(args.data, study)
     else:
         scene, scene_cfg = common.scene_and_config(args, toml)
         check_study(scene, study)
-        engine = rollout.MjxEngine(scene, scene_cfg.drive)
-        r = velocity_lib.run(engine, scene, scene_cfg, study)
-        coarse, fine, fit, best = r.coarse, r.fine, r.fit, r.optimum
-        surface = r if r.surface else None
-        out = {"source": {"twin": {"depth_mm": study.depth_mm, "scene": str(scene.path), "config": scene_cfg}},
-               "coarse": _sweep(coarse), "fine": _sweep(fine), "fit": _fit(fit), **_optimum(best),
-               "surface": _surface(r) if surface else None, "device": results.device()}
-    out.update(wall_s=time.time() - start, study=study, paper=PAPER)
-    figures = {"velocity_fine.png": _figure_fine(fine, fit, best)}
-    if coarse is not None:
-        figures["velocity_coarse.png"] = _figure_coarse(coarse, study.depth_mm)
-    if surface is not None:
-        figures["velocity_surface.png"] = _figure_surface(surface)
-    results.write(args.out, out, figures=figures)
-    plots.close(figures)
-    print(f"optimal velocity {best.velocity_mm_s:.3f} mm/s (std {best.velocity_std_mm_s:.3f} over "
-          f"{len(best.searches_mm_s)} searches), deviation {best.deviation_mm:.4f} mm, fit degree {fit.degree} "
-          f"R² {fit.r2:.4f}, {out['wall_s']:.1f} s -> {args.out}/result.json")
+        result = velocity_lib.study_twin(common.engine(args, scene, scene_cfg), scene, scene_cfg, study,
+                                         progress=not args.quiet)
+    result.save(args.out)
+    print(f"{result.summary()} -> {args.out}/result.json")
     return 0
-
-
-def _surface(r):
-    sweeps = [s for s, _, _ in r.surface]
-    return {"depth_mm": r.surface_depths_mm, "velocity_mm_s": sweeps[0].velocity_mm_s,
-            "deviation_mm": np.stack([s.deviation_mm for s in sweeps]),
-            "optimal_velocity_mm_s": [o.velocity_mm_s for _, _, o in r.surface],
-            "optimal_deviation_mm": [o.deviation_mm for _, _, o in r.surface],
-            "r2": [f.r2 for _, f, _ in r.surface],
-            "coefficients": [f.coefficients for _, f, _ in r.surface]}
-
-
-def _figure_coarse(sweep, depth_mm):
-    """Deviation against velocity, mean ± std of the runs (Fig. 10)."""
-    fig, ax = plots.plt.subplots(figsize=(6, 4))
-    ax.errorbar(sweep.velocity_mm_s, sweep.deviation_mm, yerr=sweep.std_mm, marker="o", capsize=3)
-    ax.set_xlabel("puncture velocity (mm/s)")
-    ax.set_ylabel("axial deviation (mm)")
-    ax.set_title(f"Influence of puncture velocity, direct puncture to {depth_mm:g} mm")
-    ax.grid(True, alpha=0.3)
-    return fig
-
-
-def _figure_fine(sweep, fit, best):
-    """(a) the fine sweep's group means, (b) the fitted f(v) and its minimum (Fig. 11)."""
-    fig, (a, b) = plots.plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    a.plot(sweep.velocity_mm_s, sweep.deviation_mm, "o-", ms=3, lw=0.8)
-    a.set_title("(a) group means")
-    v = np.linspace(*fit.domain, 400)
-    b.plot(sweep.velocity_mm_s, sweep.deviation_mm, "o", ms=3, alpha=0.5, label="group means")
-    b.plot(v, fit(v), lw=1.5, label=f"degree-{fit.degree} fit, R² = {fit.r2:.4f}")
-    b.plot([best.velocity_mm_s], [best.deviation_mm], "r*", ms=12,
-           label=f"CS-PSO minimum {best.velocity_mm_s:.2f} mm/s")
-    b.set_title("(b) fitted f(v)")
-    b.legend(loc="best")
-    for ax in (a, b):
-        ax.set_xlabel("puncture velocity (mm/s)")
-        ax.grid(True, alpha=0.3)
-    a.set_ylabel("axial deviation (mm)")
-    return fig
-
-
-def _figure_surface(r):
-    """The fitted deviation over depth and velocity, with each depth's optimum (Fig. 12)."""
-    fig = plots.plt.figure(figsize=(7, 5))
-    ax = fig.add_subplot(projection="3d")
-    v = np.linspace(*r.surface[0][1].domain, 60)
-    depth = np.asarray(r.surface_depths_mm)
-    dev = np.stack([f(v) for _, f, _ in r.surface])
-    V, D = np.meshgrid(v, depth)
-    ax.plot_surface(V, D, dev, cmap="viridis", alpha=0.8)
-    ax.plot([o.velocity_mm_s for _, _, o in r.surface], depth, [o.deviation_mm for _, _, o in r.surface],
-            "r*-", ms=8, label="optimum per depth")
-    ax.set_xlabel("velocity (mm/s)")
-    ax.set_ylabel("depth (mm)")
-    ax.set_zlabel("axial deviation (mm)")
-    ax.set_title("Puncture depth-velocity surface")
-    ax.legend(loc="upper left")
-    return fig

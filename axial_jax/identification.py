@@ -24,11 +24,11 @@ from dataclasses import dataclass, field, replace
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tqdm.auto import tqdm
 
 from axial_jax import parameters as params_lib
+from axial_jax import progress as progress_lib
 from axial_jax import pso as pso_lib
-from axial_jax import rollout, uncertainty
+from axial_jax import reduced, rollout, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.recording import noise_std
@@ -205,7 +205,7 @@ class Result:
 
     def __repr__(self):
         est = ", ".join(f"{n}={v:.4g}" for n, v in zip(self.names, self.estimates.mean(axis=0)))
-        return f"identify.Result({len(self.fitness)} swarms: {est}; stops {self.stop_counts()})"
+        return f"identification.Result({len(self.fitness)} swarms: {est}; stops {self.stop_counts()})"
 
     def to_dict(self, truth: dict = None) -> dict:
         """The result as ``result.json`` holds it (mm·s·N keys); ``truth`` adds errors against a twin's truth."""
@@ -269,11 +269,16 @@ class Result:
         data = {**self.to_dict(truth), **(context or {})}
         history = {"best_fitness": self.history_fitness,
                    **{f"best_{n}": self.history[:, :, i] for i, n in enumerate(self.names)}}
-        figures = {"convergence.png": plots.convergence(self.history_fitness, self.target),
+        config = (context or {}).get("config")
+        kind = config.objective.kind if isinstance(config, IdentifyConfig) else None
+        figures = {"convergence.png": plots.convergence(self.history_fitness, self.target, kind),
                    "trajectories.png": plots.trajectories(self.names, self.history, truth)}
         if len(self.names) >= 2:
+            unc = self.uncertainty[0] if self.uncertainty and int(self.row.max()) == 0 else None
+            interval = None if unc is None else {"center": self.row_best(0)[:2], "std": unc["std"][:2],
+                                                 "correlation": unc["correlation"][0][1]}
             figures["scatter.png"] = plots.scatter(self.estimates[:, 0], self.estimates[:, 1], truth,
-                                                   names=self.names[:2])
+                                                   names=self.names[:2], interval=interval)
         texts = {}
         if self.fits and self.references and int(self.row.max()) == 0:
             fit = self.fits[0]
@@ -425,7 +430,11 @@ def _host_step(engine, objective, pset, config, base, signals_rows):
 
 def identify(references, scene: Scene, scene_config: Config, config: IdentifyConfig,
              engine=None, progress=True) -> Result:
-    """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each."""
+    """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each.
+
+    ``engine``: the rollouts of the swarm and the diagnostics; None for :func:`axial_jax.reduced.auto`
+    (the exact reduced engine where the scene admits it, MJX otherwise).
+    """
     refs = [references] if isinstance(references, Reference) else list(references)
     if not refs:
         raise InputError("identify needs at least one reference")
@@ -441,7 +450,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
             raise InputError("the objective uses only the deformation, but the reference has none")
         objective = replace(objective, use_deformation=False)
         notes.append(FORCE_ONLY_NOTE)
-    engine = engine or rollout.MjxEngine(scene, scene_config.drive)
+    engine = engine or reduced.auto(scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
     signals_rows = [r.signals(dt) for r in refs]
@@ -456,10 +465,11 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     dims = pset.size
     zeros, ones = jnp.zeros(dims, jnp.float32), jnp.ones(dims, jnp.float32)
     states = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, config.pso))(keys)
-    states = states._replace(target=jnp.asarray(np.repeat(target, repeats), states.target.dtype))
+    states = states._replace(extra=states.extra._replace(
+        target=jnp.asarray(np.repeat(target, repeats), states.extra.target.dtype)))
 
-    bar = tqdm(total=config.pso.max_iterations, desc="identify", unit="it", disable=not progress)
-    bar.set_postfix_str("compiling")
+    bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
+    bar.phase(f"compiling the step of {n} swarm(s) × {config.pso.n_particles} particles")
     start = time.perf_counter()
     if isinstance(engine, rollout.TraceableEngine):
         xs = engine.inputs(signals)
@@ -470,17 +480,17 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         step = lambda s: compiled(s, xs, base, box)
     else:
         step, compile_s = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0
+    bar.running(f"compiled in {compile_s:.1f} s" if compile_s else "")
     history = []
     done = lambda s: np.asarray(jax.vmap(lambda one_state: pso_lib.done(one_state, config.pso))(s))
     while not bool(np.all(done(states))):
         states = step(states)
         history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
-        bar.update(1)
-        bar.set_postfix(best=f"{float(history[-1][0].min()):.4g}")
+        bar.update(1, f"best J {float(history[-1][0].min()):.4g}")
     reasons = np.asarray(jax.vmap(lambda s: pso_lib.stop_reason(s, config.pso))(states))
     stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
-    bar.set_postfix_str(", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
-    bar.close()
+    bar.close(f"stopped at {len(history)}/{config.pso.max_iterations}: "
+              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
 
     box = pset.box(jnp.float32)
     best_f = np.stack([h[0] for h in history]).astype(float)
@@ -509,10 +519,15 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
-        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
-                       for r, ref in enumerate(refs)]
-        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
-                              for r, ref in enumerate(refs)]
+        with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
+            stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
+            result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                           for r, ref in enumerate(refs)]
+            stage.update(1, "fit done")
+            result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                                  for r, ref in enumerate(refs)]
+            stage.update(1)
+            stage.close("done")
         notes.extend(identifiability_notes(result))
         notes.extend(misfit_notes(result))
         result.diagnostics_s = time.perf_counter() - started

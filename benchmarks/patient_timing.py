@@ -1,0 +1,98 @@
+"""Wall time of one patient's identification between two needles (issue 13's goal: ≤ 10 s on one GPU,
+≤ 60 s on a 2-core CPU).
+
+A one-patient cohort of a tissue preset: its first needle is punctured directly on the MJX twin at
+each depth and recorded through the rig's sensors, then identified from that recording alone
+(patient mode's swarm, stall stop, and the intervals that decide the fallback), exactly as
+``axial-jax compensate --mode patient`` does. Prints and saves (result.json + summary.md) each depth's
+identification wall time (first call, compile included, and a second call), the identified k and c
+beside the patient's truth.
+
+    python benchmarks/patient_timing.py --out results/patient_timing
+"""
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+from axial_jax import atomic, cli, compensation, drive, experiments, results, rollout
+from axial_jax import trials as trials_lib
+from axial_jax.commands.common import positive_int
+from axial_jax.errors import InputError
+from axial_jax.scene import Scene
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def parser():
+    p = _Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default="phantom",
+                   help="tissue preset the patient is drawn from (default phantom)")
+    p.add_argument("--depths", default="30,50,80", help="puncture depths, mm, comma-separated (default 30,50,80)")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the patient (default 0)")
+    p.add_argument("--repeats", type=positive_int, default=2, help="calls per depth (default 2: cold, warm)")
+    p.add_argument("--out", metavar="DIR", default="results/patient_timing", help="result directory")
+    return p
+
+
+def run(args):
+    try:
+        depths = [float(v) for v in args.depths.split(",")]
+    except ValueError:
+        raise InputError(f"--depths must be comma-separated numbers (mm), got {args.depths!r}") from None
+    scene = Scene()
+    cfg = scene.default_config()
+    engine = rollout.MjxEngine(scene, cfg.drive)
+    trial_config = trials_lib.TrialConfig(tissue=args.tissue, seed=args.seed)
+    cohort = experiments.Cohort(patients=1, needles=2)
+    needles = experiments.draw_cohort(trial_config, cohort)
+    controller = compensation.Compensation(2.165, 0.754)
+    rows = []
+    for depth_mm in depths:
+        experiment = experiments.Depth(depths_mm=(depth_mm,))
+        protocol = drive.Protocol(depth_mm, experiment.velocity_mm_s, experiment.rotation,
+                                  dwell_s=experiment.dwell_s)
+        cmd = experiments.commands(scene, protocol, (depth_mm,))
+        for call in range(args.repeats):
+            start = time.perf_counter()
+            _, _, patients, batches = experiments.identify_patients(engine, scene, cfg, trial_config, cohort,
+                                                                    needles, cmd, (depth_mm,), controller)
+            wall = time.perf_counter() - start
+            p, b = patients[0], batches[0]
+            row = {"depth_mm": depth_mm, "call": call, "identification_s": b["wall_s"],
+                   "swarm_s": b["swarm_wall_s"], "compile_s": b["compile_s"], "with_recording_s": wall,
+                   "iterations": int(np.max(b["iterations"])), "patient": p}
+            print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items() if k != "patient"},
+                  flush=True)
+            rows.append(row)
+    out = {"device": results.device(), "tissue": args.tissue, "seed": args.seed, "rows": rows,
+           "command": " ".join(sys.argv)}
+    table = (f"{out['device']}; {args.tissue}, seed {args.seed}\n\n| depth (mm) | call | identification (s) | "
+             "swarm + compile (s) | compile (s) | iterations |\n|---|---|---|---|---|---|\n"
+             + "".join(f"| {r['depth_mm']:g} | {r['call']} | {r['identification_s']:.2f} | {r['swarm_s']:.2f} | "
+                       f"{r['compile_s']:.2f} | {r['iterations']} |\n" for r in rows))
+    results.write(args.out, out)
+    with atomic.writing(f"{args.out}/summary.md") as f:
+        f.write(table)
+    print(table, end="")
+    return out
+
+
+def main(argv=None):
+    try:
+        args = parser().parse_args(argv)
+        cli.compile_cache()
+        run(args)
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

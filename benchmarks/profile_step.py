@@ -1,0 +1,295 @@
+"""Where the time of the identification goes: the MJX step's kernels, their stages, the reference.
+
+On the identification's workload (the prescribed-motion fitness of --batch (k, c)
+candidates over the first --steps steps of the paper's puncture), on the default
+JAX device:
+
+* per engine variant (the MJX engine's lean step, the generic ``mjx.forward`` step,
+  scan unrolls, the reduced engine): compile s, run s (best of --reps),
+  rollout-steps/s and the kernels XLA launches per step (the non-trivial
+  instructions of the compiled time loop's body over the unroll);
+* a profile (``jax.profiler`` trace, --trace-steps steps) of the lean and generic
+  MJX steps: device time per stage of the step (the named scopes of
+  :mod:`axial_jax.rollout`: interaction, kinematics, ..., sensor_acc, objective,
+  euler), the device-busy share of the wall time (the rest is launch gaps and the
+  host), per step;
+* the single reference rollout (servo mode, recorded, batch 1, the whole
+  puncture) on the accelerator, on the host CPU through JAX, and natively.
+
+    python benchmarks/profile_step.py --out results/profile_step
+"""
+
+import argparse
+import collections
+import glob
+import gzip
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+
+import jax
+import numpy as np
+
+from axial_jax import atomic, drive, interaction, results, rollout
+from axial_jax.commands.common import positive_int
+from axial_jax.errors import InputError
+from axial_jax.fitness import Objective
+from axial_jax.native import NativeEngine
+from axial_jax.reduced import ReducedEngine
+from axial_jax.scene import Scene
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from throughput import candidates, workload  # noqa: E402
+
+TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "copy-start", "copy-done",
+           "after-all", "partition-id", "replica-id"}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def _ints(text):
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InputError(f"expected comma-separated positive integers, got {text!r}") from None
+    if not values or min(values) < 1:
+        raise InputError(f"expected comma-separated positive integers, got {text!r}")
+    return values
+
+
+def parser():
+    p = _Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--batch", type=positive_int, default=15000, help="rollouts per call (default 15000)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000)")
+    p.add_argument("--unrolls", type=_ints, default=[2, 4, 8], help="scan unrolls of the lean step to time "
+                   "(default 2,4,8)")
+    p.add_argument("--trace-steps", type=positive_int, default=200, help="timesteps of the profiled call "
+                   "(default 200)")
+    p.add_argument("--reps", type=positive_int, default=3, help="timed calls after the compile (default 3)")
+    p.add_argument("--no-reference", action="store_true", help="skip the reference-rollout timings")
+    p.add_argument("--out", metavar="DIR", default="results/profile_step", help="result directory")
+    return p
+
+
+SCOPES = ("interaction", "kinematics", "com_pos", "transmission", "sensor_pos", "actuator_velocity", "com_vel",
+          "passive", "fwd_actuation", "fwd_acceleration", "fwd_position", "fwd_velocity", "solve", "sensor_acc",
+          "objective", "euler")
+
+
+def stage_of(op_name: str) -> str:
+    """The deepest step stage named in an HLO op's scope path ("scan and carry" for none)."""
+    parts = op_name.split("/")
+    for part in reversed(parts):
+        if part in SCOPES:
+            return part
+    return "scan and carry"
+
+
+def stages_of(hlo: str) -> dict:
+    """Each instruction's step stage; a fusion's is the stage most of its fused instructions name."""
+    own, calls, bodies = {}, {}, {}
+    current = None
+    for line in hlo.splitlines():
+        head = re.match(r"^(?:ENTRY )?%?([\w.\-]+) .*\{$", line)
+        if head:
+            current = head.group(1)
+            bodies[current] = []
+            continue
+        inst = re.match(r"^\s*(?:ROOT )?%?([\w.\-]+) = ", line)
+        if not inst or current is None:
+            continue
+        name = inst.group(1)
+        meta = re.search(r'op_name="([^"]+)"', line)
+        own[name] = stage_of(meta.group(1)) if meta else "scan and carry"
+        bodies[current].append(name)
+        called = re.search(r"calls=%?([\w.\-]+)", line)
+        if called:
+            calls[name] = called.group(1)
+    out = dict(own)
+    for name, body in calls.items():
+        named = [own[i] for i in bodies.get(body, []) if own[i] != "scan and carry"]
+        if named:
+            out[name] = collections.Counter(named).most_common(1)[0][0]
+    return out
+
+
+def profile(engine, params, signals, where):
+    """Device time per stage of one fitness call, from a ``jax.profiler`` trace, and the busy share."""
+    objective = Objective()
+    np.asarray(engine.fitness(params, signals, objective))
+    compiled = next(iter(engine._compiled.values()))
+    n = rollout.batch_size(params)
+    hlo = compiled.lower(rollout.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
+    stage = stages_of(hlo)
+    with jax.profiler.trace(where, create_perfetto_trace=True):
+        start = time.perf_counter()
+        np.asarray(engine.fitness(params, signals, objective))
+        wall = time.perf_counter() - start
+    path = max(glob.glob(f"{where}/**/perfetto_trace.json.gz", recursive=True), key=os.path.getmtime)
+    with gzip.open(path) as f:
+        trace = json.load(f)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    per_module = collections.defaultdict(collections.Counter)
+    for e in events:
+        args = e.get("args") or {}
+        if "hlo_op" in args and "dur" in e:
+            per_module[args.get("hlo_module", "")][args["hlo_op"]] += e["dur"]
+    ops = max(per_module.values(), key=lambda c: sum(c.values()))  # the fitness program's kernels
+    stages = collections.Counter()
+    for op, us in ops.items():
+        stages[stage.get(op, "scan and carry")] += us
+    steps = len(signals.t)
+    busy = sum(stages.values()) * 1e-6
+    return {"wall_s": wall, "device_busy_s": busy, "busy_share": busy / wall,
+            "us_per_step": {k: v / steps for k, v in stages.most_common()}}
+
+
+def loop_kernels(hlo: str, unroll: int) -> float:
+    """Kernels per timestep: non-trivial instructions of the largest while body in compiled HLO text."""
+    bodies = re.findall(r"body=%?([\w.\-]+)", hlo)
+    counts = []
+    for name in set(bodies):
+        match = re.search(r"^%?" + re.escape(name) + r" .*?\{\n(.*?)\n\}", hlo, re.S | re.M)
+        if not match:
+            continue
+        ops = re.findall(r"=\s*[\w\[\]{}:,\s.()/*-]*?\s([a-z][\w-]*)\(", match.group(1))
+        counts.append(sum(op not in TRIVIAL for op in ops))
+    return max(counts) / unroll if counts else float("nan")
+
+
+def time_fitness(engine, params, signals, reps, unroll=1):
+    """(compile s, best run s, kernels per step, fitness) of one engine's fitness call."""
+    objective = Objective()
+    start = time.perf_counter()
+    j = np.asarray(engine.fitness(params, signals, objective))
+    first = time.perf_counter() - start
+    best = float("inf")
+    for _ in range(reps):
+        start = time.perf_counter()
+        j = np.asarray(engine.fitness(params, signals, objective))
+        best = min(best, time.perf_counter() - start)
+    compiled = next(iter(engine._compiled.values()))
+    n = rollout.batch_size(params)
+    hlo = compiled.lower(rollout.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
+    return first - best, best, loop_kernels(hlo, unroll), j
+
+
+def variant_rows(scene, cfg, params, signals, args):
+    """The lean and generic MJX steps, the lean step unrolled, the reduced engine; their fitness differences."""
+    steps, rows, fits = len(signals.t), [], {}
+    variants = [("MJX lean step (engine default)", lambda: rollout.MjxEngine(scene, cfg.drive), 1),
+                ("MJX generic step (mjx.forward)", lambda: rollout.MjxEngine(scene, cfg.drive, lean=False), 1)]
+    variants += [(f"MJX lean, unroll {u}", lambda u=u: rollout.MjxEngine(scene, cfg.drive, unroll=u), u)
+                 for u in args.unrolls]
+    variants += [("reduced engine", lambda: ReducedEngine(scene, cfg.drive), 1)]
+    for name, make, unroll in variants:
+        compile_s, run_s, kernels, fits[name] = time_fitness(make(), params, signals, args.reps, unroll)
+        r = {"variant": name, "compile_s": compile_s, "run_s": run_s, "steps_per_s": args.batch * steps / run_s,
+             "us_per_step": 1e6 * run_s / steps, "kernels_per_step": kernels}
+        print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}, flush=True)
+        rows.append(r)
+    rel = lambda a, b: float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-12)))
+    lean = fits[variants[0][0]]
+    return rows, {name: rel(j, lean) for name, j in fits.items() if name != variants[0][0]}
+
+
+def reference_rows(scene, cfg):
+    """Wall time of the single servo reference rollout (the whole puncture), per place it can run."""
+    cmd = drive.command(drive.Protocol(), scene.gap_mm, scene.dt)
+    signals = rollout.signals_from_command(cmd)
+    params = interaction.make_params(cfg.tissue, cfg.friction)
+    rows = []
+
+    def row(name, make, device=None):
+        with jax.default_device(device) if device is not None else _nothing():
+            engine = make()
+            start = time.perf_counter()
+            first = engine.traces(params, signals)
+            cold = time.perf_counter() - start
+            start = time.perf_counter()
+            engine.traces(params, signals)
+            warm = time.perf_counter() - start
+        r = {"reference": name, "first_call_s": cold, "warm_call_s": warm, "steps": len(signals.t),
+             "force_end_N": float(first.force_N[0, -1])}
+        print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()}, flush=True)
+        rows.append(r)
+
+    row(f"MJX lean on {jax.devices()[0].platform}", lambda: rollout.MjxEngine(scene, cfg.drive))
+    row(f"MJX generic on {jax.devices()[0].platform}", lambda: rollout.MjxEngine(scene, cfg.drive, lean=False))
+    row(f"MJX lean, unroll 4, on {jax.devices()[0].platform}", lambda: rollout.MjxEngine(scene, cfg.drive, unroll=4))
+    if jax.devices()[0].platform != "cpu":
+        row("MJX lean on the host CPU", lambda: rollout.MjxEngine(scene, cfg.drive), jax.devices("cpu")[0])
+    row("native MuJoCo (C)", lambda: NativeEngine(scene, cfg.drive))
+    return rows
+
+
+class _nothing:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def summary_table(out):
+    head = (f"{out['device']}; batch {out['batch']} × {out['steps']} steps\n\n"
+            "| variant | compile (s) | run (s) | µs per step | rollout-steps/s | kernels per step |\n"
+            "|---|---|---|---|---|---|\n")
+    body = "".join(f"| {r['variant']} | {r['compile_s']:.1f} | {r['run_s']:.3f} | {r['us_per_step']:.1f} | "
+                   f"{r['steps_per_s']:.3g} | {r['kernels_per_step']:.0f} |\n" for r in out["stages"])
+    ref = "".join(f"| {r['reference']} | {r['first_call_s']:.2f} | {r['warm_call_s']:.2f} | {r['force_end_N']:.4f} |\n"
+                  for r in out["reference"])
+    if ref:
+        ref = ("\n| reference rollout (8,006 steps, batch 1) | first call (s) | warm call (s) | final force (N) |\n"
+               "|---|---|---|---|\n" + ref)
+    diffs = ("\nmax rel. fitness difference from the lean step: "
+             + "; ".join(f"{k} {v:.2g}" for k, v in out["fitness_diffs"].items()) + "\n")
+    prof = ""
+    for name, p in out["profile"].items():
+        prof += (f"\n{name}, {out['trace_steps']} steps traced: wall {p['wall_s']:.3f} s, device busy "
+                 f"{p['device_busy_s']:.3f} s ({100 * p['busy_share']:.0f} %)\n\n| stage | device µs per step |\n"
+                 "|---|---|\n" + "".join(f"| {k} | {v:.2f} |\n" for k, v in p["us_per_step"].items()))
+    return head + body + diffs + prof + ref
+
+
+def run(args):
+    scene, cfg, signals, base = workload(args.steps)
+    params = candidates(base, args.batch, 0)
+    variants, diffs = variant_rows(scene, cfg, params, signals, args)
+    short = rollout.Signals(*(None if a is None else a[:args.trace_steps] for a in signals))
+    prof = {}
+    with tempfile.TemporaryDirectory() as where:
+        for name, lean in (("MJX lean step", True), ("MJX generic step", False)):
+            try:
+                prof[name] = profile(rollout.MjxEngine(scene, cfg.drive, lean=lean), params, short, f"{where}/{lean}")
+            except Exception as e:  # a profiler that cannot trace here (no CUPTI): say so, keep the timings
+                print(f"profile of {name} failed: {type(e).__name__}: {e}", file=sys.stderr)
+    out = {"device": results.device(), "batch": args.batch, "steps": len(signals.t), "stages": variants,
+           "fitness_diffs": diffs, "trace_steps": len(short.t), "profile": prof,
+           "reference": [] if args.no_reference else reference_rows(scene, cfg), "command": " ".join(sys.argv)}
+    table = summary_table(out)
+    results.write(args.out, out)
+    with atomic.writing(f"{args.out}/summary.md") as f:
+        f.write(table)
+    print(table, end="")
+    print(f"-> {args.out}/result.json")
+    return out
+
+
+def main(argv=None):
+    try:
+        run(parser().parse_args(argv))
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""Figures a reader can trust: units on the axes, plain ticks, what error bars are, the intervals drawn."""
+
+import numpy as np
+import pytest
+from matplotlib.patches import Ellipse
+
+from axial_jax import plots
+
+TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+
+
+@pytest.fixture(autouse=True)
+def close_figures():
+    yield
+    plots.plt.close("all")
+
+
+def _ticks(ax):
+    ax.figure.canvas.draw()
+    return [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels()], \
+        ax.xaxis.get_offset_text().get_text() + ax.yaxis.get_offset_text().get_text()
+
+
+def test_one_estimate_is_not_hidden_and_the_axes_stay_readable():
+    ax = plots.scatter([2.1651], [0.7539], TRUTH).axes[0]
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["estimates (n=1)", "truth"]  # no mean drawn over the one point
+    ticks, offset = _ticks(ax)
+    assert offset == "" and 3 <= len(ax.get_xticks()) <= 7
+    lo, hi = ax.get_xlim()
+    assert hi - lo >= 0.004  # ±0.1 % of k at least: tick labels that do not overlap
+    assert ax.get_xlabel() == "k (N/mm)" and ax.get_ylabel() == "c (N·s/mm)"
+
+
+def test_a_tight_cluster_has_no_offset_notation():
+    rng = np.random.default_rng(0)
+    ax = plots.scatter(2.165 + 2e-4 * rng.standard_normal(8), 0.754 + 3e-4 * rng.standard_normal(8)).axes[0]
+    ticks, offset = _ticks(ax)
+    assert offset == "" and all(t.startswith(("2.1", "0.7")) for t in ticks if t)
+
+
+def test_intervals_are_drawn_as_the_95_percent_ellipse_and_fit_in_the_axes():
+    interval = {"center": (2.165, 0.754), "std": (0.004, 0.003), "correlation": 0.8}
+    ax = plots.scatter([2.165], [0.754], interval=interval).axes[0]
+    (ellipse,) = [p for p in ax.patches if isinstance(p, Ellipse)]
+    half_k = np.sqrt(plots.CHI2_2D_95) * 0.004
+    assert ax.get_xlim()[0] <= 2.165 - half_k and ax.get_xlim()[1] >= 2.165 + half_k
+    assert "95 % confidence region" in ellipse.get_label()
+    assert ellipse.width > ellipse.height and 0 < ellipse.angle < 90  # positive correlation: tilted up
+
+
+def test_convergence_names_the_unit_of_j_and_draws_the_target():
+    history = np.geomspace(1.0, 0.05, 8)[:, None] * np.array([1.0, 1.3])
+    ax = plots.convergence(history, np.full(2, 0.1), "itae").axes[0]
+    assert "s²" in ax.get_ylabel() and "ITAE" in ax.get_ylabel()
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == ["best J of each swarm (n=2)", "fit target J = 0.1"]
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    ax = plots.convergence(history, np.zeros(2)).axes[0]
+    assert "no fit target" in ax.get_legend().get_texts()[1].get_text()
+
+
+def test_positioning_draws_independent_trials_without_lines_on_integer_ticks():
+    r = {"depth_mm": 30.0, "threshold_mm": 0.5, "direct_mm": np.array([0.2, 0.7, 0.4, 1.1, 0.3]),
+         "compensated_mm": np.array([0.05, 0.1, 0.02, 0.2, 0.1]), "direct_coincidence": 0.6,
+         "compensated_coincidence": 1.0}
+    ax = plots.positioning_modes(r, ("direct", "nominal"), "direct puncture at 12.3 mm/s").axes[0]
+    markers = [line for line in ax.get_lines() if line.get_marker() not in (None, "None", "")]
+    assert len(markers) == 2 and all(line.get_linestyle() == "None" for line in markers)
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+    assert "12.3 mm/s" in ax.get_title() and ax.get_ylabel() == "|axial deviation| (mm)"
+
+
+def test_depth_says_what_its_error_bars_are_and_over_how_many():
+    r = {"depth_mm": [50.0, 60.0], "direct_mean_mm": np.array([1.5, 1.9]), "direct_std_mm": np.array([0.2, 0.3]),
+         "direct_mm": np.zeros((2, 5)), "compensated_mean_mm": np.array([0.2, 0.3]),
+         "compensated_std_mm": np.array([0.05, 0.06]), "compensated_mm": np.zeros((2, 5))}
+    ax = plots.depth_modes(r, ("direct", "nominal")).axes[0]
+    assert "mean ± 1 SD" in ax.get_ylabel()
+    assert all("n=5 per depth" in t.get_text() for t in ax.get_legend().get_texts())
+
+
+def test_tissue_joins_each_estimate_to_its_own_truth_and_names_the_preset():
+    r = {"tissue": "pig_kidney", "k_N_per_mm": [2.0, 2.3], "c_Ns_per_mm": [0.5, 0.6],
+         "truth": {"k_N_per_mm": [2.01, 2.28], "c_Ns_per_mm": [0.55, 0.62]}}
+    ax = plots.tissue(r).axes[0]
+    assert "pig_kidney" in ax.get_title() and "repeats" not in ax.get_title()
+    assert sum(len(line.get_xdata()) == 2 for line in ax.get_lines()) == 2  # truth -> estimate, per trial
