@@ -32,8 +32,9 @@ from axial_jax.pso import PSOConfig
 from axial_jax.recording import Format, read
 from axial_jax.reduced import ReducedEngine
 from axial_jax.reference import Reference, read_csv
-from axial_jax.rollout import Engine, Measurement, MjxEngine, Signals, Trace, TraceableEngine
+from axial_jax.rollout import Engine, MjxEngine, TraceableEngine
 from axial_jax.scene import Rig, Scene, bundled_path
+from axial_jax.signals import Measurement, Signals, Trace
 from axial_jax.tissue import Layer, Tissue
 from axial_jax.trials import TissuePreset, TrialConfig
 from axial_jax.twin import simulate

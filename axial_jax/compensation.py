@@ -28,8 +28,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from axial_jax import units
 from axial_jax.errors import InputError
-from axial_jax.rollout import Measurement
+from axial_jax.signals import Measurement
 
 NOT_STOPPED, FORCE_LIMIT = 0, 1
 STOP_REASONS = {NOT_STOPPED: None, FORCE_LIMIT: "force_limit"}
@@ -62,7 +63,7 @@ def initial_state(key, compensate=True, dtype=jnp.float32, k_N_per_mm=None, sett
     its own nominal k (N/mm) and settle time (s); None uses the controller's."""
     zero, never = jnp.zeros((), dtype), -jnp.ones((), dtype)
     false, none = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
-    k = zero if k_N_per_mm is None else jnp.asarray(k_N_per_mm, dtype) * 1e3
+    k = zero if k_N_per_mm is None else units.per_mm_to_per_m(jnp.asarray(k_N_per_mm, dtype))
     settle = never if settle_s is None else jnp.asarray(settle_s, dtype)
     return State(key=jnp.asarray(key), compensate=jnp.asarray(compensate, bool), previous=zero, offset=zero,
                  applied=zero, time=zero, corrections=none, arrived_s=never, done=false, stopped=false,
@@ -141,16 +142,16 @@ class Compensation:
         hold = jnp.where(over, measured.x, s.hold)
 
         # the setpoint moves towards x0 + M at the correction velocity
-        step = self.correction_velocity_mm_s * 1e-3 * (t - s.time)
+        step = units.mm_to_m(self.correction_velocity_mm_s) * (t - s.time)
         applied = s.applied + jnp.clip(s.offset - s.applied, -step, step)
         # M(x): judged only once the plan holds at its preset and x1 has reached the setpoint
         preset = (x_command == s.previous) & (x_command > 0) & (applied == s.offset)
-        at_setpoint = preset & (jnp.abs(measured.x - (x_command + applied)) <= self.arrival_tolerance_mm * 1e-3)
+        at_setpoint = preset & (jnp.abs(measured.x - (x_command + applied)) <= units.mm_to_m(self.arrival_tolerance_mm))
         arrived = jnp.where(at_setpoint, jnp.where(s.arrived_s < 0, t, s.arrived_s), -1.0)
         settle = jnp.where(s.settle_s < 0, self.settle_s, s.settle_s)
         judge = s.compensate & at_setpoint & (t - arrived >= settle) & ~s.done & ~stopped
-        dx = force / jnp.where(s.k > 0, s.k, self.k_N_per_mm * 1e3)  # Eq. 7
-        change = jnp.abs(dx - s.offset) >= self.tolerance_mm * 1e-3
+        dx = force / jnp.where(s.k > 0, s.k, units.per_mm_to_per_m(self.k_N_per_mm))  # Eq. 7
+        change = jnp.abs(dx - s.offset) >= units.mm_to_m(self.tolerance_mm)
         apply = judge & change
         offset = jnp.where(apply, dx, s.offset)
         corrections = s.corrections + apply

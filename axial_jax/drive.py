@@ -22,6 +22,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from axial_jax import units
 from axial_jax.errors import InputError
 
 
@@ -131,19 +132,24 @@ def check_reach(protocol: Protocol, gap_mm: float, feed_range_mm):
                          f"depth), beyond the feed's range, which ends at {feed_range_mm[1]:g} mm")
 
 
+def _ramp(protocol: Protocol, gap_mm: float):
+    """The commanded ramp: its travel, gap + depth (m), and when it ends at the velocity (s)."""
+    travel = units.mm_to_m(gap_mm + protocol.depth_mm)
+    return travel, travel / units.mm_to_m(protocol.velocity_mm_s)
+
+
 def steps(protocol: Protocol, gap_mm: float, dt: float) -> int:
     """Time steps of the commanded motion: the travel at the velocity, then the dwell."""
-    t_stop = (gap_mm + protocol.depth_mm) * 1e-3 / (protocol.velocity_mm_s * 1e-3)
+    _, t_stop = _ramp(protocol, gap_mm)
     return int(ceil((t_stop + protocol.dwell_s) / dt)) + 1
 
 
 def command(protocol: Protocol, gap_mm: float, dt: float) -> Command:
     """The commanded motion: ramp over gap + depth at the velocity, hold, rotate while moving."""
-    travel = (gap_mm + protocol.depth_mm) * 1e-3
-    t_stop = travel / (protocol.velocity_mm_s * 1e-3)
+    travel, t_stop = _ramp(protocol, gap_mm)
     n = steps(protocol, gap_mm, dt)
     t = np.arange(n) * dt
-    x = np.minimum(t * protocol.velocity_mm_s * 1e-3, travel)
+    x = np.minimum(units.mm_to_m(t * protocol.velocity_mm_s), travel)
     if protocol.rotation:
         amplitude = 0.5 * np.deg2rad(protocol.rotation_angle_deg)
         theta = amplitude * np.sin(2 * pi * protocol.rotation_frequency_hz * np.minimum(t, t_stop))
@@ -173,5 +179,5 @@ def pid_step(drive: Drive, s: PID, e) -> PID:
 
 def motor_target(drive: Drive, command_m, lead_error, xp=jnp):
     """Where the nut goes for a commanded position: whole pulses, scaled by the lead error."""
-    pulse = drive.pulse_mm * 1e-3
+    pulse = units.mm_to_m(drive.pulse_mm)
     return xp.round(command_m / pulse) * pulse * (1 + lead_error)

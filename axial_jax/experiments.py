@@ -31,6 +31,7 @@ import numpy as np
 
 from axial_jax import compensation, drive, rollout, sharding
 from axial_jax import identification as identify_lib
+from axial_jax import progress as progress_lib
 from axial_jax import pso as pso_lib
 from axial_jax import trials as trials_lib
 from axial_jax.errors import InputError
@@ -38,6 +39,7 @@ from axial_jax.identification import IdentifyConfig
 from axial_jax.reduced import ReducedEngine
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
+from axial_jax.signals import Signals
 
 
 @dataclass(frozen=True)
@@ -172,10 +174,10 @@ def commands(scene: Scene, protocol: drive.Protocol, depths_mm) -> drive.Command
 def check_reach(scene: Scene, depth_mm, margin_mm=20.0):
     """The planned travel plus room for the compensation must fit the feed's limit switch range."""
     reach = scene.gap_mm + depth_mm + margin_mm
-    if reach > scene.feed_range[1] * 1e3:
+    if reach > scene.feed_range_mm[1]:
         raise InputError(f"depth {depth_mm:g} mm needs {reach:g} mm of feed (gap {scene.gap_mm:g} mm + "
                          f"{margin_mm:g} mm for compensation), but the feed's range ends at "
-                         f"{scene.feed_range[1] * 1e3:g} mm")
+                         f"{scene.feed_range_mm[1]:g} mm")
 
 
 def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
@@ -192,7 +194,7 @@ def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Co
     x = trials_lib.realised_travel(trials, cmd.x)
     theta = np.broadcast_to(cmd.theta, x.shape)
     zeros = np.zeros_like(cmd.t)
-    signals = rollout.Signals(cmd.t, repeat(x), repeat(theta), zeros, zeros)
+    signals = Signals(cmd.t, repeat(x), repeat(theta), zeros, zeros)
     per_trial = lambda value, default: np.full(n, default) if value is None else np.asarray(value, float)
     states = compensation.initial_states(
         repeat(trials.noise_key), np.repeat([on for on, _, _ in modes.values()], n),
@@ -428,7 +430,7 @@ def record(engine, scene_config: Config, trial_config: trials_lib.TrialConfig, t
     """
     x = trials_lib.realised_travel(trials, cmd.x)
     zeros = np.zeros_like(cmd.t)
-    tr = engine.traces(trials_lib.params(trials, scene_config), rollout.Signals(cmd.t, x, cmd.theta, zeros, zeros))
+    tr = engine.traces(trials_lib.params(trials, scene_config), Signals(cmd.t, x, cmd.theta, zeros, zeros))
     keys = jax.vmap(jax.random.split)(jnp.asarray(trials.noise_key))
     shape = tr.force_N.shape[1:]
     noise = lambda k: np.asarray(jax.vmap(lambda key: jax.random.normal(key, shape))(k), float)
@@ -533,29 +535,11 @@ class Compensated:
                 out[name], out[f"{name}_config"] = getattr(self, name), getattr(self, f"{name}_config")
         return dict(out, wall_s=self.wall_s, device=self.device, scene=self.scene, warnings=self.warnings)
 
-    def figures(self) -> dict:
-        """Fig. 16 (``positioning.png``) and Fig. 17 (``depth.png``) of the experiments run."""
-        from axial_jax import plots
-
-        tissue, k = self.trial_config.tissue, self.nominal["k_N_per_mm"]
-        figures = {}
-        if self.positioning is not None:
-            figures["positioning.png"] = plots.positioning_modes(
-                self.positioning, self.modes, _what(self.positioning_config, tissue, k, self.cohort))
-        if self.depth is not None:
-            figures["depth.png"] = plots.depth_modes(self.depth, self.modes,
-                                                     _what(self.depth_config, tissue, k, self.cohort))
-        return figures
-
     def save(self, out_dir):
-        """Write ``result.json`` and the figures as one whole result directory."""
+        """The command's result directory: result.json and Figs. 16-17 (by the outputs layer)."""
         from axial_jax import plots, results
 
-        figures = self.figures()
-        try:
-            results.write(out_dir, self.to_dict(), figures=figures)
-        finally:
-            plots.close(figures)
+        results.write(out_dir, self.to_dict(), figures=plots.compensation(self))
 
     def summary(self) -> str:
         """One line: each experiment's coincidence and mean |deviation| per mode, and the time."""
@@ -574,14 +558,6 @@ class Compensated:
         return "; ".join(parts) + f"; {self.wall_s:.1f} s"
 
 
-def _what(setup, tissue, k_N_per_mm, cohort) -> str:
-    """A figure's subtitle: the puncture, the trials and the controller's k."""
-    motion = "rotation" if setup.rotation else "direct"
-    who = f"{cohort.patients} patients × {cohort.compensated} needles" if cohort else f"{tissue} trials"
-    return (f"{motion} puncture at {setup.velocity_mm_s:g} mm/s, read {setup.dwell_s:g} s after the stop; "
-            f"{who}; nominal k {k_N_per_mm:g} N/mm")
-
-
 def compensate(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
                trial_config: trials_lib.TrialConfig, setups, modes=("direct", "nominal"), cohort: Cohort = None,
                nominal: dict = None, progress=False) -> Compensated:
@@ -590,9 +566,6 @@ def compensate(engine, scene: Scene, scene_config: Config, controller: compensat
     ``nominal`` records where the controller's k and c came from (default: the controller's own);
     ``progress`` shows each batch on stderr (:mod:`axial_jax.progress`).
     """
-    from axial_jax import progress as progress_lib
-    from axial_jax import results
-
     modes = check_modes(modes)
     kinds = {Positioning: "positioning", Depth: "depth"}
     chosen = {kinds[type(s)]: s for s in setups if type(s) in kinds}
@@ -613,5 +586,5 @@ def compensate(engine, scene: Scene, scene_config: Config, controller: compensat
                           "source": "controller"}
     return Compensated(modes, nominal, controller, trial_config, cohort, records.get("positioning"),
                        chosen.get("positioning"), records.get("depth"), chosen.get("depth"),
-                       {"path": str(scene.path), "config": scene_config}, results.device(),
+                       {"path": str(scene.path), "config": scene_config}, sharding.device_name(),
                        time.perf_counter() - start)

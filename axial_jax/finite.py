@@ -1,8 +1,8 @@
 """The guard that keeps a non-finite value from ever winning a minimisation.
 
-Below every other module (it needs only the array namespace): the physics layer
-applies it to each rollout's objective and the swarm core to every fitness it is
-told, so a NaN or diverged evaluation never becomes a best.
+It needs only the array namespace: the engines apply it to each rollout's objective
+and the swarm core to every fitness it is told, so a NaN or diverged evaluation never
+becomes a best.
 """
 
 import jax.numpy as jnp

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
+from axial_jax import units
 from axial_jax.errors import InputError
-from axial_jax.finite import sanitize  # noqa: F401 (the rollouts guard J with it: fitness.sanitize)
 
 KINDS = ("itae", "iae", "ise")
 
@@ -50,7 +50,7 @@ def increment(objective: Objective, t, force_error_N, deformation_error_m, weigh
     """One step's contribution to J; ``weight`` is the step's share of the integral (dt, or the
     recorded samples' time it stands for); ``xp`` is the array namespace (jax.numpy or numpy)."""
     ef = force_error_N / objective.force_scale_N
-    ed = deformation_error_m * 1e3 / objective.deformation_scale_mm
+    ed = units.m_to_mm(deformation_error_m) / objective.deformation_scale_mm
     if objective.kind == "ise":
         ef, ed = xp.square(ef), xp.square(ed)
     else:

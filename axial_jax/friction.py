@@ -18,6 +18,7 @@ from math import pi
 
 import jax.numpy as jnp
 
+from axial_jax import units
 from axial_jax.errors import InputError
 
 MODELS = ("lugre", "coulomb")
@@ -87,22 +88,23 @@ class Friction:
 
     def si(self):
         """(Fc, Fs, vs, σ0, σ1, σ2) in SI, per metre of needle; Coulomb folds Fs and the damping."""
-        fc = self.coulomb_N_per_mm * 1e3
+        fc = units.per_mm_to_per_m(self.coulomb_N_per_mm)
+        vs, sigma0 = units.mm_to_m(self.stribeck_mm_s), units.per_mm2_to_per_m2(self.bristle_stiffness_N_per_mm2)
         if self.model == "coulomb":
-            return fc, fc, self.stribeck_mm_s * 1e-3, self.bristle_stiffness_N_per_mm2 * 1e6, 0.0, 0.0
+            return fc, fc, vs, sigma0, 0.0, 0.0
         return (
             fc,
-            self.static_N_per_mm * 1e3,
-            self.stribeck_mm_s * 1e-3,
-            self.bristle_stiffness_N_per_mm2 * 1e6,
-            self.bristle_damping_Ns_per_mm2 * 1e6,
-            self.viscous_Ns_per_mm2 * 1e6,
+            units.per_mm_to_per_m(self.static_N_per_mm),
+            vs,
+            sigma0,
+            units.per_mm2_to_per_m2(self.bristle_damping_Ns_per_mm2),
+            units.per_mm2_to_per_m2(self.viscous_Ns_per_mm2),
         )
 
 
 def coulomb_level(mu, normal_pressure_kPa, diameter_mm):
     """Coulomb friction per mm of needle, ``μ·p_n·π·D``, in N/mm."""
-    return mu * normal_pressure_kPa * 1e-3 * pi * diameter_mm
+    return units.kPa_to_N_per_mm2(mu * normal_pressure_kPa) * pi * diameter_mm
 
 
 def stribeck(speed, fc, fs, vs, xp=jnp):

@@ -12,7 +12,8 @@ row gets ``repeats`` independent swarms, and all rows × repeats × particles ar
 of rollouts per iteration. A swarm stops at its fit target (the config's; raised to a
 factor of the recording's noise floor, :func:`noise_floor`, when ``noise_floor_factor``
 is set), when its best fitness stalls, or at the iteration cap; each swarm's
-``stop_reason`` says which.
+``stop_reason`` says which. :func:`polish_after_swarm` refines every repeat by gradients
+(:mod:`axial_jax.polish`) and gives the intervals at the polished estimate.
 """
 
 import functools
@@ -26,14 +27,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from axial_jax import parameters as params_lib
+from axial_jax import polish as polish_lib
 from axial_jax import progress as progress_lib
 from axial_jax import pso as pso_lib
-from axial_jax import reduced, rollout, uncertainty
+from axial_jax import reduced, rollout, uncertainty, units
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.recording import noise_std
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
+from axial_jax.signals import Signals
 
 FORCE_ONLY_NOTE = ("reference has no deformation: identified from the force alone, which leaves some parameters "
                    "poorly determined; see each parameter's "
@@ -262,32 +265,11 @@ class Result:
         return "\n".join(lines) + "\n"
 
     def save(self, out_dir, context: dict = None, truth: dict = None):
-        """Write the result directory: result.json (with ``context``: configuration, source, device),
-        history.npz, fit.csv and the figures, as one whole result."""
-        from axial_jax import plots, results
+        """The result directory (:func:`axial_jax.results.save_identification`): result.json with
+        ``context``, history.npz, fit.csv and the figures."""
+        from axial_jax import results
 
-        data = {**self.to_dict(truth), **(context or {})}
-        history = {"best_fitness": self.history_fitness,
-                   **{f"best_{n}": self.history[:, :, i] for i, n in enumerate(self.names)}}
-        config = (context or {}).get("config")
-        kind = config.objective.kind if isinstance(config, IdentifyConfig) else None
-        figures = {"convergence.png": plots.convergence(self.history_fitness, self.target, kind),
-                   "trajectories.png": plots.trajectories(self.names, self.history, truth)}
-        if len(self.names) >= 2:
-            unc = self.uncertainty[0] if self.uncertainty and int(self.row.max()) == 0 else None
-            interval = None if unc is None else {"center": self.row_best(0)[:2], "std": unc["std"][:2],
-                                                 "correlation": unc["correlation"][0][1]}
-            figures["scatter.png"] = plots.scatter(self.estimates[:, 0], self.estimates[:, 1], truth,
-                                                   names=self.names[:2], interval=interval)
-        texts = {}
-        if self.fits and self.references and int(self.row.max()) == 0:
-            fit = self.fits[0]
-            figures["fit.png"] = plots.fit(self.references[0], fit)
-            texts["fit.csv"] = self.fit_csv(0)
-        try:
-            results.write(out_dir, data, {"history.npz": history}, figures, texts)
-        finally:
-            plots.close(figures)
+        results.save_identification(self, out_dir, context, truth)
 
     def summary(self) -> str:
         """One line: the estimates with their intervals, how the swarms stopped, the time."""
@@ -301,7 +283,7 @@ class Result:
         return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
 
 
-def noise_floor(reference: Reference, objective: Objective, signals: rollout.Signals) -> float:
+def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
     """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
 
     Each channel's per-sample noise σ is estimated from the recording (robust second
@@ -331,7 +313,7 @@ def noise_floor(reference: Reference, objective: Objective, signals: rollout.Sig
 def check_reference(reference: Reference, scene: Scene, pset: params_lib.ParameterSet = None):
     """The contact point must lie within the recording, and the recorded motion, placed in the
     scene by it, must stay within the feed's limit switch (prescribed runs may start behind it)."""
-    lo, hi = (v * 1e3 for v in scene.feed_range)
+    lo, hi = scene.feed_range_mm
     x = reference.x_mm
     contact = [scene.gap_mm]
     if pset is not None:
@@ -351,32 +333,10 @@ def check_reference(reference: Reference, scene: Scene, pset: params_lib.Paramet
 
 
 @dataclass(frozen=True)
-class CandidateFitness:
-    """(N, S) unit-cube candidates, scan inputs, base params, box -> (N,) fitness.
-
-    Hashable by (engine, objective, free names, gap), so every identification on one
-    engine with the same shapes reuses one compiled step whatever its reference, values or box.
-    """
-
-    engine: object
-    objective: Objective
-    free: tuple
-    gap_mm: float
-
-    def params(self, candidates, base, box):
-        return params_lib.apply(self.free, self.gap_mm, base, box.to_physical(candidates))
-
-    def __call__(self, candidates, xs, base, box):
-        j, _ = self.engine.batch(self.params(candidates, base, box), xs, self.objective, prescribed=True,
-                                 record=False)
-        return j
-
-
-@dataclass(frozen=True)
 class RowFitness:
     """Candidates of ``rows`` references ((rows·k, S), reference r's block r), per-row scan inputs."""
 
-    one: CandidateFitness
+    one: rollout.CandidateFitness
     rows: int
 
     def __call__(self, candidates, xs, base, box):
@@ -399,15 +359,14 @@ def _compiled_step(fitness_fn, pso_config, states, args):
     return _COMPILED[key], time.perf_counter() - start
 
 
-def stack_signals(signals: list) -> rollout.Signals:
+def stack_signals(signals: list) -> Signals:
     """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
     n = max(len(s.t) for s in signals)
     dt = signals[0].t[1] - signals[0].t[0]
     pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
-    return rollout.Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
-                           np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
-                           np.stack([pad(s.deformation) for s in signals]),
-                           np.stack([pad(s.weight, 0.0) for s in signals]))
+    return Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
+                   np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
+                   np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
 
 
 def _host_step(engine, objective, pset, config, base, signals_rows):
@@ -474,7 +433,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if isinstance(engine, rollout.TraceableEngine):
         xs = engine.inputs(signals)
         box = pset.box(xs[0].dtype)
-        one = CandidateFitness(engine, objective, pset.free, pset.gap_mm)
+        one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
         fitness_fn = one if rows == 1 else RowFitness(one, rows)
         compiled, compile_s = _compiled_step(fitness_fn, config.pso, states, (xs, base, box))
         step = lambda s: compiled(s, xs, base, box)
@@ -565,7 +524,7 @@ def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> d
            "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
            "force_fit_N": force}
     if reference.has_deformation:
-        deformation = reference.resample(np.asarray(out[2][0], float) * 1e3, engine.scene.dt)
+        deformation = reference.resample(units.m_to_mm(np.asarray(out[2][0], float)), engine.scene.dt)
         fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
                    deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
                    deformation_fit_mm=deformation)
@@ -632,3 +591,71 @@ def identifiability_notes(result: Result) -> list:
     table = identifiability(result, 0)
     return [f"{name} is not determined by this recording: {entry['why']}" for name, entry in table.items()
             if entry.get("identifiable") is False]
+
+
+def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
+                       polish_config: polish_lib.PolishConfig = None, truth: dict = None):
+    """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
+
+    ``swarm`` is the identification's result against ``reference`` on ``engine`` (traceable) with
+    ``scene_config`` and ``objective``; ``truth`` (a twin's, by parameter name) adds the errors.
+
+    Returns the ``result.json`` entries: ``parameters`` (every free parameter's polished value,
+    std, 95 % interval and identifiability), the legacy ``k_N_per_mm``/``c_Ns_per_mm`` with
+    ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``, ``kc_correlation`` where they were identified,
+    ``condition_number``, ``noise_std``, and a ``polish`` section with the before/after values,
+    least-squares (ISE) and paper (ITAE-kind) fitness, and costs; and the polished swarm result.
+    """
+    polish_config = polish_config or polish_lib.PolishConfig()
+    if not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"the gradient polish needs a traceable engine (mjx or reduced), not {engine.name}")
+    if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
+        engine = type(engine)(engine.scene, engine.drive, devices=1)
+    if swarm.force_only:
+        objective = replace(objective, use_deformation=False)
+    pset = swarm.parameters
+    xs = engine.inputs(reference.signals(engine.scene.dt))
+    base = params_lib.base_params(scene_config, engine.scene.gap_mm)
+    res = polish_lib.polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
+    box = pset.box(xs[0].dtype)
+    fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
+    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
+    unc = polished.uncertainty[0]
+    table = identifiability(polished)
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": unc["noise_std"]}
+    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
+        if name in pset.free:
+            out[name] = table[name]["value"]
+            out[legacy] = table[name]["ci95"]
+    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(pset.free):
+        out["kc_correlation"] = float(unc["correlation"][pset.free.index("k_N_per_mm"),
+                                                         pset.free.index("c_Ns_per_mm")])
+    out["polish"] = {
+        "config": polish_config,
+        "objective": polish_lib.least_squares(objective),
+        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_before,
+                   "fitness": swarm.fitness},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_after,
+                  "fitness": fitness_after},
+        "gradient_passes": res.gradient_passes,
+        "converged": res.converged,
+        "linesearch_rollouts": res.linesearch_rollouts,
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
+    }
+    notes = [uncertainty.warning(unc["uncertainty"])] + identifiability_notes(polished)
+    if not res.converged:
+        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
+                     "intervals assume the least-squares optimum")
+    if any(notes):
+        out["uncertainty_warning"] = "; ".join(n for n in notes if n)
+    if truth:
+        for name in pset.free:
+            if name in truth and truth[name]:
+                out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            if name in pset.free and name in truth:
+                out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+    return out, polished

@@ -63,11 +63,11 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
     recording's offsets (``contact_shift_mm``: scene feed position minus recorded x; ``force_bias_N``: tare)."""
     fc, fs, vs, s0, s1, s2 = fric.si()
     values = (
-        units.per_mm_to_per_m(tissue.k_N_per_mm),
-        units.per_mm_to_per_m(tissue.c_Ns_per_mm),
+        units.per_mm_to_per_m_divided(tissue.k_N_per_mm),
+        units.per_mm_to_per_m_divided(tissue.c_Ns_per_mm),
         tissue.puncture_force_N,
         tissue.cutting_force_N,
-        units.per_mm_to_per_m(tissue.tip_stiffness_N_per_mm),
+        units.per_mm_to_per_m_divided(tissue.tip_stiffness_N_per_mm),
         fc,
         fs,
         vs,
@@ -75,7 +75,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         s1,
         s2,
         lead_error,
-        units.per_mm_to_per_m(tissue.stiffening_per_mm),
+        units.per_mm_to_per_m_divided(tissue.stiffening_per_mm),
         [units.mm_to_m(layer.depth_mm) for layer in tissue.layers],
         [layer.force_N for layer in tissue.layers],
         units.mm_to_m(contact_shift_mm),

@@ -2,7 +2,7 @@
 
 Every grid point is one rollout of the twin driven by the reference's motion, and
 the whole grid is one vmapped batch. Where the valley of low fitness is long, the
-data fix only the combination of k and c along it.
+data fix only the combination of k and c along it. The figure is :func:`axial_jax.plots.landscape`.
 """
 
 from typing import NamedTuple
@@ -45,26 +45,3 @@ def grid(engine, xs, base, objective: Objective, bounds: Bounds = None, n_k: int
     params = params_lib.apply(free, engine.scene.gap_mm, base, theta)
     j, _ = engine.batch(params, xs, objective, prescribed=True, record=False)
     return Landscape(k, c, np.asarray(j, float).reshape(n_c, n_k))
-
-
-def figure(land: Landscape, truth=None, estimate=None, title="Fitness landscape"):
-    """Filled contours of log10 fitness with the grid minimum (and truth, estimate) marked."""
-    from axial_jax.plots import plt
-
-    fig, ax = plt.subplots(figsize=(6, 4.8))
-    finite = np.isfinite(land.fitness) & (land.fitness > 0)
-    floor = land.fitness[finite].min() if finite.any() else 1.0
-    level = np.log10(np.where(finite, land.fitness, np.nan).clip(floor))
-    cs = ax.contourf(land.k_N_per_mm, land.c_Ns_per_mm, level, levels=30, cmap="viridis")
-    fig.colorbar(cs, ax=ax, label="log10 fitness J")
-    k, c, _ = land.minimum
-    ax.plot([k], [c], "rx", ms=9, label="grid minimum")
-    if truth:
-        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=12, mew=2, label="truth")
-    if estimate is not None:
-        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate")
-    ax.set_xlabel("k (N/mm)")
-    ax.set_ylabel("c (N·s/mm)")
-    ax.set_title(title)
-    ax.legend(loc="best", fontsize=8)
-    return fig

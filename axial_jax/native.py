@@ -35,9 +35,9 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import batch_size, step_inputs
-from axial_jax.signals import Measurement, Trace, trace_from_si
+from axial_jax.finite import sanitize
 from axial_jax.scene import Scene
+from axial_jax.signals import Measurement, Trace, step_inputs, trace_from_si
 
 
 def _axial_force_slopes(model, scene):
@@ -102,7 +102,7 @@ class NativeEngine:
 
         arrays = step_inputs(signals, dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        n = max(batch_size(params), shape[0] if len(shape) == 2 else 1)
+        n = max(interaction.batch_size(params), shape[0] if len(shape) == 2 else 1)
         xs = [np.broadcast_to(np.asarray(a, np.float64), (n, shape[-1])) for a in arrays]
         p = interaction.broadcast(interaction.Params(*(np.asarray(v, np.float64) for v in params)), n, np)
         p = interaction.Params(*(v.copy() for v in p))
@@ -159,7 +159,7 @@ class NativeEngine:
             if record:
                 outs.append((meas.x, meas.force, meas.deformation, sensordata[:, sens["target"]] - s.target0,
                              theta, ist.ruptured, frc.inserted, cst))
-        j = np.where(np.any(b.warning != warnings0, axis=(1, 2)), np.inf, fitness_lib.sanitize(j, np))
+        j = np.where(np.any(b.warning != warnings0, axis=(1, 2)), np.inf, sanitize(j, np))
         return j, outs
 
     def fitness(self, params, signals, objective, prescribed=True):

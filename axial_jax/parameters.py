@@ -84,6 +84,9 @@ OFFSETS = ("contact_mm", "force_bias_N")
 DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
 """The paper's identification: k and c."""
 
+PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+"""The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
+
 _LAYER = re.compile(r"^layer([1-9][0-9]*)_(depth_mm|force_N)$")
 
 
@@ -246,12 +249,12 @@ class ParameterSet:
 
 
 _TISSUE_FIELDS = {
-    "k_N_per_mm": ("k", units.per_mm_to_per_m),
-    "c_Ns_per_mm": ("c", units.per_mm_to_per_m),
+    "k_N_per_mm": ("k", units.per_mm_to_per_m_divided),
+    "c_Ns_per_mm": ("c", units.per_mm_to_per_m_divided),
     "puncture_force_N": ("puncture_force", lambda v: v),
     "cutting_force_N": ("cutting_force", lambda v: v),
-    "tip_stiffness_N_per_mm": ("tip_stiffness", units.per_mm_to_per_m),
-    "tip_stiffening_per_mm": ("tip_stiffening", units.per_mm_to_per_m),
+    "tip_stiffness_N_per_mm": ("tip_stiffness", units.per_mm_to_per_m_divided),
+    "tip_stiffening_per_mm": ("tip_stiffening", units.per_mm_to_per_m_divided),
 }
 
 

@@ -203,6 +203,46 @@ def fit(reference, fitted):
     return fig
 
 
+def landscape(land, truth=None, estimate=None, title="Fitness landscape"):
+    """Filled contours of log10 fitness over a :class:`~axial_jax.landscape.Landscape` grid, with the grid
+    minimum (and truth, estimate) marked."""
+    fig, ax = plt.subplots(figsize=(6, 4.8))
+    finite = np.isfinite(land.fitness) & (land.fitness > 0)
+    floor = land.fitness[finite].min() if finite.any() else 1.0
+    level = np.log10(np.where(finite, land.fitness, np.nan).clip(floor))
+    cs = ax.contourf(land.k_N_per_mm, land.c_Ns_per_mm, level, levels=30, cmap="viridis")
+    fig.colorbar(cs, ax=ax, label="log10 fitness J")
+    k, c, _ = land.minimum
+    ax.plot([k], [c], "rx", ms=9, label="grid minimum")
+    if truth:
+        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=12, mew=2, label="truth")
+    if estimate is not None:
+        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate")
+    ax.set_xlabel("k (N/mm)")
+    ax.set_ylabel("c (N·s/mm)")
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def identification(result, truth=None, objective=None) -> dict:
+    """An identification's figures by file name (:class:`~axial_jax.identification.Result`): Fig. 7's
+    convergence, trajectories and scatter (with one reference's Gauss–Newton interval) and, for one
+    reference, its fit; ``objective`` names J's unit."""
+    one = int(result.row.max()) == 0
+    figures = {"convergence.png": convergence(result.history_fitness, result.target, objective),
+               "trajectories.png": trajectories(result.names, result.history, truth)}
+    if len(result.names) >= 2:
+        unc = result.uncertainty[0] if result.uncertainty and one else None
+        interval = None if unc is None else {"center": result.row_best(0)[:2], "std": unc["std"][:2],
+                                             "correlation": unc["correlation"][0][1]}
+        figures["scatter.png"] = scatter(result.estimates[:, 0], result.estimates[:, 1], truth,
+                                         names=result.names[:2], interval=interval)
+    if result.fits and result.references and one:
+        figures["fit.png"] = fit(result.references[0], result.fits[0])
+    return figures
+
+
 MODE_LABELS = {"direct": "direct", "nominal": "compensated, nominal k", "patient": "compensated, patient's k"}
 MARKERS = ("o", "s", "^")
 
@@ -254,6 +294,28 @@ def depth_modes(r, modes, subtitle=""):
     _legend_below(ax)
     ax.grid(True, alpha=0.3)
     return fig
+
+
+def _what(setup, tissue, k_N_per_mm, cohort) -> str:
+    """A figure's subtitle: the puncture, the trials and the controller's k."""
+    motion = "rotation" if setup.rotation else "direct"
+    who = f"{cohort.patients} patients × {cohort.compensated} needles" if cohort else f"{tissue} trials"
+    return (f"{motion} puncture at {setup.velocity_mm_s:g} mm/s, read {setup.dwell_s:g} s after the stop; "
+            f"{who}; nominal k {k_N_per_mm:g} N/mm")
+
+
+def compensation(result) -> dict:
+    """Fig. 16 (``positioning.png``) and Fig. 17 (``depth.png``) of the experiments a
+    :class:`~axial_jax.experiments.Compensated` ran."""
+    tissue, k = result.trial_config.tissue, result.nominal["k_N_per_mm"]
+    figures = {}
+    if result.positioning is not None:
+        figures["positioning.png"] = positioning_modes(
+            result.positioning, result.modes, _what(result.positioning_config, tissue, k, result.cohort))
+    if result.depth is not None:
+        figures["depth.png"] = depth_modes(result.depth, result.modes,
+                                           _what(result.depth_config, tissue, k, result.cohort))
+    return figures
 
 
 def velocity_coarse(sweep, depth_mm):
@@ -316,6 +378,19 @@ def velocity_surface(r):
     return fig
 
 
+def velocity(result) -> dict:
+    """Fig. 11 (``velocity_fine.png``) of a :class:`~axial_jax.velocity.StudyResult` and, on the twin,
+    Fig. 10 and Fig. 12."""
+    where = "measured data" if result.coarse is None else f"twin, direct puncture to {result.study.depth_mm:g} mm"
+    figures = {"velocity_fine.png": velocity_fine(result.fine, result.fit, result.optimum, where)}
+    if result.coarse is not None:
+        figures["velocity_coarse.png"] = velocity_coarse(result.coarse, result.study.depth_mm)
+    if result.surface is not None and result.surface.surface:
+        figures["velocity_surface.png"] = velocity_surface(result.surface)
+    return figures
+
+
 def close(figures):
+    """Close figures by file name (they hold their memory until closed)."""
     for fig in figures.values():
         plt.close(fig)

@@ -17,16 +17,17 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 
+from axial_jax import units
 from axial_jax.errors import InputError
 from axial_jax.reference import Reference
 
 NAMES = ("t_s", "x_mm", "force_N", "deformation_mm", "theta_deg", "target_mm")
 """Our column names; a header-less file holds the first three (or x_mm, force_N) in this order."""
 
-LENGTH_UNITS = {"mm": 1.0, "m": 1e3, "um": 1e-3}
+LENGTH_UNITS = {"mm": 1.0, "m": units.MM_PER_M, "um": units.MM_PER_UM}
 """Millimetres per unit of a length column."""
 
-TIME_UNITS = {"s": 1.0, "ms": 1e-3}
+TIME_UNITS = {"s": 1.0, "ms": units.S_PER_MS}
 """Seconds per unit of the time column."""
 
 DELIMITERS = {",": ",", ";": ";", "\t": "\t", "whitespace": None}
@@ -100,10 +101,10 @@ class Format:
             raise InputError(f"header must be 'auto', True or False, got {self.header!r}")
         if self.header is False and any(isinstance(c, str) for c in columns.values()):
             raise InputError("a header-less file's columns must be 0-based indices, not names")
-        for name, units in (("x_unit", LENGTH_UNITS), ("deformation_unit", LENGTH_UNITS),
+        for name, known in (("x_unit", LENGTH_UNITS), ("deformation_unit", LENGTH_UNITS),
                             ("time_unit", TIME_UNITS), ("delimiter", dict(DELIMITERS, auto=None))):
-            if getattr(self, name) not in units:
-                choices = ", ".join(map(repr, units))
+            if getattr(self, name) not in known:
+                choices = ", ".join(map(repr, known))
                 raise InputError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
         if self.force_sign not in (1, -1) or isinstance(self.force_sign, bool):
             raise InputError(f"force_sign must be 1 or -1, got {self.force_sign!r}")

@@ -33,9 +33,10 @@ from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.rollout import (Batched, Measurement, MjxEngine, Signals, constant_inertia, interact,
-                               step_inputs)
+from axial_jax.finite import sanitize
+from axial_jax.rollout import Batched, MjxEngine, constant_inertia, interact
 from axial_jax.scene import Scene
+from axial_jax.signals import Measurement
 
 
 def _hub_force_model(model, scene):
@@ -121,13 +122,7 @@ class ReducedEngine(Batched):
         zero = jnp.zeros((), self.dtype)
         carry = (interaction.init(self.dtype), zero + self._q0, zero, zero)
         (*_, j), out = jax.lax.scan(step, carry, xs)
-        return fitness_lib.sanitize(j), out
-
-    def inputs(self, signals: Signals):
-        """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
-        arrays = step_inputs(signals, self.scene.dt)
-        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        return tuple(jnp.asarray(np.broadcast_to(a, shape), self.dtype) for a in arrays)
+        return sanitize(j), out
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
         """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable; as

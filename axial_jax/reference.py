@@ -6,6 +6,7 @@ Columns (header required): ``t_s, x_mm, force_N`` and, optionally,
 """
 
 import csv
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,7 @@ from typing import Optional
 
 import numpy as np
 
-from axial_jax import atomic
+from axial_jax import units
 from axial_jax.errors import InputError
 from axial_jax.signals import Signals
 
@@ -85,8 +86,8 @@ class Reference:
         mean = lambda a: (np.bincount(step, weights=a, minlength=len(t)) / np.maximum(count, 1)
                           if a is not None else np.zeros_like(t))
         weight = count * self.sample_interval_s
-        return Signals(t, at(self.x_mm) * 1e-3, np.deg2rad(at(self.theta_deg)), mean(self.force_N),
-                       mean(self.deformation_mm) * 1e-3, weight)
+        return Signals(t, units.mm_to_m(at(self.x_mm)), np.deg2rad(at(self.theta_deg)), mean(self.force_N),
+                       units.mm_to_m(mean(self.deformation_mm)), weight)
 
     def resample(self, values, dt: float) -> np.ndarray:
         """Per-step values of a simulation (…, T) at the recording's samples (…, N), by linear interpolation."""
@@ -96,14 +97,14 @@ class Reference:
         out = np.stack([np.interp(since, t, row) for row in flat])
         return out.reshape(*values.shape[:-1], len(self.t_s))
 
-    def write_csv(self, path):
-        """Write atomically, with a header; floats to 9 significant digits."""
-        names = self.columns
-        with atomic.writing(path, "w") as f:
-            w = csv.writer(f, lineterminator="\n")
-            w.writerow(names)
-            for row in zip(*(getattr(self, n) for n in names)):
-                w.writerow([f"{v:.9g}" for v in row])
+    def to_csv(self) -> str:
+        """The recording as :func:`read_csv` reads it: a header, floats to 9 significant digits."""
+        names, text = self.columns, io.StringIO()
+        w = csv.writer(text, lineterminator="\n")
+        w.writerow(names)
+        for row in zip(*(getattr(self, n) for n in names)):
+            w.writerow([f"{v:.9g}" for v in row])
+        return text.getvalue()
 
 
 def read_csv(path) -> Reference:

@@ -446,18 +446,25 @@ def _answer(rows) -> str:
             "<th>unit</th><th>note</th></tr>" + "".join(f"<tr>{cells(r)}</tr>" for r in rows) + "</table>")
 
 
+def read_json(path, missing: str, label: str = None):
+    """The value a JSON file holds; a missing file is the InputError ``missing``, an unreadable one an
+    InputError naming it ``label`` (default: its path)."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(missing) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"cannot read {label or path}: {e}") from None
+
+
 def load(result_dir) -> dict:
     """The result directory's ``result.json``; any problem is an :class:`InputError`."""
     directory = Path(result_dir)
     if not directory.is_dir():
         raise InputError(f"result directory not found: {directory}")
     path = directory / "result.json"
-    try:
-        result = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"{directory} has no result.json (is it a result directory?)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"cannot read {path}: {e}") from None
+    result = read_json(path, f"{directory} has no result.json (is it a result directory?)")
     if not isinstance(result, dict):
         raise InputError(f"{path} must hold a JSON object")
     return result

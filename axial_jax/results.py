@@ -1,7 +1,8 @@
 """Result directories: JSON with the full configuration and versions, arrays, figures.
 
 Everything is staged and moved into place only when complete (:mod:`axial_jax.atomic`),
-so a failed run leaves no half-written result behind.
+so a failed run leaves no half-written result behind. A study's result says what it holds
+(``to_dict``); its figures are :mod:`axial_jax.plots`'; :func:`write` puts them on disk.
 """
 
 import dataclasses
@@ -14,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from axial_jax import atomic
+from axial_jax import atomic, plots
+from axial_jax.identification import IdentifyConfig
 
 PACKAGES = ("axial_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "optax")
 
@@ -54,15 +56,6 @@ def commit(root: Path = Path(__file__).resolve().parents[1]):
     return None
 
 
-def device() -> str:
-    """The default JAX device, e.g. 'cpu' or 'NVIDIA H100 80GB HBM3 (gpu)'."""
-    import jax
-
-    d = jax.devices()[0]
-    kind = getattr(d, "device_kind", "") or ""
-    return f"{kind} ({d.platform})" if kind and kind.lower() != d.platform else d.platform
-
-
 def jsonable(obj):
     """Dataclasses, tuples, numpy scalars and arrays as plain JSON values (NaN/inf as null)."""
     if hasattr(obj, "to_dict") and not isinstance(obj, type):
@@ -94,24 +87,40 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, text
       out_dir: the result directory.
       result: the JSON object; ``created`` (the UTC date and time) and ``versions`` are added if missing.
       arrays: {file name: {array name: array}} saved with ``np.savez``.
-      figures: {file name: matplotlib figure} saved as PNG.
+      figures: {file name: matplotlib figure} saved as PNG, then closed (also on failure).
       texts: {file name: text} saved as UTF-8 (e.g. CSV tables).
     """
     import jax
 
     from axial_jax import outputs
 
-    if jax.process_index() != 0:  # multi-host: one writer
-        return
-    outputs.replaceable(out_dir, "result directory")
-    result = dict(result)
-    result.setdefault("created", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"))
-    result.setdefault("versions", versions())
-    with atomic.directory(out_dir) as stage:
-        for name, content in (arrays or {}).items():
-            np.savez(stage / name, **content)
-        for name, fig in (figures or {}).items():
-            fig.savefig(stage / name, dpi=120, bbox_inches="tight")
-        for name, text in (texts or {}).items():
-            (stage / name).write_text(text, encoding="utf-8")
-        (stage / "result.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")
+    try:
+        if jax.process_index() != 0:  # multi-host: one writer
+            return
+        outputs.replaceable(out_dir, "result directory")
+        result = dict(result)
+        result.setdefault("created", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"))
+        result.setdefault("versions", versions())
+        with atomic.directory(out_dir) as stage:
+            for name, content in (arrays or {}).items():
+                np.savez(stage / name, **content)
+            for name, fig in (figures or {}).items():
+                fig.savefig(stage / name, dpi=120, bbox_inches="tight")
+            for name, text in (texts or {}).items():
+                (stage / name).write_text(text, encoding="utf-8")
+            (stage / "result.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")
+    finally:
+        plots.close(figures or {})
+
+
+def save_identification(result, out_dir, context: dict = None, truth: dict = None):
+    """An identification's result directory (:class:`~axial_jax.identification.Result`): result.json (with
+    ``context``: configuration, source, device), history.npz, fit.csv and the figures, as one whole result."""
+    data = {**result.to_dict(truth), **(context or {})}
+    history = {"best_fitness": result.history_fitness,
+               **{f"best_{n}": result.history[:, :, i] for i, n in enumerate(result.names)}}
+    config = (context or {}).get("config")
+    kind = config.objective.kind if isinstance(config, IdentifyConfig) else None
+    one_fit = result.fits and result.references and int(result.row.max()) == 0
+    texts = {"fit.csv": result.fit_csv(0)} if one_fit else {}
+    write(out_dir, data, {"history.npz": history}, plots.identification(result, truth, kind), texts)

@@ -17,6 +17,7 @@ objective accumulated inside the scan, O(batch) memory); the JAX engines
 which the swarm step, the polish and the intervals compile around.
 """
 
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import jax
@@ -28,13 +29,12 @@ from mujoco import mjx
 from axial_jax import drive as drive_lib
 from axial_jax import fitness as fitness_lib
 from axial_jax import interaction, sharding
+from axial_jax import parameters as params_lib
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
-from axial_jax.signals import Measurement, Signals, Trace, signals_from_command, trace_from_si
+from axial_jax.finite import sanitize
 from axial_jax.scene import Scene
-
-__all__ = ["Batched", "Controller", "Engine", "Measurement", "MjxEngine", "Signals", "Trace", "TraceableEngine",
-           "batch_size", "broadcast", "interact", "signals_from_command", "step_inputs", "trace_from_si"]
+from axial_jax.signals import Measurement, Signals, Trace, step_inputs, trace_from_si
 
 
 class Controller(Protocol):
@@ -79,7 +79,9 @@ class TraceableEngine(Engine, Protocol):
     ``inputs`` puts signals on the device as scan inputs; ``batch`` runs a batch of params over
     them (traceable), returning the objective and, if ``record``, the per-step outputs
     ``(x, force, deformation, target, theta, ruptured, inserted, controller_state)``; ``mesh`` is
-    the device mesh the batch is laid out over.
+    the device mesh the batch is laid out over. Such an engine is hashable (the programs compiled
+    around it take it as a static argument), and ``type(engine)(engine.scene, engine.drive,
+    devices=...)`` is the same engine over other devices (the polish keeps each row on one).
     """
 
     mesh: object
@@ -89,28 +91,27 @@ class TraceableEngine(Engine, Protocol):
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None): ...
 
 
-batch_size = interaction.batch_size
-broadcast = interaction.broadcast
+@dataclass(frozen=True)
+class CandidateFitness:
+    """(N, S) unit-cube candidates, scan inputs, base params, box -> (N,) fitness on a traceable engine:
+    what the swarm and the polish minimise.
 
-
-def step_inputs(signals: Signals, dt: float, xp=np):
-    """The per-step scan inputs of a rollout: t, x and theta with their neighbours, the reference
-    force and deformation, and each step's objective weight; (T,) shared or (B, T) per rollout."""
-    weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), dt)
-    return (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force, signals.deformation,
-            weight)
-
-
-def _neighbours(a):
-    """(previous, current, next) samples of a per-step signal, held at both ends.
-
-    A prescribed motion takes its velocity from the backward difference and its
-    acceleration from the central second difference: exactly what the
-    semi-implicit Euler step of a recorded rollout produced.
+    Hashable by (engine, objective, free names, gap), so every identification on one
+    engine with the same shapes reuses one compiled step whatever its reference, values or box.
     """
-    a = np.asarray(a)
-    return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
-            np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))
+
+    engine: TraceableEngine
+    objective: fitness_lib.Objective
+    free: tuple
+    gap_mm: float
+
+    def params(self, candidates, base, box):
+        return params_lib.apply(self.free, self.gap_mm, base, box.to_physical(candidates))
+
+    def __call__(self, candidates, xs, base, box):
+        j, _ = self.engine.batch(self.params(candidates, base, box), xs, self.objective, prescribed=True,
+                                 record=False)
+        return j
 
 
 def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed, feed_velocity, omega, tissue,
@@ -168,8 +169,9 @@ def lean_forward(m, d):
 
 
 class Batched:
-    """``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted program per
-    kind of call (objective, mode, recording, controller), reused across calls of the same shapes."""
+    """``inputs``, ``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted
+    program per kind of call (objective, mode, recording, controller), reused across calls of the same
+    shapes. A subclass sets ``name`` and ``dtype`` (its scan's float type) and defines ``batch``."""
 
     def __init__(self, scene: Scene, drive: Drive, devices=None):
         """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
@@ -188,8 +190,14 @@ class Batched:
             self._compiled[key] = jax.jit(
                 lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
         xs = self.inputs(signals)
-        n = max(batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        return self._compiled[key](broadcast(params, n), xs, controller_state)
+        n = max(interaction.batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
+        return self._compiled[key](interaction.broadcast(params, n), xs, controller_state)
+
+    def inputs(self, signals: Signals):
+        """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
+        arrays = step_inputs(signals, self.scene.dt)
+        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
+        return tuple(jnp.asarray(np.broadcast_to(a, shape), self.dtype) for a in arrays)
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""
@@ -226,6 +234,7 @@ class MjxEngine(Batched):
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         self.d0 = mjx.put_data(model, data)
+        self.dtype = self.d0.qpos.dtype
 
     def _model(self, k, c):
         """The batched model (Kelvin fields per rollout) and its in_axes."""
@@ -248,7 +257,7 @@ class MjxEngine(Batched):
         needle, tissue = s.body["outer_needle"], s.body["tissue"]
         lo, hi = s.feed_range
         sens = s.sensor
-        dtype = self.d0.qpos.dtype
+        dtype = self.dtype
 
         def step(carry, inp):
             (qpos, qvel), ist, pid, cst, meas, j = carry
@@ -300,14 +309,7 @@ class MjxEngine(Batched):
         carry = ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
                  Measurement(zero, zero, zero), zero)
         (*_, j), out = jax.lax.scan(step, carry, xs, unroll=self.unroll)
-        return fitness_lib.sanitize(j), out
-
-    def inputs(self, signals: Signals):
-        """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
-        dtype = self.d0.qpos.dtype
-        arrays = step_inputs(signals, self.scene.dt)
-        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        return tuple(jnp.asarray(np.broadcast_to(a, shape), dtype) for a in arrays)
+        return sanitize(j), out
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
         """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable.
@@ -315,7 +317,7 @@ class MjxEngine(Batched):
         ``controller_state``, if given, is the controller's initial state per rollout
         (leaves with a leading batch axis, e.g. each rollout's sensor-noise key).
         """
-        dtype = self.d0.qpos.dtype
+        dtype = self.dtype
         params = interaction.Params(*(jnp.asarray(v, dtype) for v in params))
         model, in_axes = self._model(params.k, params.c)
         one = lambda m, p, xs, cst: self._rollout(m, p, xs, objective, prescribed, record, controller, cst)

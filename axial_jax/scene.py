@@ -16,6 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from axial_jax import units
 from axial_jax.drive import Drive
 from axial_jax.errors import InputError
 from axial_jax.friction import Friction
@@ -135,12 +136,17 @@ class Scene:
     @property
     def gap_mm(self) -> float:
         """Initial distance from the needle tip to the tissue surface."""
-        return (self.surface0 - self.tip0) * 1e3
+        return units.m_to_mm(self.surface0 - self.tip0)
 
     @property
     def target_depth_mm(self) -> float:
         """Depth of the target site below the tissue surface."""
-        return (self.target0 - self.surface0) * 1e3
+        return units.m_to_mm(self.target0 - self.surface0)
+
+    @property
+    def feed_range_mm(self) -> tuple:
+        """The feed joint's limit switch range (low, high)."""
+        return tuple(units.m_to_mm(v) for v in self.feed_range)
 
     def default_config(self) -> Config:
         """The scene's tissue (Kelvin joint and <custom> numerics), default friction and drive."""
@@ -150,23 +156,31 @@ class Scene:
             i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
             return float(m.numeric_data[m.numeric_adr[i]]) if i >= 0 else default
 
+        def per_mm(name, default):
+            """A numeric per m (N/m, ...) in its per-mm unit; ``default`` is per mm."""
+            return units.per_m_to_per_mm(numeric(name, units.per_mm_to_per_m(default)))
+
+        def per_mm2(name, default):
+            """A numeric per m² in its per-mm² unit; ``default`` is per mm²."""
+            return units.per_m2_to_per_mm2(numeric(name, units.per_mm2_to_per_m2(default)))
+
         j, dof = self.joint["tissue"], self.dof["tissue"]
         t, f = Tissue(), Friction()
         tissue = Tissue(
-            k_N_per_mm=float(m.jnt_stiffness[j]) * 1e-3,
-            c_Ns_per_mm=float(m.dof_damping[dof]) * 1e-3,
+            k_N_per_mm=units.per_m_to_per_mm(float(m.jnt_stiffness[j])),
+            c_Ns_per_mm=units.per_m_to_per_mm(float(m.dof_damping[dof])),
             puncture_force_N=numeric("puncture_force", t.puncture_force_N),
             cutting_force_N=numeric("cutting_force", t.cutting_force_N),
-            tip_stiffness_N_per_mm=numeric("tip_stiffness", t.tip_stiffness_N_per_mm * 1e3) * 1e-3,
+            tip_stiffness_N_per_mm=per_mm("tip_stiffness", t.tip_stiffness_N_per_mm),
         )
         fric = replace(
             f,
-            coulomb_N_per_mm=numeric("friction_coulomb", f.coulomb_N_per_mm * 1e3) * 1e-3,
-            static_N_per_mm=numeric("friction_static", f.static_N_per_mm * 1e3) * 1e-3,
-            stribeck_mm_s=numeric("stribeck_velocity", f.stribeck_mm_s * 1e-3) * 1e3,
-            bristle_stiffness_N_per_mm2=numeric("bristle_stiffness", f.bristle_stiffness_N_per_mm2 * 1e6) * 1e-6,
-            bristle_damping_Ns_per_mm2=numeric("bristle_damping", f.bristle_damping_Ns_per_mm2 * 1e6) * 1e-6,
-            viscous_Ns_per_mm2=numeric("viscous_friction", f.viscous_Ns_per_mm2 * 1e6) * 1e-6,
+            coulomb_N_per_mm=per_mm("friction_coulomb", f.coulomb_N_per_mm),
+            static_N_per_mm=per_mm("friction_static", f.static_N_per_mm),
+            stribeck_mm_s=units.m_to_mm(numeric("stribeck_velocity", units.mm_to_m(f.stribeck_mm_s))),
+            bristle_stiffness_N_per_mm2=per_mm2("bristle_stiffness", f.bristle_stiffness_N_per_mm2),
+            bristle_damping_Ns_per_mm2=per_mm2("bristle_damping", f.bristle_damping_Ns_per_mm2),
+            viscous_Ns_per_mm2=per_mm2("viscous_friction", f.viscous_Ns_per_mm2),
         )
         return Config(tissue, fric, Drive(), Rig())
 

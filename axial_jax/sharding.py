@@ -40,6 +40,13 @@ def _size(n) -> str:
         n /= 1024
 
 
+def device_name() -> str:
+    """The default JAX device, e.g. 'cpu' or 'NVIDIA H100 80GB HBM3 (gpu)': what a result records."""
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", "") or ""
+    return f"{kind} ({d.platform})" if kind and kind.lower() != d.platform else d.platform
+
+
 def rollout_bytes(model, steps=0) -> int:
     """Bytes one rollout holds at least: its ``mjx.Data`` (measured) and ``steps`` recorded steps."""
     from mujoco import mjx

@@ -1,4 +1,7 @@
-"""What flows between the rig, the engines and the studies: per-step signals, traces, measurements (SI in, mm·s·N out)."""
+"""What flows between the rig, the engines and the studies (SI in, mm·s·N out).
+
+Per-step signals and the scan inputs every engine makes of them, traces, measurements.
+"""
 
 from typing import NamedTuple
 
@@ -6,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from axial_jax import drive as drive_lib
+from axial_jax import units
 
 
 class Signals(NamedTuple):
@@ -50,5 +54,26 @@ class Measurement(NamedTuple):
 def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, controller=None) -> Trace:
     """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) outputs in SI."""
     t = np.broadcast_to(np.asarray(t), x.shape)
-    return Trace(t, x * 1e3, force, deformation * 1e3, target * 1e3, np.rad2deg(theta), ruptured, inserted * 1e3,
-                 controller)
+    return Trace(t, units.m_to_mm(x), force, units.m_to_mm(deformation), units.m_to_mm(target), np.rad2deg(theta),
+                 ruptured, units.m_to_mm(inserted), controller)
+
+
+def step_inputs(signals: Signals, dt: float):
+    """The per-step scan inputs of a rollout, shared by every engine: t, x and theta with their
+    neighbours, the reference force and deformation, and each step's objective weight; (T,)
+    shared or (B, T) per rollout."""
+    weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), dt)
+    return (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force, signals.deformation,
+            weight)
+
+
+def _neighbours(a):
+    """(previous, current, next) samples of a per-step signal, held at both ends.
+
+    A prescribed motion takes its velocity from the backward difference and its
+    acceleration from the central second difference: exactly what the
+    semi-implicit Euler step of a recorded rollout produced.
+    """
+    a = np.asarray(a)
+    return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
+            np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))

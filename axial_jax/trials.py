@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import interaction
+from axial_jax import interaction, units
 from axial_jax.errors import InputError
 from axial_jax.scene import Config
 
@@ -133,8 +133,8 @@ def params(trials: Trials, scene_config: Config) -> interaction.Params:
     n = len(trials.k_N_per_mm)
     scale = jnp.asarray(trials.friction_scale, jnp.float32)
     p = interaction.broadcast(base, n)
-    return p._replace(k=jnp.asarray(trials.k_N_per_mm * 1e3, jnp.float32),
-                      c=jnp.asarray(trials.c_Ns_per_mm * 1e3, jnp.float32),
+    return p._replace(k=jnp.asarray(units.per_mm_to_per_m(trials.k_N_per_mm), jnp.float32),
+                      c=jnp.asarray(units.per_mm_to_per_m(trials.c_Ns_per_mm), jnp.float32),
                       fc=p.fc * scale, fs=p.fs * scale, sigma2=p.sigma2 * scale)
 
 

@@ -5,6 +5,7 @@ import numpy as np
 from axial_jax import drive, interaction, rollout, sharding
 from axial_jax.reference import Reference
 from axial_jax.scene import Config, Scene
+from axial_jax.signals import signals_from_command
 
 
 def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise_N=0.0,
@@ -18,16 +19,15 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     A protocol beyond the feed's reach, or too long to record, is refused before any work.
     Without an ``engine`` the puncture runs on MJX on the host CPU.
     """
-    drive.check_reach(protocol, scene.gap_mm, tuple(v * 1e3 for v in scene.feed_range))
+    drive.check_reach(protocol, scene.gap_mm, scene.feed_range_mm)
     sharding.check_batch(1, sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt)))
     params = interaction.make_params(config.tissue, config.friction)
-    cmd = drive.command(protocol, scene.gap_mm, scene.dt)
+    signals = signals_from_command(drive.command(protocol, scene.gap_mm, scene.dt))
     if engine is None:  # one rollout, a chain of small steps: on the host CPU
         with sharding.on_host():
-            engine = rollout.MjxEngine(scene, config.drive, devices=sharding.host_devices())
-            tr = engine.traces(params, rollout.signals_from_command(cmd))
+            tr = rollout.MjxEngine(scene, config.drive, devices=sharding.host_devices()).traces(params, signals)
     else:
-        tr = engine.traces(params, rollout.signals_from_command(cmd))
+        tr = engine.traces(params, signals)
     rng = np.random.default_rng(seed)
     force = tr.force_N[0] + config.rig.force_bias_N + rng.normal(0.0, force_noise_N, tr.force_N.shape[1])
     deformation = tr.deformation_mm[0] + rng.normal(0.0, deformation_noise_mm, tr.t_s.shape[1])

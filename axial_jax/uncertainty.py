@@ -28,6 +28,7 @@ import numpy as np
 from scipy import stats
 
 from axial_jax import parameters as params_lib
+from axial_jax import units
 
 CONDITION_WARNING = 1e4
 """Condition numbers above this get a warning (ours): the best- and worst-determined relative
@@ -95,7 +96,7 @@ def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, es
         _, out = engine.batch(params_lib.apply(free, gap_mm, base, theta), xs, objective, prescribed=True,
                               record=True)
         force = (out[1] - f_ref) * scale / objective.force_scale_N
-        deformation = (out[2] - e_ref) * 1e3 * scale / objective.deformation_scale_mm
+        deformation = units.m_to_mm(out[2] - e_ref) * scale / objective.deformation_scale_mm
         used = [a for a, on in ((force, objective.use_force), (deformation, objective.use_deformation)) if on]
         return jnp.concatenate(used, axis=1)
 

@@ -35,9 +35,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from axial_jax import cspso as cspso_lib
-from axial_jax import drive, interaction, polyfit, rollout
+from axial_jax import drive, interaction, polyfit, sharding
+from axial_jax import progress as progress_lib
 from axial_jax.errors import InputError
 from axial_jax.scene import Config, Scene
+from axial_jax.signals import Signals
 
 COLUMNS = ("velocity_mm_s", "deviation_mm")
 
@@ -161,7 +163,7 @@ def commands(scene: Scene, velocities_mm_s, depth_mm, dwell_s, n_steps=None, tra
     if travel_scale is not None:
         x = x * np.asarray(travel_scale, float)[:, None]
     zeros = np.zeros(n)
-    return rollout.Signals(np.arange(n) * scene.dt, x, np.zeros_like(x), zeros, zeros), ends
+    return Signals(np.arange(n) * scene.dt, x, np.zeros_like(x), zeros, zeros), ends
 
 
 def steps(scene: Scene, velocity_mm_s, depth_mm, dwell_s) -> int:
@@ -172,7 +174,7 @@ def steps(scene: Scene, velocity_mm_s, depth_mm, dwell_s) -> int:
 
 def trial_params(scene_config: Config, variability: Variability, rng, n) -> tuple:
     """n runs' physics (SI Params, leaves (n,)) and their lead errors e (n,), drawn from rng."""
-    base = rollout.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), n)
+    base = interaction.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), n)
     draw = lambda spread: jnp.asarray(1.0 + spread * rng.standard_normal(n), jnp.float32)
     fscale = draw(variability.friction_spread)
     params = base._replace(k=base.k * draw(variability.k_spread), c=base.c * draw(variability.c_spread),
@@ -371,27 +373,11 @@ class StudyResult:
             out["device"] = self.device
         return dict(out, wall_s=self.wall_s, study=self.study, paper=PAPER)
 
-    def figures(self) -> dict:
-        """Fig. 11 (``velocity_fine.png``) and, on the twin, Fig. 10 and Fig. 12."""
-        from axial_jax import plots
-
-        where = "measured data" if self.coarse is None else f"twin, direct puncture to {self.study.depth_mm:g} mm"
-        figures = {"velocity_fine.png": plots.velocity_fine(self.fine, self.fit, self.optimum, where)}
-        if self.coarse is not None:
-            figures["velocity_coarse.png"] = plots.velocity_coarse(self.coarse, self.study.depth_mm)
-        if self.surface is not None and self.surface.surface:
-            figures["velocity_surface.png"] = plots.velocity_surface(self.surface)
-        return figures
-
     def save(self, out_dir):
-        """Write ``result.json`` and the figures as one whole result directory."""
+        """The command's result directory: result.json and Figs. 10-12 (by the outputs layer)."""
         from axial_jax import plots, results
 
-        figures = self.figures()
-        try:
-            results.write(out_dir, self.to_dict(), figures=figures)
-        finally:
-            plots.close(figures)
+        results.write(out_dir, self.to_dict(), figures=plots.velocity(self))
 
     def summary(self) -> str:
         """One line: the optimal velocity with its spread over the searches, the fit and the time."""
@@ -403,9 +389,6 @@ class StudyResult:
 
 def study_twin(engine, scene: Scene, scene_config: Config, study: Study, progress=False) -> StudyResult:
     """The whole study on the twin (:func:`run`); ``progress`` shows each sweep on stderr."""
-    from axial_jax import progress as progress_lib
-    from axial_jax import results
-
     start = time.perf_counter()
     sweeps = 2 + len(study.surface_depths_mm)
     with progress_lib.Progress("velocity", sweeps, "sweep", enabled=progress) as bar:
@@ -414,7 +397,7 @@ def study_twin(engine, scene: Scene, scene_config: Config, study: Study, progres
         r = run(progress_lib.Counting(engine, bar), scene, scene_config, study)
         bar.close(f"{sweeps} sweeps done")
     source = {"twin": {"depth_mm": study.depth_mm, "scene": str(scene.path), "config": scene_config}}
-    return StudyResult(study, source, r.coarse, r.fine, r.fit, r.optimum, r, results.device(),
+    return StudyResult(study, source, r.coarse, r.fine, r.fit, r.optimum, r, sharding.device_name(),
                        time.perf_counter() - start)
 
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The CPU jobs of issues 11 and 14, timed from the shell as a user runs them (warm compile cache:
-# each job runs twice, the second time is the one that counts). The README tour's noisy 20-repeat job is
-# run on the reduced engine only: on MJX it needs about 90 s an iteration on 2 cores. Usage: benchmarks/cpu_goals.sh OUT_DIR
+# each job runs twice, the second time is the one that counts), with the default engine (auto: the exact
+# reduced engine for this scene) and the default on MJX beside it. The README tour's noisy 20-repeat job
+# is not run on MJX: it needs about 90 s an iteration on 2 cores. Usage: benchmarks/cpu_goals.sh OUT_DIR
 set -uo pipefail
 out=${1:?usage: cpu_goals.sh OUT_DIR}
 mkdir -p "$out"
@@ -15,17 +16,15 @@ timed() {  # name, then the command
     echo "$name ($pass): $(echo "$(date +%s.%N) - $start" | bc) s, exit $rc; $(grep -v '^warning' "$out/$name.$pass.log" | tail -1)"
   done
 }
-axial-jax simulate --noise 0.02 --deformation-noise 0.01 --seed 1 --out "$out/ref60.csv" > /dev/null
-axial-jax simulate --depth 20 --no-rotation --noise 0.02 --deformation-noise 0.01 --seed 1 --out "$out/ref20.csv" > /dev/null
+python -m axial_jax simulate --noise 0.02 --deformation-noise 0.01 --seed 1 --out "$out/ref60.csv" > /dev/null
+python -m axial_jax simulate --depth 20 --no-rotation --noise 0.02 --deformation-noise 0.01 --seed 1 --out "$out/ref20.csv" > /dev/null
 six=k_N_per_mm,c_Ns_per_mm,friction_scale,contact_mm,force_bias_N,cutting_force_N
-timed default_mjx axial-jax identify --quiet --out "$out/default_mjx"
-timed default_reduced axial-jax identify --engine reduced --quiet --out "$out/default_reduced"
-timed tour_noisy_reduced axial-jax identify --reference "$out/ref60.csv" --repeats 20 --engine reduced --quiet \
-  --out "$out/tour_reduced"
-timed two_20mm_reduced axial-jax identify --reference "$out/ref20.csv" --engine reduced --quiet --out "$out/two_20mm"
-timed six_20mm_reduced axial-jax identify --reference "$out/ref20.csv" --fit "$six" --engine reduced --quiet \
-  --out "$out/six_20mm"
-for d in two_20mm six_20mm tour_reduced; do
+timed default python -m axial_jax identify --quiet --out "$out/default"
+timed default_mjx python -m axial_jax identify --engine mjx --quiet --out "$out/default_mjx"
+timed tour_noisy python -m axial_jax identify --reference "$out/ref60.csv" --repeats 20 --quiet --out "$out/tour"
+timed two_20mm python -m axial_jax identify --reference "$out/ref20.csv" --quiet --out "$out/two_20mm"
+timed six_20mm python -m axial_jax identify --reference "$out/ref20.csv" --fit "$six" --quiet --out "$out/six_20mm"
+for d in two_20mm six_20mm tour; do
   python - "$out/$d/result.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))

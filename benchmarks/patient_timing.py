@@ -11,26 +11,20 @@ beside the patient's truth.
     python benchmarks/patient_timing.py --out results/patient_timing
 """
 
-import argparse
 import sys
 import time
 
 import numpy as np
 
-from axial_jax import atomic, cli, compensation, drive, experiments, results, rollout
+from axial_jax import atomic, cli, compensation, drive, experiments, results, rollout, sharding
 from axial_jax import trials as trials_lib
-from axial_jax.commands.common import positive_int
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise InputError(message)
+from arguments import Parser, positive_int
 
 
 def parser():
-    p = _Parser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default="phantom",
                    help="tissue preset the patient is drawn from (default phantom)")
     p.add_argument("--depths", default="30,50,80", help="puncture depths, mm, comma-separated (default 30,50,80)")
@@ -70,7 +64,7 @@ def run(args):
             print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items() if k != "patient"},
                   flush=True)
             rows.append(row)
-    out = {"device": results.device(), "tissue": args.tissue, "seed": args.seed, "rows": rows,
+    out = {"device": sharding.device_name(), "tissue": args.tissue, "seed": args.seed, "rows": rows,
            "command": " ".join(sys.argv)}
     table = (f"{out['device']}; {args.tissue}, seed {args.seed}\n\n| depth (mm) | call | identification (s) | "
              "swarm + compile (s) | compile (s) | iterations |\n|---|---|---|---|---|---|\n"

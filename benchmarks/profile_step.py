@@ -19,7 +19,6 @@ JAX device:
     python benchmarks/profile_step.py --out results/profile_step
 """
 
-import argparse
 import collections
 import glob
 import gzip
@@ -33,24 +32,19 @@ import time
 import jax
 import numpy as np
 
-from axial_jax import atomic, drive, interaction, results, rollout
-from axial_jax.commands.common import positive_int
+from axial_jax import atomic, drive, interaction, results, rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
 from axial_jax.reduced import ReducedEngine
-from axial_jax.scene import Scene
+from axial_jax.signals import Signals, signals_from_command
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from arguments import Parser, positive_int  # noqa: E402
 from throughput import candidates, workload  # noqa: E402
 
 TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "copy-start", "copy-done",
            "after-all", "partition-id", "replica-id"}
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise InputError(message)
 
 
 def _ints(text):
@@ -64,7 +58,7 @@ def _ints(text):
 
 
 def parser():
-    p = _Parser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batch", type=positive_int, default=15000, help="rollouts per call (default 15000)")
     p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000)")
     p.add_argument("--unrolls", type=_ints, default=[2, 4, 8], help="scan unrolls of the lean step to time "
@@ -124,8 +118,8 @@ def profile(engine, params, signals, where):
     objective = Objective()
     np.asarray(engine.fitness(params, signals, objective))
     compiled = next(iter(engine._compiled.values()))
-    n = rollout.batch_size(params)
-    hlo = compiled.lower(rollout.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
+    n = interaction.batch_size(params)
+    hlo = compiled.lower(interaction.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
     stage = stages_of(hlo)
     with jax.profiler.trace(where, create_perfetto_trace=True):
         start = time.perf_counter()
@@ -175,8 +169,8 @@ def time_fitness(engine, params, signals, reps, unroll=1):
         j = np.asarray(engine.fitness(params, signals, objective))
         best = min(best, time.perf_counter() - start)
     compiled = next(iter(engine._compiled.values()))
-    n = rollout.batch_size(params)
-    hlo = compiled.lower(rollout.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
+    n = interaction.batch_size(params)
+    hlo = compiled.lower(interaction.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
     return first - best, best, loop_kernels(hlo, unroll), j
 
 
@@ -202,7 +196,7 @@ def variant_rows(scene, cfg, params, signals, args):
 def reference_rows(scene, cfg):
     """Wall time of the single servo reference rollout (the whole puncture), per place it can run."""
     cmd = drive.command(drive.Protocol(), scene.gap_mm, scene.dt)
-    signals = rollout.signals_from_command(cmd)
+    signals = signals_from_command(cmd)
     params = interaction.make_params(cfg.tissue, cfg.friction)
     rows = []
 
@@ -262,7 +256,7 @@ def run(args):
     scene, cfg, signals, base = workload(args.steps)
     params = candidates(base, args.batch, 0)
     variants, diffs = variant_rows(scene, cfg, params, signals, args)
-    short = rollout.Signals(*(None if a is None else a[:args.trace_steps] for a in signals))
+    short = Signals(*(None if a is None else a[:args.trace_steps] for a in signals))
     prof = {}
     with tempfile.TemporaryDirectory() as where:
         for name, lean in (("MJX lean step", True), ("MJX generic step", False)):
@@ -270,7 +264,7 @@ def run(args):
                 prof[name] = profile(rollout.MjxEngine(scene, cfg.drive, lean=lean), params, short, f"{where}/{lean}")
             except Exception as e:  # a profiler that cannot trace here (no CUPTI): say so, keep the timings
                 print(f"profile of {name} failed: {type(e).__name__}: {e}", file=sys.stderr)
-    out = {"device": results.device(), "batch": args.batch, "steps": len(signals.t), "stages": variants,
+    out = {"device": sharding.device_name(), "batch": args.batch, "steps": len(signals.t), "stages": variants,
            "fitness_diffs": diffs, "trace_steps": len(short.t), "profile": prof,
            "reference": [] if args.no_reference else reference_rows(scene, cfg), "command": " ".join(sys.argv)}
     table = summary_table(out)

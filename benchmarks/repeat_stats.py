@@ -13,7 +13,6 @@ run it on a CPU.
     python benchmarks/repeat_stats.py --out results/repeat_stats
 """
 
-import argparse
 import dataclasses
 import resource
 import sys
@@ -21,20 +20,15 @@ import time
 
 import numpy as np
 
-from axial_jax import cli, drive, plots, pso, reduced, results, rollout, twin
+from axial_jax import cli, drive, parameters, plots, pso, reduced, results, rollout, sharding, twin
 from axial_jax import identification as identify_lib
-from axial_jax.commands.common import PAPER_TRUTH, positive_int
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise InputError(message)
+from arguments import Parser, positive_int
 
 
 def parser():
-    p = _Parser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=positive_int, default=150, help="independent identifications (default 150)")
     p.add_argument("--particles", type=positive_int, default=100, help="swarm size m (default 100)")
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap Iter (default 100)")
@@ -116,7 +110,7 @@ def run(args):
     start = time.perf_counter()
     scene = Scene()
     scene_cfg = scene.default_config()
-    tissue = dataclasses.replace(scene_cfg.tissue, **PAPER_TRUTH)
+    tissue = dataclasses.replace(scene_cfg.tissue, **parameters.PAPER_TRUTH)
     reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), protocol, args.noise,
                               args.deformation_noise, args.seed)
     reference_s = time.perf_counter() - start
@@ -127,7 +121,7 @@ def run(args):
     iterations = np.asarray(result.iterations)
     values, counts = np.unique(iterations, return_counts=True)
     out = {
-        "device": results.device(),
+        "device": sharding.device_name(),
         "engine": args.engine,
         "fit": list(result.names),
         "noise": {"force_N": args.noise, "deformation_mm": args.deformation_noise},
@@ -135,11 +129,11 @@ def run(args):
         "repeats": args.repeats,
         "particles": args.particles,
         "protocol": protocol,
-        "truth": PAPER_TRUTH,
+        "truth": parameters.PAPER_TRUTH,
         "k_N_per_mm": stats(result.k_N_per_mm),
         "c_Ns_per_mm": stats(result.c_Ns_per_mm),
-        "k_error_percent": 100 * (result.k_mean / PAPER_TRUTH["k_N_per_mm"] - 1),
-        "c_error_percent": 100 * (result.c_mean / PAPER_TRUTH["c_Ns_per_mm"] - 1),
+        "k_error_percent": 100 * (result.k_mean / parameters.PAPER_TRUTH["k_N_per_mm"] - 1),
+        "c_error_percent": 100 * (result.c_mean / parameters.PAPER_TRUTH["c_Ns_per_mm"] - 1),
         "converged_fraction": float(np.mean(result.converged)),
         "iterations": {"min": int(iterations.min()), "median": float(np.median(iterations)),
                        "max": int(iterations.max()), "histogram": dict(zip(values.tolist(), counts.tolist()))},
@@ -160,13 +154,10 @@ def run(args):
     }
     table = summary_table(out)
     figures = {"convergence.png": plots.convergence(result.history_fitness, result.target),
-               "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, PAPER_TRUTH)}
+               "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, parameters.PAPER_TRUTH)}
     history = {"history.npz": {"best_fitness": result.history_fitness, "best_k_N_per_mm": result.history_k,
                                "best_c_Ns_per_mm": result.history_c}}
-    try:
-        results.write(args.out, out, history, figures, {"summary.md": table})
-    finally:
-        plots.close(figures)
+    results.write(args.out, out, history, figures, {"summary.md": table})
     print(table, end="")
     print(f"-> {args.out}/result.json")
     return out

@@ -13,7 +13,6 @@ differences.
     python benchmarks/throughput.py --batches 100,1500,15000,60000 --out results/throughput
 """
 
-import argparse
 import multiprocessing
 import os
 import sys
@@ -23,22 +22,18 @@ from concurrent.futures import ProcessPoolExecutor
 import jax
 import numpy as np
 
-from axial_jax import atomic, drive, interaction, results, rollout
+from axial_jax import atomic, drive, interaction, results, rollout, sharding, units
 from axial_jax.parameters import FIXED_BOXES
-from axial_jax.commands.common import positive_int
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
 from axial_jax.reduced import ReducedEngine
 from axial_jax.scene import Scene
+from axial_jax.signals import Signals, signals_from_command
+from arguments import Parser, positive_int
 
 ENGINES = ("mjx", "reduced", "native")
 JAX_ENGINES = {"mjx": rollout.MjxEngine, "reduced": ReducedEngine}
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise InputError(message)
 
 
 def _batches(text):
@@ -60,7 +55,7 @@ def _engines(text):
 
 
 def parser():
-    p = _Parser(description=__doc__.split("\n\n")[0])
+    p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batches", type=_batches, default=[100, 1500, 15000, 60000],
                    help="batch sizes (rollouts per call), comma-separated (default 100,1500,15000,60000)")
     p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000 = 2 s)")
@@ -78,16 +73,16 @@ def workload(steps):
     scene = Scene()
     cfg = scene.default_config()
     cmd = drive.command(drive.Protocol(), scene.gap_mm, scene.dt)
-    signals = rollout.Signals(*(None if a is None else a[:steps] for a in rollout.signals_from_command(cmd)))
+    signals = Signals(*(None if a is None else a[:steps] for a in signals_from_command(cmd)))
     return scene, cfg, signals, interaction.make_params(cfg.tissue, cfg.friction)
 
 
 def candidates(base, n, seed):
     """n (k, c) candidates uniform in the identification's box, as Params in SI."""
     rng = np.random.default_rng(seed)
-    k = rng.uniform(*FIXED_BOXES["k_N_per_mm"], n) * 1e3
-    c = rng.uniform(*FIXED_BOXES["c_Ns_per_mm"], n) * 1e3
-    return rollout.broadcast(base, n)._replace(k=k, c=c)
+    k = units.per_mm_to_per_m(rng.uniform(*FIXED_BOXES["k_N_per_mm"], n))
+    c = units.per_mm_to_per_m(rng.uniform(*FIXED_BOXES["c_Ns_per_mm"], n))
+    return interaction.broadcast(base, n)._replace(k=k, c=c)
 
 
 def _cpu_only():
@@ -184,7 +179,7 @@ def run(args):
         rows.append(row)
         print({key: (f"{v:.4g}" if isinstance(v, float) else v) for key, v in row.items()}, flush=True)
     out = {
-        "device": results.device(),
+        "device": sharding.device_name(),
         "cpu_count": os.cpu_count(),
         "native_threads": threads,
         "steps": steps,

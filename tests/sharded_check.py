@@ -8,6 +8,7 @@ import numpy as np
 
 from axial_jax import drive, fitness, identification, interaction, pso, rollout, twin
 from axial_jax.scene import Scene
+from axial_jax.signals import signals_from_command
 
 
 def main():
@@ -20,12 +21,12 @@ def main():
     signals = ref.signals(scene.dt)
     base = interaction.make_params(cfg.tissue, cfg.friction)
     n = 7  # not a multiple of the device count
-    params = rollout.broadcast(base, n)._replace(k=np.linspace(1.7e3, 2.9e3, n), c=np.linspace(200, 1800, n))
+    params = interaction.broadcast(base, n)._replace(k=np.linspace(1.7e3, 2.9e3, n), c=np.linspace(200, 1800, n))
     j1 = np.asarray(one.fitness(params, signals, fitness.Objective()))
     j4 = np.asarray(four.fitness(params, signals, fitness.Objective()))
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)
-    t1 = one.traces(params, rollout.signals_from_command(cmd))
-    t4 = four.traces(params, rollout.signals_from_command(cmd))
+    t1 = one.traces(params, signals_from_command(cmd))
+    t4 = four.traces(params, signals_from_command(cmd))
     config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
     r1 = identification.identify(ref, scene, cfg, config, engine=one, progress=False)
     r4 = identification.identify(ref, scene, cfg, config, engine=four, progress=False)

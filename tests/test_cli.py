@@ -194,7 +194,7 @@ def test_velocity_data_refuses_devices(tmp_path, capsys):
 
 
 def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
-    from axial_jax import velocity
+    from axial_jax import plots, results, velocity
 
     data = tmp_path / "v.csv"
     v = np.repeat(np.linspace(10, 15, 11), 2)
@@ -202,7 +202,7 @@ def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
     assert cli.main(["velocity", "--data", str(data), "--searches", "2", "--out", str(tmp_path / "cli")]) == 0
     line = capsys.readouterr().out
     result = velocity.study_data(data, velocity.Study(searches=2))
-    result.save(tmp_path / "py")
+    results.write(tmp_path / "py", result.to_dict(), figures=plots.velocity(result))
     assert line.rsplit(", ", 1)[0] == result.summary().rsplit(", ", 1)[0]  # the same line but its time
     written = [json.loads((tmp_path / d / "result.json").read_text()) for d in ("cli", "py")]
     for r in written:

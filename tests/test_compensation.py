@@ -7,11 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from axial_jax import compensation, interaction, rollout
+from axial_jax import compensation, interaction
 from axial_jax.compensation import FORCE_LIMIT, Compensation
 from axial_jax.drive import Protocol, command
 from axial_jax.errors import InputError
-from axial_jax.rollout import Measurement
+from axial_jax.signals import Measurement, signals_from_command
 
 PRESET = 0.03  # m
 K = 2.165
@@ -116,7 +116,7 @@ def loop_runs(engine, scene_config):
     states = compensation.initial_states(keys, np.array([False, True, False, True]))
     cmd = command(LOOP, engine.scene.gap_mm, engine.scene.dt)
     per_rollout = lambda a: np.broadcast_to(a, (4, len(a)))  # the shapes test_experiments' batches have
-    signals = rollout.signals_from_command(cmd)._replace(x=per_rollout(cmd.x), theta=per_rollout(cmd.theta))
+    signals = signals_from_command(cmd)._replace(x=per_rollout(cmd.x), theta=per_rollout(cmd.theta))
     tr = engine.traces(params, signals, controller=CONTROLLER, controller_state=states)
     return tr, cmd
 

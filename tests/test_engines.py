@@ -1,5 +1,7 @@
 """One interface, every engine: the same calls on MJX, the reduced engine and native MuJoCo."""
 
+import typing
+
 import numpy as np
 import pytest
 from conftest import SHORT
@@ -8,6 +10,7 @@ from axial_jax import drive, identification, interaction, pso, rollout, twin
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
+from axial_jax.signals import signals_from_command
 
 ENGINES = ("mjx", "reduced", "native")
 
@@ -29,7 +32,7 @@ def test_every_engine_states_the_interface_and_agrees_on_fitness_and_traces(name
     assert isinstance(e, rollout.Engine) and e.name == name and e.scene is scene
     assert isinstance(e, rollout.TraceableEngine) == (name != "native")
     signals = recording.signals(scene.dt)
-    params = rollout.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 3)
+    params = interaction.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 3)
     params = params._replace(k=params.k * np.array([0.9, 1.0, 1.1], np.float32))
     j = np.asarray(e.fitness(params, signals, Objective()))
     reference = np.asarray(engines["mjx"].fitness(params, signals, Objective()))
@@ -39,6 +42,52 @@ def test_every_engine_states_the_interface_and_agrees_on_fitness_and_traces(name
     ref_tr = engines["mjx"].traces(params, signals, prescribed=True)
     assert tr.force_N.shape == ref_tr.force_N.shape == (3, len(signals.t))
     np.testing.assert_allclose(tr.force_N, ref_tr.force_N, atol=5e-3)
+
+
+USED = {"name", "scene", "drive", "traces", "fitness"}
+"""What the library and the benchmarks use on any engine."""
+
+USED_TRACEABLE = USED | {"mesh", "inputs", "batch"}
+"""And on a traceable one (the swarm step, the polish, the intervals, the landscape)."""
+
+
+def _members(protocol) -> set:
+    """The attributes and methods a Protocol states, its bases' included."""
+    out = set()
+    for cls in protocol.__mro__:
+        if getattr(cls, "_is_protocol", False) and cls is not typing.Protocol:
+            out |= set(vars(cls).get("__annotations__", {}))
+            out |= {k for k, v in vars(cls).items() if callable(v) and not k.startswith("_")}
+    return out
+
+
+def test_the_protocols_state_what_callers_use():
+    assert _members(rollout.Engine) == USED
+    assert _members(rollout.TraceableEngine) == USED_TRACEABLE
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_every_engine_has_what_its_protocol_states(name, engines, recording, scene, scene_config):
+    e = engines[name]
+    traceable = name != "native"
+    for member in USED_TRACEABLE if traceable else USED:
+        assert hasattr(e, member), f"{name} engine lacks {member}"
+    assert e.drive is scene_config.drive
+    hash(e)  # a static argument of the programs compiled around it
+    if not traceable:
+        return
+    signals = recording.signals(scene.dt)
+    params = interaction.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 2)
+    xs = e.inputs(signals)
+    assert len(xs) == 10 and all(a.shape == (len(signals.t),) for a in xs)
+    j, out = e.batch(params, xs, Objective(), prescribed=True, record=False)
+    np.testing.assert_array_equal(np.asarray(j), np.asarray(e.fitness(params, signals, Objective())))
+    assert out is None and e.mesh.devices.size >= 1
+    _, recorded = e.batch(params, xs, Objective(), prescribed=True, record=True)
+    assert len(recorded) == 8 and recorded[1].shape == (2, len(signals.t))
+    one = type(e)(e.scene, e.drive, devices=1)  # as the polish lays its rows out
+    assert one.name == name and one.mesh.devices.size == 1
+    np.testing.assert_allclose(np.asarray(one.fitness(params, signals, Objective())), np.asarray(j), rtol=1e-6)
 
 
 @pytest.mark.parametrize("name", ENGINES)
@@ -51,6 +100,6 @@ def test_identify_runs_on_every_engine(name, engines, recording, scene, scene_co
 
 
 def test_the_reduced_engine_refuses_servo_runs(engines, scene, scene_config):
-    cmd = rollout.signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
+    cmd = signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
     with pytest.raises(InputError, match="prescribed-motion"):
         engines["reduced"].traces(interaction.make_params(scene_config.tissue, scene_config.friction), cmd)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import cli, interaction, landscape, twin
+from axial_jax import cli, interaction, landscape, plots, twin
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.identification import Bounds
@@ -38,7 +38,7 @@ def test_grid_shape_axes_and_minimum_at_the_truth(land):
 
 
 def test_figure_draws(land):
-    fig = landscape.figure(land, truth={"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}, estimate=(2.2, 0.75))
+    fig = plots.landscape(land, truth={"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}, estimate=(2.2, 0.75))
     assert fig.axes[0].get_xlabel() == "k (N/mm)"
 
 

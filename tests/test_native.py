@@ -4,10 +4,11 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import drive, interaction, rollout
+from axial_jax import drive, interaction
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
+from axial_jax.signals import Signals, signals_from_command
 
 K_N_PER_M = np.array([1700.0, 2900.0])
 C_NS_PER_M = np.array([300.0, 1800.0])
@@ -21,8 +22,8 @@ def native(scene, scene_config):
 @pytest.fixture(scope="module")
 def setup(scene, scene_config):
     base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    params = rollout.broadcast(base, 2)._replace(k=K_N_PER_M, c=C_NS_PER_M)
-    signals = rollout.signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
+    params = interaction.broadcast(base, 2)._replace(k=K_N_PER_M, c=C_NS_PER_M)
+    signals = signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
     return base, params, signals
 
 
@@ -46,8 +47,8 @@ def test_traces_match_mjx_within_float32(engine, native, setup, prescribed):
 def test_fitness_matches_mjx(engine, native, setup):
     base, params, signals = setup
     tr = native.traces(base, signals)
-    reference = rollout.Signals(signals.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
-                                tr.deformation_mm[0] * 1e-3)
+    reference = Signals(signals.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                        tr.deformation_mm[0] * 1e-3)
     a = np.asarray(engine.fitness(params, reference, Objective()))
     b = native.fitness(params, reference, Objective())
     assert b.shape == (2,) and np.all(b > 0)

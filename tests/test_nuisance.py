@@ -32,8 +32,9 @@ def _identify(scene, config, reduced, ref, fit, bounds=None, steps=20):
     """Swarm, then the gradient polish: the polished estimate of each free parameter."""
     settings = identification.IdentifyConfig(pso=SWARM, fit=tuple(fit), bounds=bounds or {}, seed=1)
     swarm = identification.identify(ref, scene, config, settings, engine=reduced, progress=False)
-    _, polished = polish.after_swarm(swarm, engine=reduced, reference=ref, scene_config=config,
-                                     objective=settings.objective, polish_config=polish.PolishConfig(steps=steps))
+    _, polished = identification.polish_after_swarm(swarm, engine=reduced, reference=ref, scene_config=config,
+                                                    objective=settings.objective,
+                                                    polish_config=polish.PolishConfig(steps=steps))
     return dict(zip(swarm.names, polished.estimates[0])), swarm, polished
 
 

@@ -11,7 +11,7 @@ from test_compensation import CONTROLLER, LOOP
 from axial_jax import cli, compensation, experiments, trials
 from axial_jax.errors import InputError
 from axial_jax.pso import PSOConfig
-from axial_jax.rollout import Measurement
+from axial_jax.signals import Measurement
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
 COHORT = experiments.Cohort(patients=2, needles=3,

@@ -9,7 +9,6 @@ from conftest import SHORT
 from axial_jax import interaction, parameters, polish, rollout, twin, uncertainty
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
-from axial_jax.identification import CandidateFitness
 
 TRUTH = np.array([2.165, 0.754])
 # before rupture the tissue is pushed, after it cut and dragged, then the needle stops (SHORT covers all)
@@ -57,7 +56,7 @@ def test_gradients_match_central_differences_in_float64(x64):
     # the polish's forward-mode gradient of the ISE is 2·Σ r·J·dt of the same residuals
     pset = parameters.choose(scene_config_of(engine), engine.scene.gap_mm)
     box = pset.box(jnp.float64)
-    fitness = CandidateFitness(engine, polish.least_squares(Objective()), pset.free, pset.gap_mm)
+    fitness = rollout.CandidateFitness(engine, polish.least_squares(Objective()), pset.free, pset.gap_mm)
     row = lambda x, xs: fitness(box.to_unit(x)[None], xs, base, box)[0]
     value_and_grad = jax.vmap(polish.forward_value_and_grad(row), in_axes=(0, None))
     value, grad = jax.jit(value_and_grad)(jnp.asarray(POINTS), engine.inputs(signals))

@@ -44,7 +44,7 @@ def test_default_format_reads_what_read_csv_reads(tmp_path):
                     deformation_mm=np.linspace(0, 2, 50), theta_deg=np.linspace(0, 90, 50),
                     target_mm=np.linspace(0, 0.5, 50))
     path = tmp_path / "ref.csv"
-    ref.write_csv(path)
+    path.write_text(ref.to_csv())
     ours, theirs = read(path), read_csv(path)
     assert ours.columns == theirs.columns == ref.columns
     for name in ref.columns:
@@ -126,7 +126,7 @@ def test_delimiters(tmp_path, delimiter, sep):
 def test_sample_rates_100_hz_to_10_khz(tmp_path, rate_hz):
     ref = puncture(rate_hz=rate_hz)
     path = tmp_path / "ref.csv"
-    ref.write_csv(path)
+    path.write_text(ref.to_csv())
     got = read(path)
     np.testing.assert_allclose(got.force_N, ref.force_N, rtol=1e-8, atol=1e-12)
     assert check_plausible(got) == []

@@ -5,10 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from axial_jax import drive, fitness, interaction, rollout
+from axial_jax import drive, fitness, interaction
 from axial_jax.errors import InputError
 from axial_jax.reduced import ReducedEngine
 from axial_jax.rollout import MjxEngine
+from axial_jax.signals import Signals, signals_from_command
 from axial_jax.tissue import Layer, Tissue
 from conftest import SHORT
 
@@ -22,9 +23,9 @@ def recorded(engine, scene, scene_config):
     """A servo rollout's own motion and sensors as a recording to replay."""
     params = interaction.make_params(scene_config.tissue, scene_config.friction)
     cmd = drive.command(SHORT, scene.gap_mm, scene.dt)
-    tr = engine.traces(params, rollout.signals_from_command(cmd))
-    return rollout.Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
-                           tr.deformation_mm[0] * 1e-3)
+    tr = engine.traces(params, signals_from_command(cmd))
+    return Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                   tr.deformation_mm[0] * 1e-3)
 
 
 def case(name, scene_config, recorded, dtype=jnp.float32):
@@ -39,7 +40,7 @@ def case(name, scene_config, recorded, dtype=jnp.float32):
                                        force_bias_N=0.02)
         weight = np.random.default_rng(0).uniform(0.5e-3, 1.5e-3, len(recorded.t))
         signals = recorded._replace(theta=np.zeros_like(recorded.theta), weight=weight)
-    return rollout.broadcast(base, len(K))._replace(k=jnp.array(K, dtype), c=jnp.array(C, dtype)), signals
+    return interaction.broadcast(base, len(K))._replace(k=jnp.array(K, dtype), c=jnp.array(C, dtype)), signals
 
 
 def phases(tr, gap_mm, i):
@@ -89,7 +90,7 @@ def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
 
 def test_forward_derivative_in_k_matches_mjx(engine, reduced, scene_config, recorded):
     base = interaction.make_params(scene_config.tissue, scene_config.friction)
-    params = rollout.broadcast(base, 2)._replace(k=jnp.array([1800.0, 2600.0]), c=jnp.array([600.0, 1200.0]))
+    params = interaction.broadcast(base, 2)._replace(k=jnp.array([1800.0, 2600.0]), c=jnp.array([600.0, 1200.0]))
 
     def derivative(e):
         xs = e.inputs(recorded)

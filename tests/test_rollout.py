@@ -7,6 +7,7 @@ import pytest
 
 from axial_jax import drive, fitness, interaction, rollout
 from axial_jax.rollout import MjxEngine
+from axial_jax.signals import Signals, signals_from_command
 from conftest import SHORT
 
 
@@ -14,7 +15,7 @@ from conftest import SHORT
 def servo(engine, scene, scene_config):
     params = interaction.make_params(scene_config.tissue, scene_config.friction)
     cmd = drive.command(SHORT, scene.gap_mm, scene.dt)
-    return params, cmd, engine.traces(params, rollout.signals_from_command(cmd))
+    return params, cmd, engine.traces(params, signals_from_command(cmd))
 
 
 def test_puncture_phases(servo, scene, scene_config):
@@ -39,21 +40,21 @@ def test_puncture_phases(servo, scene, scene_config):
 def test_prescribed_replay_of_a_servo_rollout_matches_it(servo, engine):
     """Driving the twin with a rollout's own recorded motion reproduces its sensors (fitness ~ 0)."""
     params, cmd, tr = servo
-    recorded = rollout.Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
-                               tr.deformation_mm[0] * 1e-3)
+    recorded = Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                       tr.deformation_mm[0] * 1e-3)
     replay = engine.traces(params, recorded, prescribed=True)
     np.testing.assert_allclose(replay.force_N[0], tr.force_N[0], atol=2e-4)
     np.testing.assert_allclose(replay.deformation_mm[0], tr.deformation_mm[0], atol=2e-5)
-    batch = rollout.broadcast(params, 3)._replace(k=params.k * jnp.array([1.0, 1.01, 0.99]))
+    batch = interaction.broadcast(params, 3)._replace(k=params.k * jnp.array([1.0, 1.01, 0.99]))
     j = np.asarray(engine.fitness(batch, recorded, fitness.Objective()))
     assert j[0] < 0.01 and j[1] > 10 * j[0] and j[2] > 10 * j[0]
 
 
 def test_diverged_rollout_gets_infinite_fitness(servo, engine):
     params, cmd, tr = servo
-    recorded = rollout.Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
-                               tr.deformation_mm[0] * 1e-3)
-    batch = rollout.broadcast(params, 3)._replace(k=jnp.array([params.k, jnp.nan, params.k]))
+    recorded = Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                       tr.deformation_mm[0] * 1e-3)
+    batch = interaction.broadcast(params, 3)._replace(k=jnp.array([params.k, jnp.nan, params.k]))
     j = np.asarray(engine.fitness(batch, recorded, fitness.Objective()))
     assert np.isfinite(j[0]) and j[1] == np.inf and j[0] == j[2]
 
@@ -65,7 +66,7 @@ def test_float32_rollout_agrees_with_float64(scene, scene_config, servo):
         engine64 = MjxEngine(scene, scene_config.drive)
         assert engine64.d0.qpos.dtype == jnp.float64
         params = interaction.make_params(scene_config.tissue, scene_config.friction, dtype=jnp.float64)
-        tr64 = engine64.traces(params, rollout.signals_from_command(cmd))
+        tr64 = engine64.traces(params, signals_from_command(cmd))
     finally:
         jax.config.update("jax_enable_x64", False)
     scale = np.abs(tr64.force_N).max()
@@ -78,11 +79,11 @@ def test_float32_rollout_agrees_with_float64(scene, scene_config, servo):
 
 def test_fitness_memory_does_not_grow_with_rollout_length(engine, scene, scene_config):
     """The objective accumulates in the scan: temporary memory is O(batch), not O(batch × steps)."""
-    params = rollout.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 8)
+    params = interaction.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 8)
     sizes = []
     for depth in (2.0, 40.0):
         cmd = drive.command(drive.Protocol(depth_mm=depth, dwell_s=0.0), scene.gap_mm, scene.dt)
-        xs = engine.inputs(rollout.signals_from_command(cmd))
+        xs = engine.inputs(signals_from_command(cmd))
         fn = jax.jit(lambda p, xs: engine.batch(p, xs, fitness.Objective(), True, False)[0])
         stats = fn.lower(params, xs).compile().memory_analysis()
         if stats is None:
@@ -99,13 +100,13 @@ def test_lean_step_equals_the_generic_mjx_step(servo, engine, scene, scene_confi
     params, cmd, tr = servo
     assert engine.lean
     generic = MjxEngine(scene, scene_config.drive, lean=False)
-    other = generic.traces(params, rollout.signals_from_command(cmd))
+    other = generic.traces(params, signals_from_command(cmd))
     for a, b in zip((tr.x_mm, tr.force_N, tr.deformation_mm, tr.target_mm), (other.x_mm, other.force_N,
                                                                             other.deformation_mm, other.target_mm)):
         np.testing.assert_array_equal(a, b)
-    recorded = rollout.Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
-                               tr.deformation_mm[0] * 1e-3)
-    batch = rollout.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
+    recorded = Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
+                       tr.deformation_mm[0] * 1e-3)
+    batch = interaction.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
     j = np.asarray(engine.fitness(batch, recorded, fitness.Objective()))
     np.testing.assert_array_equal(j, np.asarray(generic.fitness(batch, recorded, fitness.Objective())))
     unrolled = MjxEngine(scene, scene_config.drive, unroll=2)

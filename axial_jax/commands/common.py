@@ -1,4 +1,4 @@
-"""What the subcommands share: TOML configuration, the scene flag, overrides."""
+"""What the subcommands share: TOML configuration, the scene flag, overrides, the twin reference."""
 
 import argparse
 import dataclasses
@@ -7,12 +7,10 @@ import sys
 import tomllib
 from pathlib import Path
 
+from axial_jax import drive, parameters, progress, twin
 from axial_jax.errors import InputError
+from axial_jax.reference import read_csv
 from axial_jax.scene import Scene
-
-
-PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
-"""The paper's identified tissue: the truth of the default twin reference."""
 
 SECTIONS = frozenset({"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"})
 """The TOML sections of the identification-style commands."""
@@ -82,6 +80,52 @@ def add_quiet(parser):
                              "the summary line and the warnings still print")
 
 
+def add_protocol(p):
+    """The puncture protocol flags of the twin reference (simulate, identify, landscape)."""
+    p.add_argument("--depth", type=float, default=None, metavar="MM",
+                   help="insertion depth past the tissue surface, mm (default 60)")
+    p.add_argument("--velocity", type=float, default=None, metavar="MM_S",
+                   help="insertion velocity, mm/s (default 12.3)")
+    p.add_argument("--rotation", action=argparse.BooleanOptionalAction, default=None,
+                   help="sinusoidal rotation puncture (default) or direct puncture (--no-rotation); "
+                        "rotation f = 1.32 Hz, peak-to-peak angle 202.88 deg")
+
+
+PROTOCOL_FLAGS = {"depth": "depth_mm", "velocity": "velocity_mm_s", "rotation": "rotation"}
+
+
+def protocol(args, toml):
+    """The twin's puncture protocol: [protocol] from TOML, then the flags."""
+    base = build(drive.Protocol, drive.Protocol(), toml.get("protocol", {}), "protocol")
+    return build(drive.Protocol, base, overrides(args, PROTOCOL_FLAGS), "protocol")
+
+
+def twin_puncture(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=None, quiet=False):
+    """One twin puncture, with its compile and run shown on stderr unless ``quiet``."""
+    with progress.Progress("twin", 1, "puncture", enabled=not quiet) as bar:
+        bar.phase(f"compiling and simulating {prot.depth_mm:g} mm at {prot.velocity_mm_s:g} mm/s")
+        ref = twin.simulate(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
+        bar.update(1)
+        bar.close(f"{len(ref.t_s)} samples")
+    return ref
+
+
+def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, deformation_noise_mm=0.0, seed=0):
+    """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's).
+
+    Returns (reference, its source for result.json, the truth or None).
+    """
+    if args.reference is not None:
+        return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
+    truth = dict(parameters.PAPER_TRUTH, **toml.get("truth", {}))
+    truth_cfg = with_settings(scene_cfg, truth, "truth")
+    prot = protocol(args, toml)
+    ref = twin_puncture(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine, args.quiet)
+    source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
+                       "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
+    return ref, source, truth
+
+
 def warn(notes):
     """Each distinct warning once, on stderr."""
     for note in dict.fromkeys(notes):
@@ -108,8 +152,6 @@ def build_config_tissue(cfg, values: dict, section: str):
 def with_settings(cfg, values: dict, source: str):
     """The configuration with named parameters (:mod:`axial_jax.parameters`) and ``tip_law`` set;
     values may be numbers or their text; ``source`` (a flag or section) names them in errors."""
-    from axial_jax import parameters
-
     values = dict(values)
     if "tip_law" in values:
         cfg = build_config_tissue(cfg, {"tip_law": values.pop("tip_law")}, source)

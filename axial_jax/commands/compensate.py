@@ -1,16 +1,14 @@
 """``axial-jax compensate``: the positioning and depth experiments, direct against compensated
 with the nominal k and, per patient, with the k identified from the patient's first needles."""
 
-import json
 from pathlib import Path
 
-from axial_jax import compensation, drive, experiments, sharding
+from axial_jax import compensation, drive, experiments, parameters, report, sharding
 from axial_jax import trials as trials_lib
 from axial_jax.commands import common
 from axial_jax.errors import InputError
 
 EXPERIMENTS = ("positioning", "depth", "all")
-PAPER_IDENTIFIED = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
 
 
 def register(sub):
@@ -71,7 +69,7 @@ def register(sub):
 def nominal(args) -> dict:
     """The compensation's nominal (k, c): from an identify result, from flags, or the paper's."""
     if args.identified is None:
-        values = dict(PAPER_IDENTIFIED, source="paper" if args.k is None and args.c is None else "flags")
+        values = dict(parameters.PAPER_TRUTH, source="paper" if args.k is None and args.c is None else "flags")
         if args.k is not None:
             values["k_N_per_mm"] = args.k
         if args.c is not None:
@@ -80,12 +78,7 @@ def nominal(args) -> dict:
     if args.c is not None:
         raise InputError("--c cannot be combined with --identified (the result file gives c)")
     path = Path(args.identified)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(f"identified result not found: {path}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"cannot read identified result {path}: {e}") from None
+    data = report.read_json(path, f"identified result not found: {path}", f"identified result {path}")
     values = {}
     for key in ("k_N_per_mm", "c_Ns_per_mm"):
         value = data.get(key) if isinstance(data, dict) else None

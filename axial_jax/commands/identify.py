@@ -1,15 +1,19 @@
-"""``axial-jax identify``: any set of tissue and rig parameters from a recorded (or twin) puncture."""
+"""``axial-jax identify``: any set of tissue and rig parameters from a recorded (or twin) puncture.
+
+With ``--tissue NAME --trials N``, identification on tissues (paper Fig. 14): each of N
+identifications runs against its own twin reference, drawn from the tissue preset
+(:mod:`axial_jax.trials`), and all N swarms are one batched job.
+"""
 
 import dataclasses
 from pathlib import Path
 
+from axial_jax import experiments
 from axial_jax import identification as identify_lib
 from axial_jax import parameters as params_lib
-from axial_jax import polish, progress, pso, recording, results, sharding
+from axial_jax import plots, polish, progress, pso, recording, results, sharding
+from axial_jax import trials as trials_lib
 from axial_jax.commands import common, formats
-from axial_jax.commands import tissue as tissue_identify
-from axial_jax.commands import simulate
-from axial_jax.commands.simulate import add_protocol
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 
@@ -61,9 +65,16 @@ def register(sub):
                         "scene admits it, else mjx), mjx (MuJoCo MJX), reduced (the exact prescribed-motion "
                         "engine, verified against MJX), native (MuJoCo C on CPU threads); the twin reference "
                         "always runs on MJX")
-    add_protocol(p)
+    common.add_protocol(p)
     formats.add_arguments(p)
-    tissue_identify.add_arguments(p)
+    p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
+                   help="identify against N references drawn from this tissue preset (paper Fig. 14) "
+                        "instead of one reference")
+    p.add_argument("--trials", type=common.positive_int, default=20,
+                   help="with --tissue: identifications, each against its own reference (default 20)")
+    p.add_argument("--tissue-friction", action="store_true",
+                   help="with --tissue: the references also draw the preset's friction factor, which the "
+                        "identification does not know (default: the scene's friction)")
     common.add_scene(p)
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/identify",
@@ -127,7 +138,7 @@ def _reference(args, toml, scene, scene_cfg):
     if args.reference is None:
         if formats.given(args):
             raise InputError("the recording format flags (--columns, --x-unit, ...) need --reference")
-        ref, source, truth = simulate.reference(args, toml, scene, scene_cfg)
+        ref, source, truth = common.reference(args, toml, scene, scene_cfg)
         return ref, source, truth, []
     for flag in ("depth", "rotation"):
         if getattr(args, flag) is not None:
@@ -136,7 +147,7 @@ def _reference(args, toml, scene, scene_cfg):
         raise InputError("[protocol] and [truth] describe the twin reference; with --reference the recording "
                          "gives them")
     ref = recording.read(args.reference, formats.from_args(args))
-    notes = recording.check_plausible(ref, tuple(v * 1e3 for v in scene.feed_range))
+    notes = recording.check_plausible(ref, scene.feed_range_mm)
     return ref, {"file": str(Path(args.reference).resolve())}, None, notes
 
 
@@ -152,13 +163,13 @@ def run(args):
     params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
-        return tissue_identify.run(args, toml, config, scene, scene_cfg, engine)
+        return _run_tissue(args, toml, config, scene, scene_cfg, engine)
     reference, source, truth, notes = _reference(args, toml, scene, scene_base)
     result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     result.warnings[:0] = notes
     context = {
         "command": "identify",
-        "device": results.device(),
+        "device": sharding.device_name(),
         "engine": engine.name,
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
@@ -170,8 +181,9 @@ def run(args):
         with progress.Progress("polish", 1, "batch", enabled=not args.quiet) as bar:
             bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
                       "and the intervals")
-            section, result = polish.after_swarm(result, engine=engine, reference=reference, scene_config=scene_cfg,
-                                                 objective=config.objective, polish_config=polish_cfg, truth=truth)
+            section, result = identify_lib.polish_after_swarm(
+                result, engine=engine, reference=reference, scene_config=scene_cfg, objective=config.objective,
+                polish_config=polish_cfg, truth=truth)
             done = section["polish"]
             bar.update(1)
             bar.close(f"{done['gradient_passes']} L-BFGS steps, " + ("converged" if done["converged"] else "at the cap"))
@@ -181,4 +193,24 @@ def run(args):
     result.save(args.out, context, truth)
     print(f"{result.summary()}{polished} -> {args.out}/result.json")
     common.warn(result.warnings)
+    return 0
+
+
+def _run_tissue(args, toml, config, scene, scene_cfg, engine):
+    """``--tissue``: the tissue's N identifications, per-trial (k, c) with their truth, mean, min and max."""
+    if args.reference is not None:
+        raise InputError("--tissue draws its own references; it cannot be combined with --reference")
+    trial_config = trials_lib.TrialConfig(tissue=args.tissue, vary_friction=args.tissue_friction, seed=config.seed)
+    prot = common.protocol(args, toml)
+    out = experiments.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
+                                      progress=not args.quiet)
+    out = {"command": "identify --tissue", **out, "protocol": prot, "trial_config": trial_config, "config": config,
+           "device": sharding.device_name(), "scene": {"path": str(scene.path), "config": scene_cfg}}
+    results.write(args.out, out, figures={"tissue.png": plots.tissue(out)})
+    k, c = out["k_summary_N_per_mm"], out["c_summary_Ns_per_mm"]
+    stops = ", ".join(f"{out['stop_reason'].count(r)} {r}" for r in dict.fromkeys(out["stop_reason"]))
+    print(f"{args.tissue}: {args.trials} identifications, k = {k['mean']:.3f} N/mm [{k['min']:.3f}, {k['max']:.3f}], "
+          f"c = {c['mean']:.3f} N·s/mm [{c['min']:.3f}, {c['max']:.3f}] (range over the trials); stops: {stops}; "
+          f"{out['wall_s']:.1f} s -> {args.out}/result.json")
+    common.warn(out["warnings"])
     return 0

@@ -3,15 +3,12 @@
 import dataclasses
 from pathlib import Path
 
-from axial_jax import interaction, progress, results, sharding
+from axial_jax import interaction, plots, progress, results, sharding
 from axial_jax import landscape as landscape_lib
 from axial_jax.commands import common
-from axial_jax.commands import simulate
-from axial_jax.commands.simulate import add_protocol
 from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.identification import Bounds, check_reference
-from axial_jax.plots import close
 
 
 def register(sub):
@@ -34,7 +31,7 @@ def register(sub):
                    help="twin reference only: deformation noise standard deviation, mm (default 0)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
-    add_protocol(p)
+    common.add_protocol(p)
     common.add_scene(p)
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/landscape",
@@ -79,9 +76,8 @@ def run(args):
         check_twin_only(args, toml)
     scene, scene_cfg = common.scene_and_config(args, toml)
     sharding.check_batch(args.grid_k * args.grid_c, sharding.rollout_bytes(scene.model))
-    reference, source, truth = simulate.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
-                                                  deformation_noise_mm=args.deformation_noise,
-                                                  seed=args.seed or 0)
+    reference, source, truth = common.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
+                                                deformation_noise_mm=args.deformation_noise, seed=args.seed or 0)
     check_reference(reference, scene)
     if not reference.has_deformation:
         objective = dataclasses.replace(objective, use_deformation=False)
@@ -105,17 +101,16 @@ def run(args):
         "rollouts": args.grid_k * args.grid_c,
         "objective": objective,
         "bounds": bounds,
-        "device": results.device(),
+        "device": sharding.device_name(),
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
     }
     where = "twin reference" if truth else Path(source["file"]).name
-    figures = {"landscape.png": landscape_lib.figure(
+    figures = {"landscape.png": plots.landscape(
         land, truth, title=f"Fitness {objective.kind.upper()} over {args.grid_k}×{args.grid_c} grid: {where}")}
     arrays = {"landscape.npz": {"k_N_per_mm": land.k_N_per_mm, "c_Ns_per_mm": land.c_Ns_per_mm,
                                 "fitness": land.fitness}}
     results.write(args.out, out, arrays, figures)
-    close(figures)
     print(f"grid minimum k = {k:.4f} N/mm, c = {c:.4f} N·s/mm, J = {j:.4g} "
           f"over {args.grid_k}x{args.grid_c} -> {args.out}/result.json")
     return 0

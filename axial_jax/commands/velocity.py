@@ -72,7 +72,7 @@ def check_study(scene, study):
     for depth_mm, velocities, n in ((study.depth_mm, study.coarse_mm_s, len(study.coarse_mm_s)),
                                     (deepest, study.fine_range_mm_s, study.groups)):
         protocols = [drive.Protocol(depth_mm, v, rotation=False, dwell_s=study.dwell_s) for v in velocities]
-        drive.check_reach(protocols[0], scene.gap_mm, tuple(v * 1e3 for v in scene.feed_range))
+        drive.check_reach(protocols[0], scene.gap_mm, scene.feed_range_mm)
         steps = max(drive.steps(p, scene.gap_mm, scene.dt) for p in protocols)
         sharding.check_batch(n * study.runs, sharding.rollout_bytes(scene.model, steps))
 

@@ -1,0 +1,168 @@
+"""The library's layers: no module imports one of a higher layer, no command another, and no import cycles.
+
+Every import counts, at module level or inside a function: an import deferred to the call that
+needs it is a dependency all the same. One exception, by design: a study's result object saves
+itself (``save``), and that method alone reaches up to the outputs layer, imported when called. The
+table is the README tour's, bottom-up.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+LAYERS = (
+    ("foundation", ("errors", "units", "progress")),
+    ("physics", ("tissue", "friction", "drive", "interaction", "fitness", "finite")),
+    ("parameters and signals", ("parameters", "scene", "signals", "reference", "recording")),
+    ("engines", ("rollout", "reduced", "native", "sharding", "twin")),
+    ("optimisers", ("levy", "swarm", "pso", "cspso", "polish", "uncertainty")),
+    ("studies", ("identification", "landscape", "compensation", "trials", "experiments", "velocity", "polyfit")),
+    ("outputs", ("results", "atomic", "outputs", "plots", "report")),
+    ("command-line helpers", ("commands.common", "commands.formats")),
+    ("commands", ("commands.simulate", "commands.identify", "commands.landscape", "commands.compensate",
+                  "commands.velocity", "commands.report")),
+    ("command line and package", ("cli", "__main__", "commands", "")),
+)
+"""(layer, modules of axial_jax) bottom-up; "" is the package itself (its ``__init__``, the public API)."""
+
+INDEPENDENT = {"commands"}
+"""Layers whose modules import none of each other: what two commands share lives in commands/common."""
+
+BENCHMARKS = "benchmarks"
+"""On top of everything: the benchmark scripts use the library, never the command line's modules."""
+
+
+def _modules() -> dict:
+    """{dotted module name: file} of the package and the benchmark scripts."""
+    out = {}
+    for path in sorted((ROOT / "axial_jax").rglob("*.py")):
+        parts = path.relative_to(ROOT).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    for path in sorted((ROOT / BENCHMARKS).glob("*.py")):
+        out[f"{BENCHMARKS}.{path.stem}"] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _layer(module: str):
+    """(index, name) of a module's layer."""
+    if module.startswith(f"{BENCHMARKS}."):
+        return len(LAYERS), BENCHMARKS
+    key = module.removeprefix("axial_jax").removeprefix(".")
+    for i, (name, members) in enumerate(LAYERS):
+        if key in members:
+            return i, name
+    raise KeyError(module)
+
+
+def _targets(module: str, node) -> list:
+    """The modules of this repository an import statement of ``module`` loads."""
+    package = module if MODULES[module].name == "__init__.py" else module.rpartition(".")[0]
+    if isinstance(node, ast.Import):
+        names = [alias.name for alias in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            base = ".".join(filter(None, (package.rsplit(".", node.level - 1)[0], base)))
+        elif module.startswith(f"{BENCHMARKS}.") and f"{BENCHMARKS}.{base}" in MODULES:
+            base = f"{BENCHMARKS}.{base}"  # a script importing a sibling script
+        names = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in MODULES else base for alias in node.names]
+    return [name for name in dict.fromkeys(names) if name in MODULES and name != module]
+
+
+SAVES = ("studies", "outputs")
+"""(layer, the higher layer its result objects' ``save`` methods may import)."""
+
+
+def _in_save(tree) -> set:
+    """The import statements inside methods named ``save``."""
+    return {id(node) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef) and fn.name == "save"
+            for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom))}
+
+
+def _imports() -> list:
+    """(importer, imported, file, line) for every import in the package and the benchmarks, less a
+    study's ``save`` importing the outputs layer."""
+    edges = []
+    for module, path in MODULES.items():
+        tree = ast.parse(path.read_text(), str(path))
+        saves = _in_save(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                edges += [(module, target, path, node.lineno) for target in _targets(module, node)
+                          if not (id(node) in saves and (_layer(module)[1], _layer(target)[1]) == SAVES)]
+    return edges
+
+
+def _where(path, line) -> str:
+    return f"{path.relative_to(ROOT)}:{line}"
+
+
+def test_every_module_has_a_layer_and_every_layer_entry_a_module():
+    for module in MODULES:
+        try:
+            _layer(module)
+        except KeyError:
+            raise AssertionError(f"{module} is in no layer: add it to LAYERS in tests/test_layers.py") from None
+    listed = {("axial_jax." + m).rstrip(".") for _, members in LAYERS for m in members}
+    assert listed <= set(MODULES), f"LAYERS names modules that do not exist: {sorted(listed - set(MODULES))}"
+
+
+def test_no_module_imports_a_higher_layer_or_a_sibling_command():
+    problems = []
+    for importer, imported, path, line in _imports():
+        (low, low_name), (high, high_name) = _layer(importer), _layer(imported)
+        if high > low:
+            problems.append(f"{_where(path, line)}: {importer} ({low_name}) imports {imported}, of the higher "
+                            f"layer {high_name}")
+        elif high == low and low_name in INDEPENDENT:
+            problems.append(f"{_where(path, line)}: {importer} imports {imported}: one command imports no "
+                            f"other (shared pieces go to commands/common or the library)")
+    assert not problems, "imports against the layers:\n" + "\n".join(problems)
+
+
+def test_benchmarks_use_the_library_not_the_command_line():
+    problems = [f"{_where(path, line)}: {importer} imports {imported}" for importer, imported, path, line in _imports()
+                if importer.startswith(f"{BENCHMARKS}.") and imported.startswith("axial_jax.commands")]
+    assert not problems, "benchmarks importing the command line's modules:\n" + "\n".join(problems)
+
+
+def test_no_import_cycles():
+    graph = {module: set() for module in MODULES}
+    for importer, imported, _, _ in _imports():
+        graph[importer].add(imported)
+    index, low, stack, on_stack, cycles = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while not component or component[-1] != v:
+                component.append(stack.pop())
+                on_stack.discard(component[-1])
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_check_sees_lazy_and_relative_imports():
+    """The parser's own cases: an import inside a function, ``from package import module``, relative."""
+    tree = ast.parse("def f():\n    from axial_jax import plots\nfrom . import units\nfrom .scene import Scene\n")
+    nodes = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    found = sorted(t for n in nodes for t in _targets("axial_jax.reference", n))
+    assert found == ["axial_jax.plots", "axial_jax.scene", "axial_jax.units"]
