@@ -489,6 +489,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
             stage.close("done")
         notes.extend(identifiability_notes(result))
         notes.extend(misfit_notes(result))
+        notes.extend(early_stop_notes(result))
         result.diagnostics_s = time.perf_counter() - started
     for note in notes:
         warnings.warn(note, stacklevel=2)
@@ -591,6 +592,18 @@ def identifiability_notes(result: Result) -> list:
     table = identifiability(result, 0)
     return [f"{name} is not determined by this recording: {entry['why']}" for name, entry in table.items()
             if entry.get("identifiable") is False]
+
+
+def early_stop_notes(result: Result) -> list:
+    """A line when the first reference's best swarm stopped at its fit target, above the fitness minimum:
+    its intervals are the curvature there, not the distance of the estimate from the minimum."""
+    best = _best(result, 0)
+    if result.stop_reason[best] != "fit_target":
+        return []
+    j, target = result.fitness[best], result.target[best]
+    return [f"the best swarm stopped at its fit target (J = {j:.3g} <= {target:.3g}) before the fitness minimum: "
+            "the 95 % intervals describe the curvature at that estimate, not its distance from the minimum "
+            "(--polish goes on to the minimum)"]
 
 
 def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,

@@ -34,6 +34,7 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
     assert result.history_fitness.shape == (result.iterations.max(), CONFIG.repeats)
     assert np.all(np.diff(result.history_fitness, axis=0) <= 0)
     assert not result.force_only and result.rollout_steps > 0
+    assert any(w.startswith("the best swarm stopped at its fit target") for w in result.warnings)
 
 
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
