@@ -277,10 +277,19 @@ class Result:
         parts = []
         for name in self.names:
             e = table[name]
-            ci = f" [{e['ci95'][0]:.4g}, {e['ci95'][1]:.4g}]" if e.get("ci95") else ""
-            parts.append(f"{name} = {e['value']:.4g}{ci}")
+            digits = _digits(*e["ci95"]) if e.get("ci95") else 4
+            ci = f" [{e['ci95'][0]:.{digits}g}, {e['ci95'][1]:.{digits}g}]" if e.get("ci95") else ""
+            parts.append(f"{name} = {e['value']:.{digits}g}{ci}")
         stops = ", ".join(f"{k} {v}" for k, v in self.stop_counts().items())
         return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
+
+
+def _digits(lo, hi, least=4, most=8) -> int:
+    """Significant digits that tell an interval's ends apart (at least ``least``, at most ``most``)."""
+    digits = least
+    while digits < most and f"{lo:.{digits}g}" == f"{hi:.{digits}g}":
+        digits += 1
+    return digits
 
 
 def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
