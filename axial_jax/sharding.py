@@ -78,7 +78,8 @@ def host():
 
 def host_devices():
     """``devices`` for an engine on the host CPU (None, all devices, where there is no CPU backend)."""
-    return None if host() is None else [host()]
+    cpu = host()
+    return None if cpu is None else [cpu]
 
 
 def on_host():

@@ -1,6 +1,8 @@
-"""What the benchmark scripts' command lines share: bad input is an InputError, counts are positive."""
+"""What the benchmark scripts' command lines share: bad input is an InputError (one line, exit 2),
+counts are positive."""
 
 import argparse
+import sys
 
 from axial_jax.errors import InputError
 
@@ -21,3 +23,30 @@ def positive_int(text):
     if not 1 <= value < 2**31:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+def positive_ints(text):
+    """argparse type: comma-separated integers >= 1 (batch sizes, unrolls)."""
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, got {text!r}")
+    return values
+
+
+def run_script(name: str, parser, run, argv=None, compile_cache=False) -> int:
+    """A script's ``main``: parse ``argv``, optionally turn on the shared compile cache, ``run``; bad
+    input is one line ``NAME: error: ...`` on stderr and exit status 2."""
+    try:
+        args = parser().parse_args(argv)
+        if compile_cache:
+            from axial_jax import cli
+
+            cli.compile_cache()
+        run(args)
+        return 0
+    except InputError as e:
+        print(f"{name}: error: {e}", file=sys.stderr)
+        return 2

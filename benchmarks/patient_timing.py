@@ -16,11 +16,11 @@ import time
 
 import numpy as np
 
-from axial_jax import atomic, cli, compensation, drive, experiments, results, rollout, sharding
+from axial_jax import atomic, compensation, drive, experiments, results, rollout, sharding
 from axial_jax import trials as trials_lib
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
-from arguments import Parser, positive_int
+from arguments import Parser, positive_int, run_script
 
 
 def parser():
@@ -77,15 +77,8 @@ def run(args):
     return out
 
 
-def main(argv=None):
-    try:
-        args = parser().parse_args(argv)
-        cli.compile_cache()
-        run(args)
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+def main(argv=None) -> int:
+    return run_script("patient_timing", parser, run, argv, compile_cache=True)
 
 
 if __name__ == "__main__":

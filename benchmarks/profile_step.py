@@ -33,36 +33,25 @@ import jax
 import numpy as np
 
 from axial_jax import atomic, drive, interaction, results, rollout, sharding
-from axial_jax.errors import InputError
 from axial_jax.fitness import Objective
 from axial_jax.native import NativeEngine
 from axial_jax.reduced import ReducedEngine
 from axial_jax.signals import Signals, signals_from_command
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from arguments import Parser, positive_int  # noqa: E402
+from arguments import Parser, positive_int, positive_ints, run_script  # noqa: E402
 from throughput import candidates, workload  # noqa: E402
 
 TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "copy-start", "copy-done",
            "after-all", "partition-id", "replica-id"}
 
 
-def _ints(text):
-    try:
-        values = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise InputError(f"expected comma-separated positive integers, got {text!r}") from None
-    if not values or min(values) < 1:
-        raise InputError(f"expected comma-separated positive integers, got {text!r}")
-    return values
-
-
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--batch", type=positive_int, default=15000, help="rollouts per call (default 15000)")
     p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000)")
-    p.add_argument("--unrolls", type=_ints, default=[2, 4, 8], help="scan unrolls of the lean step to time "
-                   "(default 2,4,8)")
+    p.add_argument("--unrolls", type=positive_ints, default=[2, 4, 8],
+                   help="scan unrolls of the lean step to time (default 2,4,8)")
     p.add_argument("--trace-steps", type=positive_int, default=200, help="timesteps of the profiled call "
                    "(default 200)")
     p.add_argument("--reps", type=positive_int, default=3, help="timed calls after the compile (default 3)")
@@ -276,13 +265,8 @@ def run(args):
     return out
 
 
-def main(argv=None):
-    try:
-        run(parser().parse_args(argv))
-    except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    return 0
+def main(argv=None) -> int:
+    return run_script("profile_step", parser, run, argv)
 
 
 if __name__ == "__main__":

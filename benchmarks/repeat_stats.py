@@ -20,11 +20,11 @@ import time
 
 import numpy as np
 
-from axial_jax import cli, drive, parameters, plots, pso, reduced, results, rollout, sharding, twin
+from axial_jax import drive, parameters, plots, pso, reduced, results, rollout, sharding, twin
 from axial_jax import identification as identify_lib
 from axial_jax.errors import InputError
 from axial_jax.scene import Scene
-from arguments import Parser, positive_int
+from arguments import Parser, positive_int, run_script
 
 
 def parser():
@@ -164,14 +164,7 @@ def run(args):
 
 
 def main(argv=None) -> int:
-    try:
-        args = parser().parse_args(argv)
-        cli.compile_cache()
-        run(args)
-        return 0
-    except InputError as e:
-        print(f"repeat_stats: error: {e}", file=sys.stderr)
-        return 2
+    return run_script("repeat_stats", parser, run, argv, compile_cache=True)
 
 
 if __name__ == "__main__":

@@ -30,20 +30,10 @@ from axial_jax.native import NativeEngine
 from axial_jax.reduced import ReducedEngine
 from axial_jax.scene import Scene
 from axial_jax.signals import Signals, signals_from_command
-from arguments import Parser, positive_int
+from arguments import Parser, positive_int, positive_ints, run_script
 
 ENGINES = ("mjx", "reduced", "native")
 JAX_ENGINES = {"mjx": rollout.MjxEngine, "reduced": ReducedEngine}
-
-
-def _batches(text):
-    try:
-        values = [int(v) for v in text.split(",")]
-    except ValueError:
-        raise InputError(f"--batches must be comma-separated positive integers, got {text!r}") from None
-    if not values or min(values) < 1:
-        raise InputError(f"--batches must be comma-separated positive integers, got {text!r}")
-    return values
 
 
 def _engines(text):
@@ -56,7 +46,7 @@ def _engines(text):
 
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--batches", type=_batches, default=[100, 1500, 15000, 60000],
+    p.add_argument("--batches", type=positive_ints, default=[100, 1500, 15000, 60000],
                    help="batch sizes (rollouts per call), comma-separated (default 100,1500,15000,60000)")
     p.add_argument("--steps", type=positive_int, default=2000, help="timesteps per rollout (default 2000 = 2 s)")
     p.add_argument("--engines", type=_engines, default=list(ENGINES), help="mjx,reduced,native (default all three)")
@@ -196,12 +186,7 @@ def run(args):
 
 
 def main(argv=None) -> int:
-    try:
-        run(parser().parse_args(argv))
-        return 0
-    except InputError as e:
-        print(f"throughput: error: {e}", file=sys.stderr)
-        return 2
+    return run_script("throughput", parser, run, argv)
 
 
 if __name__ == "__main__":
