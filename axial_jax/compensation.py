@@ -17,9 +17,10 @@ compensated runs of the same trials are one batch.
 
 The controller reads the force through the sensor's noise (``force_noise_N``,
 seeded per rollout by the key in its state). It knows only the nominal ``k`` and
-its readings, never the trial's true tissue. A rollout may carry its own nominal ``k``
-and settle time in its state (a patient's identified tissue, :mod:`axial_jax.experiments`),
-so rollouts compensating different patients share one batch and one compiled controller.
+its readings, never the trial's true tissue. A rollout may carry its own nominal ``k``,
+settle time and correction velocity in its state (a patient's identified tissue and the
+velocity planned on it, :mod:`axial_jax.experiments`), so rollouts compensating different
+patients share one batch and one compiled controller.
 """
 
 from dataclasses import dataclass
@@ -56,28 +57,36 @@ class State(NamedTuple):
     force: jnp.ndarray  # the force reading this step (with noise), N
     k: jnp.ndarray  # this rollout's nominal k for Δx = Fj/k, N/m (0: the controller's)
     settle_s: jnp.ndarray  # this rollout's settle time, s (negative: the controller's)
+    velocity: jnp.ndarray  # this rollout's correction velocity, m/s (0: the controller's)
 
 
-def initial_state(key, compensate=True, dtype=jnp.float32, k_N_per_mm=None, settle_s=None) -> State:
+def initial_state(key, compensate=True, dtype=jnp.float32, k_N_per_mm=None, settle_s=None,
+                  correction_velocity_mm_s=None) -> State:
     """The state before the puncture of one rollout: its sensor-noise key, its mode and, optionally,
-    its own nominal k (N/mm) and settle time (s); None uses the controller's."""
+    its own nominal k (N/mm), settle time (s) and correction velocity (mm/s); None uses the controller's."""
     zero, never = jnp.zeros((), dtype), -jnp.ones((), dtype)
     false, none = jnp.zeros((), bool), jnp.zeros((), jnp.int32)
     k = zero if k_N_per_mm is None else units.per_mm_to_per_m(jnp.asarray(k_N_per_mm, dtype))
     settle = never if settle_s is None else jnp.asarray(settle_s, dtype)
+    velocity = zero if correction_velocity_mm_s is None else units.mm_to_m(jnp.asarray(correction_velocity_mm_s,
+                                                                                        dtype))
     return State(key=jnp.asarray(key), compensate=jnp.asarray(compensate, bool), previous=zero, offset=zero,
                  applied=zero, time=zero, corrections=none, arrived_s=never, done=false, stopped=false,
-                 reason=none, stop_time=never, stop_force=zero, hold=zero, force=zero, k=k, settle_s=settle)
+                 reason=none, stop_time=never, stop_force=zero, hold=zero, force=zero, k=k, settle_s=settle,
+                 velocity=velocity)
 
 
-def initial_states(keys, compensate, dtype=jnp.float32, k_N_per_mm=None, settle_s=None) -> State:
+def initial_states(keys, compensate, dtype=jnp.float32, k_N_per_mm=None, settle_s=None,
+                   correction_velocity_mm_s=None) -> State:
     """Per-rollout initial states (leaves (n, ...)) from (n, 2) keys, (n,) modes and, optionally, (n,)
-    nominal k (N/mm) and settle times (s), where 0 and a negative time stand for the controller's."""
+    nominal k (N/mm), settle times (s) and correction velocities (mm/s), where 0, a negative time and
+    0 stand for the controller's."""
     n = len(keys)
     k = jnp.zeros(n) if k_N_per_mm is None else jnp.asarray(k_N_per_mm)
     settle = -jnp.ones(n) if settle_s is None else jnp.asarray(settle_s)
-    return jax.vmap(lambda key, m, kk, ss: initial_state(key, m, dtype, kk, ss))(
-        jnp.asarray(keys), jnp.asarray(compensate, bool), k, settle)
+    velocity = jnp.zeros(n) if correction_velocity_mm_s is None else jnp.asarray(correction_velocity_mm_s)
+    return jax.vmap(lambda key, m, kk, ss, v: initial_state(key, m, dtype, kk, ss, v))(
+        jnp.asarray(keys), jnp.asarray(compensate, bool), k, settle, velocity)
 
 
 @dataclass(frozen=True)
@@ -142,7 +151,8 @@ class Compensation:
         hold = jnp.where(over, measured.x, s.hold)
 
         # the setpoint moves towards x0 + M at the correction velocity
-        step = units.mm_to_m(self.correction_velocity_mm_s) * (t - s.time)
+        velocity = jnp.where(s.velocity > 0, s.velocity, units.mm_to_m(self.correction_velocity_mm_s))
+        step = velocity * (t - s.time)
         applied = s.applied + jnp.clip(s.offset - s.applied, -step, step)
         # M(x): judged only once the plan holds at its preset and x1 has reached the setpoint
         preset = (x_command == s.previous) & (x_command > 0) & (applied == s.offset)
@@ -158,5 +168,5 @@ class Compensation:
         arrived = jnp.where(apply, -1.0, arrived).astype(dtype)
         done = s.done | (judge & (~change | (corrections >= self.max_corrections)))
         state = State(key, s.compensate, x_command, offset, applied, t, corrections, arrived, done, stopped,
-                      reason, stop_time, stop_force, hold, force, s.k, s.settle_s)
+                      reason, stop_time, stop_force, hold, force, s.k, s.settle_s, s.velocity)
         return state, jnp.where(stopped, hold, x_command + applied).astype(dtype)

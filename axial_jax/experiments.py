@@ -24,12 +24,14 @@ import contextlib
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from axial_jax import compensation, drive, rollout, sharding
+from axial_jax import parameters as params_lib
 from axial_jax import identification as identify_lib
 from axial_jax import progress as progress_lib
 from axial_jax import pso as pso_lib
@@ -100,6 +102,12 @@ class Cohort:
       deformation: the rig measures the tissue deformation (the paper's: vision + laser).
       fit: the free parameters of the identification (:mod:`axial_jax.parameters`); k must be one.
       pso: the swarm of each patient's identification (its stall rule on).
+      plan_velocities_mm_s: correction velocities tried on each patient's identified twin
+        (:func:`plan_patients`); empty: every patient is corrected at the controller's velocity.
+      plan_force_fraction: a planned velocity must keep the predicted peak force within this
+        fraction of the safety stop's threshold (room for the identification's error and the noise).
+      plan_deviation_mm: of the velocities predicted to land within this |deviation|, the plan takes
+        the one with the lowest peak force (the most room below the safety stop).
     """
 
     patients: int = 10
@@ -109,6 +117,9 @@ class Cohort:
     fit: tuple = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(n_particles=40, max_iterations=80,
                                                                              stall_iterations=15))
+    plan_velocities_mm_s: tuple = (12.3, 15.0, 17.5, 20.0, 22.5, 25.0, 30.0)
+    plan_force_fraction: float = 0.95
+    plan_deviation_mm: float = 0.1
 
     def __post_init__(self):
         for name in ("patients", "needles", "identify_needles"):
@@ -123,6 +134,19 @@ class Cohort:
             raise InputError(f"fit must include k_N_per_mm (the compensation uses it), got {', '.join(self.fit)}")
         if not isinstance(self.pso, pso_lib.PSOConfig):
             raise InputError(f"pso must be a PSOConfig, got {self.pso!r}")
+        try:
+            velocities = tuple(float(v) for v in self.plan_velocities_mm_s)
+        except (TypeError, ValueError):
+            raise InputError(f"plan_velocities_mm_s must be numbers (mm/s), got {self.plan_velocities_mm_s!r}") \
+                from None
+        if not all(0 < v < float("inf") for v in velocities) or len(set(velocities)) != len(velocities):
+            raise InputError(f"plan_velocities_mm_s must be distinct positive finite velocities (mm/s), got "
+                             f"{', '.join(f'{v:g}' for v in velocities)}")
+        object.__setattr__(self, "plan_velocities_mm_s", velocities)
+        if not 0 < self.plan_force_fraction <= 1:
+            raise InputError(f"plan_force_fraction must be in (0, 1], got {self.plan_force_fraction!r}")
+        if not 0 < self.plan_deviation_mm < float("inf"):
+            raise InputError(f"plan_deviation_mm must be a positive finite number, got {self.plan_deviation_mm!r}")
 
     @property
     def compensated(self) -> int:
@@ -180,14 +204,27 @@ def check_reach(scene: Scene, depth_mm, margin_mm=20.0):
                          f"{scene.feed_range_mm[1]:g} mm")
 
 
+class Mode(NamedTuple):
+    """How one mode punctures: whether it compensates and, per trial ((n,) arrays, or None for the
+    controller's), its nominal k (N/mm), settle time (s) and correction velocity (mm/s)."""
+
+    compensate: bool
+    k_N_per_mm: np.ndarray = None
+    settle_s: np.ndarray = None
+    correction_velocity_mm_s: np.ndarray = None
+
+
+DIRECT, NOMINAL = Mode(False), Mode(True)
+
+
 def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
-         trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s, modes: dict) -> dict:
+         trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s, modes: dict, params=None) -> dict:
     """Every mode's punctures of each trial, one batch of (modes·n), and their axial deviations (mm).
 
-    ``modes`` maps a mode name to ``(compensate, k_N_per_mm, settle_s)``: whether it compensates and
-    its per-trial nominal k and settle time ((n,) arrays, or None for the controller's). ``cmd``
-    holds the planned commands (x, theta (T,) or (n, T)); ``depths_mm`` (n,) the planned depths;
-    ``read_s`` (n,) when each deviation is read. Returns per mode a dict of (n,) arrays, and ``trace``.
+    ``modes`` maps a mode name to its :class:`Mode`. ``cmd`` holds the planned commands (x, theta
+    (T,) or (n, T)); ``depths_mm`` (n,) the planned depths; ``read_s`` (n,) when each deviation is
+    read; ``params`` the physics punctured ((n,) leaves; default the trials' truth). Returns per
+    mode a dict of (n,) arrays, and ``trace``.
     """
     n, m = len(trials.k_N_per_mm), len(modes)
     repeat = lambda a: np.concatenate([np.asarray(a)] * m)
@@ -196,12 +233,15 @@ def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Co
     zeros = np.zeros_like(cmd.t)
     signals = Signals(cmd.t, repeat(x), repeat(theta), zeros, zeros)
     per_trial = lambda value, default: np.full(n, default) if value is None else np.asarray(value, float)
+    spec = list(modes.values())
     states = compensation.initial_states(
-        repeat(trials.noise_key), np.repeat([on for on, _, _ in modes.values()], n),
-        k_N_per_mm=np.concatenate([per_trial(k, 0.0) for _, k, _ in modes.values()]),
-        settle_s=np.concatenate([per_trial(t, -1.0) for _, _, t in modes.values()]))
-    params = jax.tree_util.tree_map(repeat, trials_lib.params(trials, scene_config))
-    tr = engine.traces(params, signals, controller=controller, controller_state=states)
+        repeat(trials.noise_key), np.repeat([mode.compensate for mode in spec], n),
+        k_N_per_mm=np.concatenate([per_trial(mode.k_N_per_mm, 0.0) for mode in spec]),
+        settle_s=np.concatenate([per_trial(mode.settle_s, -1.0) for mode in spec]),
+        correction_velocity_mm_s=np.concatenate([per_trial(mode.correction_velocity_mm_s, 0.0) for mode in spec]))
+    params = trials_lib.params(trials, scene_config) if params is None else params
+    tr = engine.traces(jax.tree_util.tree_map(repeat, params), signals, controller=controller,
+                       controller_state=states)
     planned = scene.gap_mm + repeat(np.asarray(depths_mm, float))
     read = np.minimum(np.round(repeat(np.asarray(read_s, float)) / scene.dt).astype(int), len(cmd.t) - 1)
     rows = np.arange(m * n)
@@ -223,7 +263,7 @@ def punctures(engine, scene: Scene, scene_config: Config, controller: compensati
     """Direct and compensated (nominal) punctures of each trial, one batch of 2n (:func:`runs`):
     each quantity as a (direct, compensated) pair, and the batch's ``trace``."""
     out = runs(engine, scene, scene_config, controller, trials, cmd, depths_mm, read_s,
-               {"direct": (False, None, None), "nominal": (True, None, None)})
+               {"direct": DIRECT, "nominal": NOMINAL})
     pairs = {key: (out["direct"][key], out["nominal"][key]) for key in out["direct"]}
     return dict(pairs, trace=out["trace"])
 
@@ -305,14 +345,17 @@ def _compare(engine, scene, scene_config, controller, trial_config, protocol, de
     cmd = commands(scene, protocol, depths_mm)
     depths = np.repeat(depths_mm, n)
     read = stop_time(scene, protocol, depths) + protocol.dwell_s
-    spec = {"direct": (False, None, None), "nominal": (True, None, None)}
+    spec = {"direct": DIRECT, "nominal": NOMINAL}
     report = {}
     if "patient" in modes:
         k, settle, patients, identification = identify_patients(engine, scene, scene_config, trial_config, cohort,
                                                                 needles, cmd, depths_mm, controller, identifier)
+        velocity, plan = plan_patients(engine, scene, scene_config, controller, cohort, patients, protocol, cmd,
+                                       depths_mm)
         per_needle = lambda a: np.repeat(a, cohort.compensated, axis=1).ravel()
-        spec["patient"] = (True, per_needle(k), per_needle(settle))
-        report = {"patients": patients, "identification": identification,
+        spec["patient"] = Mode(True, per_needle(k), per_needle(settle),
+                               None if velocity is None else per_needle(velocity))
+        report = {"patients": patients, "identification": identification, "plan": plan,
                   "needle_patient": np.repeat(np.arange(cohort.patients), cohort.compensated)}
     rows = drive.Command(cmd.t, np.repeat(cmd.x, n, axis=0), np.repeat(cmd.theta, n, axis=0))
     out = runs(engine, scene, scene_config, controller, trials, rows, depths, read, {m: spec[m] for m in modes})
@@ -377,6 +420,107 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
                 "why": f"k not determined ({kk.get('why', 'not identified')}): nominal k and c" if fallback else None,
                 "identify_wall_s": wall_s})
     return k, settle, records, batches
+
+
+def plan_patients(engine, scene, scene_config, controller, cohort, patients, protocol, cmd, depths_mm):
+    """Each patient's correction velocity at each depth, chosen on the patient's identified twin.
+
+    A correction move drags a sticky tissue along with the needle, so Δx = Fj/k takes more
+    travel and more force than its first reading says, and how much depends on the sliding
+    speed (the Stribeck dip of :mod:`axial_jax.friction`): at the insertion velocity the
+    stickiest tissues reach the safety stop before they converge. Every candidate of
+    ``cohort.plan_velocities_mm_s`` is a noise-free compensated puncture of the identified tissue
+    (no lead error), all of them one batch on ``engine``. A candidate is safe when it is not
+    predicted to stop and its predicted peak force stays within ``plan_force_fraction`` of the
+    threshold. The plan is the safe candidate of lowest predicted peak among those predicted
+    within ``plan_deviation_mm``; else the safe one of smallest predicted |deviation|; else the
+    one of lowest predicted peak. A patient on the nominal fallback keeps the controller's velocity.
+
+    ``patients`` are :func:`identify_patients`' records; each gains its ``plan`` and
+    ``correction_velocity_mm_s``. ``protocol`` is the deepest puncture's, ``cmd`` the planned
+    commands (x, theta (depths, T)). Returns the velocities (depths, patients), mm/s (None
+    without candidates), and the plan's record (its rollouts and wall time).
+    """
+    candidates = cohort.plan_velocities_mm_s
+    velocity = np.full((len(depths_mm), cohort.patients), controller.correction_velocity_mm_s)
+    at = {float(d): i for i, d in enumerate(depths_mm)}
+    planned = [r for r in patients if not r["fallback"]]
+    if not candidates:
+        for r in patients:
+            r.update(correction_velocity_mm_s=controller.correction_velocity_mm_s, plan=None)
+        return None, {"rollouts": 0, "wall_s": 0.0}
+    start = time.perf_counter()
+    if planned:
+        c = len(candidates)
+        each = lambda key: np.repeat([r[key] for r in planned], c)
+        value = lambda name, default: np.repeat([_finite(r["identified"].get(name, {}).get("value"), default)
+                                                 for r in planned], c)
+        n = len(planned) * c
+        twins = trials_lib.Trials(k_N_per_mm=each("k_N_per_mm"), c_Ns_per_mm=each("c_Ns_per_mm"),
+                                  friction_scale=value("friction_scale", 1.0), lead_error=np.zeros(n),
+                                  noise_key=np.zeros((n, 2), np.uint32))
+        params = trials_lib.params(twins, scene_config)
+        other = tuple(name for name in cohort.fit if name not in _TWIN_TISSUE + params_lib.OFFSETS)
+        if other:
+            defaults = params_lib.values(scene_config, scene.gap_mm)
+            theta = np.stack([value(name, defaults[name]) for name in other], 1)
+            params = params_lib.apply(other, scene.gap_mm, params, jnp.asarray(theta, jnp.float32))
+        row = np.repeat([at[r["depth_mm"]] for r in planned], c)
+        depth = np.asarray(depths_mm, float)[row]
+        out = runs(engine, scene, scene_config, replace(controller, force_noise_N=0.0), twins,
+                   drive.Command(cmd.t, cmd.x[row], cmd.theta[row]), depth,
+                   stop_time(scene, protocol, depth) + protocol.dwell_s,
+                   {"plan": Mode(True, each("k_N_per_mm"), each("settle_s"), np.tile(candidates, len(planned)))},
+                   params)["plan"]
+        shape = (len(planned), c)
+        deviation = np.abs(out["deviation_mm"]).reshape(shape)
+        peak = out["peak_force_N"].astype(float).reshape(shape)
+        stopped = np.asarray(out["stopped"], bool).reshape(shape)
+        choice, safe, close = choose_velocity(deviation, peak, stopped, controller.force_limit_N,
+                                              cohort.plan_force_fraction, cohort.plan_deviation_mm)
+        for i, r in enumerate(planned):
+            chosen = float(candidates[choice[i]])
+            velocity[at[r["depth_mm"]], r["patient"]] = chosen
+            why = None
+            if not safe[i]:
+                why = (f"no candidate keeps the predicted peak force within {100 * cohort.plan_force_fraction:g} % of "
+                       f"{controller.force_limit_N:g} N: the one of lowest predicted peak")
+            elif not close[i]:
+                why = f"no safe candidate is predicted within {cohort.plan_deviation_mm:g} mm: the closest"
+            r["plan"] = {"candidates_mm_s": list(candidates), "predicted_deviation_mm": deviation[i].tolist(),
+                         "predicted_peak_force_N": peak[i].tolist(), "predicted_stop": stopped[i].tolist(),
+                         "safe": bool(safe[i]), "why": why}
+    for r in patients:
+        if r["fallback"]:
+            r["plan"] = None
+        r["correction_velocity_mm_s"] = float(velocity[at[r["depth_mm"]], r["patient"]])
+    return velocity, {"rollouts": len(planned) * len(candidates), "wall_s": time.perf_counter() - start}
+
+
+def choose_velocity(deviation_mm, peak_force_N, stopped, force_limit_N, force_fraction, within_mm):
+    """The plan's pick per row of (rows, candidates) predictions (:func:`plan_patients`): the index
+    chosen, whether the row had a safe candidate and whether one was safe and within ``within_mm``.
+
+    Safe: not stopped, finite, and a peak within ``force_fraction·force_limit_N``. The pick is the
+    lowest peak among the safe ones within ``within_mm``, else the safe one of least |deviation|,
+    else the lowest finite peak.
+    """
+    deviation, peak = np.abs(np.asarray(deviation_mm, float)), np.asarray(peak_force_N, float)
+    bad = np.asarray(stopped, bool) | ~np.isfinite(deviation) | ~np.isfinite(peak)
+    safe = ~bad & (peak <= force_fraction * force_limit_N)
+    close = safe & (deviation <= within_mm)
+    lowest = lambda ok: np.argmin(np.where(ok & np.isfinite(peak), peak, np.inf), 1)
+    choice = np.where(close.any(1), lowest(close),
+                      np.where(safe.any(1), np.argmin(np.where(safe, deviation, np.inf), 1), lowest(True)))
+    return choice, safe.any(1), close.any(1)
+
+
+_TWIN_TISSUE = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
+"""What a patient's planning twin takes from its record (the k and c it compensates with, the friction)."""
+
+
+def _finite(value, default) -> float:
+    return float(value) if value is not None and math.isfinite(value) else float(default)
 
 
 def _pooled(entries) -> dict:
@@ -518,12 +662,19 @@ class Compensated:
 
     @property
     def warnings(self) -> list:
-        """Patients whose identification fell back to the nominal k, per experiment."""
+        """Patients whose identification fell back to the nominal k, or whose plan found no velocity
+        predicted to stay within the force limit, per experiment."""
         out = []
         for name in ("positioning", "depth"):
-            fallbacks = sum(p["fallback"] for p in (getattr(self, name) or {}).get("patients", []))
+            patients = (getattr(self, name) or {}).get("patients", [])
+            fallbacks = sum(p["fallback"] for p in patients)
             if fallbacks:
                 out.append(f"{name}: {fallbacks} patient identification(s) fell back to the nominal k")
+            unsafe = sum(p.get("plan") is not None and not p["plan"]["safe"] for p in patients)
+            if unsafe:
+                out.append(f"{name}: for {unsafe} patient(s) no correction velocity was predicted to stay within "
+                           f"{100 * self.cohort.plan_force_fraction:g} % of the {self.controller.force_limit_N:g} N "
+                           f"force limit")
         return out
 
     def to_dict(self) -> dict:

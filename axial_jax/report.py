@@ -391,6 +391,14 @@ def _compensate_headline(r) -> list:
                 rows.append((f"depth {_number(depths[0])}–{_number(depths[-1])} mm: mean |deviation|, {m}",
                              f"{_number(means[0], 3)} → {_number(means[-1], 3)}",
                              _interval([min(means), max(means)], 3), "mm", "shallowest → deepest; [min, max]"))
+    for name, e in (("positioning", p), ("depth", d)):
+        plans = [x for x in (e.get("patients") or [] if isinstance(e, dict) else []) if isinstance(x, dict)]
+        speeds = [x.get("correction_velocity_mm_s") for x in plans]
+        speeds = [v for v in speeds if isinstance(v, numbers.Real)]
+        if speeds:
+            unsafe = sum(isinstance(x.get("plan"), dict) and not x["plan"].get("safe") for x in plans)
+            rows.append((f"{name}: planned correction velocity per patient", "", _interval([min(speeds), max(speeds)]),
+                         "mm/s", f"{len(speeds)} identifications; {unsafe} without a velocity predicted safe"))
     rows.append(("wall time", _number(r.get("wall_s"), 3), "", "s", ""))
     return rows
 

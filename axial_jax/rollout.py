@@ -124,6 +124,16 @@ def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed
     return state, frc, interaction.tissue_force(frc, tissue_velocity)
 
 
+def full_inertia(model, data) -> np.ndarray:
+    """The joint-space inertia M (nv, nv) of ``data``'s configuration, as ``mj_fullM`` expands it."""
+    inertia = np.zeros((model.nv, model.nv))
+    try:
+        mujoco.mj_fullM(model, data, inertia)  # MuJoCo >= 4
+    except TypeError:
+        mujoco.mj_fullM(model, inertia, data.qM)
+    return inertia
+
+
 def constant_inertia(model, samples: int = 8, seed: int = 0) -> bool:
     """Whether the model's joint-space inertia is the same in every configuration and its bias forces
     vanish (a contact-free chain of slides and hinges about axes through the bodies'
@@ -133,9 +143,7 @@ def constant_inertia(model, samples: int = 8, seed: int = 0) -> bool:
 
     def state():
         mujoco.mj_forward(model, d)
-        inertia = np.zeros((model.nv, model.nv))
-        mujoco.mj_fullM(model, d, inertia)
-        return inertia, np.abs(d.qfrc_bias).max(initial=0.0)
+        return full_inertia(model, d), np.abs(d.qfrc_bias).max(initial=0.0)
 
     inertia0, _ = state()
     scale = max(float(np.abs(inertia0).max()), 1e-300)
@@ -148,21 +156,87 @@ def constant_inertia(model, samples: int = 8, seed: int = 0) -> bool:
     return True
 
 
+def _matvec(a: np.ndarray, x):
+    """``a @ x`` for a small constant matrix, as products and a sum, which XLA fuses with their
+    neighbours (a dot can be a kernel, on a GPU a library call, of its own)."""
+    return jnp.sum(a * x[..., None, :], axis=-1)
+
+
+class ConstantSolves:
+    """The lean step's two solves with the joint-space inertia M0 as constant inverses, where MJX
+    factorises a matrix each step (a batched dense Cholesky: library calls, costly on a GPU).
+
+    :meth:`acceleration` is ``mjx.fwd_acceleration`` with qacc_smooth = M0⁻¹ · qfrc_smooth;
+    :meth:`euler` is ``mjx.euler``, whose implicit damping solves (M0 + dt·diag(damping)) qacc =
+    qfrc_smooth + qfrc_constraint. Only the damping of the ``varying`` dofs may change (per rollout,
+    per step); each must be decoupled in M0 (zero off-diagonal row and column), so that solve is a
+    constant inverse over the other dofs and a division for each varying one. Both equal MJX's up
+    to float rounding. The premises are checked here (:class:`InputError` names the first that
+    fails); that M0 is constant (:func:`constant_inertia`) is the caller's.
+    """
+
+    def __init__(self, model, varying, dtype):
+        """``model``: the host MjModel; ``varying``: the dofs whose damping the rollout changes;
+        ``dtype``: the float type of the step."""
+        flags, bits = int(model.opt.disableflags), mujoco.mjtDisableBit
+        slide_hinge = (int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE))
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        inertia = full_inertia(model, data)
+        varying = tuple(int(i) for i in varying)
+        off = inertia - np.diag(np.diag(inertia))
+        for failed, why in (
+                (model.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER, "the integrator is not Euler"),
+                (flags & int(bits.mjDSBL_EULERDAMP), "Euler's implicit damping is disabled"),
+                (not flags & int(bits.mjDSBL_CONSTRAINT), "constraints are enabled"),
+                (model.na, "actuators have activation states"),
+                (any(int(t) not in slide_hinge for t in model.jnt_type), "a joint is not a slide or hinge"),
+                (np.any(off[varying, :]) or np.any(off[:, varying]),
+                 "a dof whose damping varies is coupled to another in the inertia")):
+            if failed:
+                raise InputError(f"constant-inverse solves: {why}")
+        dt, fixed = model.opt.timestep, [i for i in range(model.nv) if i not in varying]
+        implicit = np.zeros_like(inertia)
+        block = np.ix_(fixed, fixed)
+        implicit[block] = np.linalg.inv((inertia + dt * np.diag(model.dof_damping))[block])
+        self.varying = np.asarray(varying, dtype=int)
+        self.inverse = np.linalg.inv(inertia).astype(dtype)
+        self.implicit = implicit.astype(dtype)
+        self.diagonal = np.diag(inertia)[self.varying].astype(dtype)
+
+    def acceleration(self, m, d):
+        """``mjx.fwd_acceleration`` with the solve by M0 as a product with its constant inverse."""
+        qfrc_applied = d.qfrc_applied + mjx.xfrc_accumulate(m, d)
+        qfrc_smooth = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + qfrc_applied
+        return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_matvec(self.inverse, qfrc_smooth))
+
+    def euler(self, m, d):
+        """``mjx.euler`` (implicit damping, then semi-implicit velocity and position updates of slides
+        and hinges) with (M0 + dt·diag(damping))⁻¹ as a constant inverse and, for each varying dof,
+        a division by its diagonal (M0 + dt·damping)."""
+        dt = m.opt.timestep
+        qfrc = d.qfrc_smooth + d.qfrc_constraint
+        v = self.varying
+        qacc = _matvec(self.implicit, qfrc).at[v].set(qfrc[v] / (self.diagonal + dt * m.dof_damping[v]))
+        qvel = d.qvel + qacc * dt
+        return d.replace(qvel=qvel, qpos=d.qpos + dt * qvel, time=d.time + dt, qacc_warmstart=d.qacc)
+
+
 def _actuator_velocity(m, d):
     return d.tree_replace({"_impl.actuator_velocity": d._impl.actuator_moment @ d.qvel})
 
 
 LEAN_FORWARD = (("kinematics", mjx.kinematics), ("com_pos", mjx.com_pos), ("transmission", mjx.transmission),
                 ("sensor_pos", mjx.sensor_pos), ("actuator_velocity", _actuator_velocity), ("com_vel", mjx.com_vel),
-                ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation),
-                ("fwd_acceleration", mjx.fwd_acceleration))
-"""The stages of :func:`lean_forward`, each under its own name in profiles."""
+                ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation))
+"""The stages of :func:`lean_forward` before the acceleration, each under its own name in profiles."""
 
 
-def lean_forward(m, d):
+def lean_forward(m, d, acceleration=mjx.fwd_acceleration):
     """``mjx.forward`` less what :func:`constant_inertia` makes constant: the inertia and its factor
-    and the (vanishing) bias forces stay as the initial data computed them."""
-    for name, stage in LEAN_FORWARD:
+    and the (vanishing) bias forces stay as the initial data computed them. ``acceleration``: the
+    last stage (MJX's solve, or :meth:`ConstantSolves.acceleration`)."""
+    for name, stage in LEAN_FORWARD + (("fwd_acceleration", acceleration),):
         with jax.named_scope(name):
             d = stage(m, d)
     return d.replace(qacc=d.qacc_smooth)
@@ -218,9 +292,13 @@ class MjxEngine(Batched):
 
     name = "mjx"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1,
+                 constant_solves: bool = None):
         """``lean``: the step skips what this scene's chain makes constant (None: wherever
-        :func:`constant_inertia` holds); ``unroll``: timesteps per iteration of the compiled scan."""
+        :func:`constant_inertia` holds); ``unroll``: timesteps per iteration of the compiled scan;
+        ``constant_solves``: the lean step's acceleration and Euler solves by constant inverses
+        (:class:`ConstantSolves`, kept as ``self.solves``) instead of MJX's factorisations (None:
+        wherever its premises hold; True: required; False: MJX's, e.g. to compare)."""
         super().__init__(scene, drive, devices)
         model = scene.tuned_model(drive)
         if lean is None:
@@ -229,12 +307,24 @@ class MjxEngine(Batched):
             raise InputError("lean MJX step: this scene's inertia or bias forces depend on the configuration")
         if not (isinstance(unroll, int) and unroll >= 1):
             raise InputError(f"unroll must be a positive integer, got {unroll!r}")
+        if constant_solves not in (None, True, False):
+            raise InputError(f"constant_solves must be None, True or False, got {constant_solves!r}")
+        if constant_solves and not lean:
+            raise InputError("constant-inverse solves need the lean MJX step")
         self.lean, self.unroll = lean, unroll
         self.mx = mjx.put_model(model)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
         self.d0 = mjx.put_data(model, data)
         self.dtype = self.d0.qpos.dtype
+        self.solves = None
+        if lean and constant_solves is not False:
+            try:
+                self.solves = ConstantSolves(model, (scene.dof["tissue"],), self.dtype)
+            except InputError:
+                if constant_solves:
+                    raise
+        self.constant_solves = self.solves is not None
 
     def _model(self, k, c):
         """The batched model (Kelvin fields per rollout) and its in_axes."""
@@ -258,6 +348,8 @@ class MjxEngine(Batched):
         lo, hi = s.feed_range
         sens = s.sensor
         dtype = self.dtype
+        acceleration, euler = ((self.solves.acceleration, self.solves.euler) if self.solves
+                               else (mjx.fwd_acceleration, mjx.euler))
 
         def step(carry, inp):
             (qpos, qvel), ist, pid, cst, meas, j = carry
@@ -285,7 +377,7 @@ class MjxEngine(Batched):
             d = d.replace(ctrl=ctrl.astype(dtype), xfrc_applied=xfrc.astype(dtype))
             m_step = m.replace(dof_damping=m.dof_damping.at[tv].add(frc.damping.astype(dtype)))
             with jax.named_scope("dynamics"):
-                d = (lean_forward if self.lean else mjx.forward)(m_step, d)
+                d = lean_forward(m_step, d, acceleration) if self.lean else mjx.forward(m_step, d)
                 if prescribed:
                     d = d.replace(qacc=d.qacc.at[fv].set((x_next - 2 * x + x_prev) / dt**2)
                                   .at[rv].set((th_next - 2 * th + th_prev) / dt**2))
@@ -300,7 +392,7 @@ class MjxEngine(Batched):
                 out = (meas.x, meas.force, meas.deformation, d.sensordata[sens["target"]] - s.target0,
                        d.qpos[rq], ist.ruptured, frc.inserted, cst)
             with jax.named_scope("euler"):
-                d = mjx.euler(m_step, d)
+                d = euler(m_step, d)
             return ((d.qpos, d.qvel), ist, pid, cst, meas, j), out
 
         zero = jnp.zeros((), dtype)

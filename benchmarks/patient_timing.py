@@ -1,12 +1,12 @@
-"""Wall time of one patient's identification between two needles (issue 13's goal: ≤ 10 s on one GPU,
-≤ 60 s on a 2-core CPU).
+"""Wall time of one patient's identification and plan between two needles (issue 13's goal: ≤ 10 s on
+one GPU, ≤ 60 s on a 2-core CPU).
 
 A one-patient cohort of a tissue preset: its first needle is punctured directly on the MJX twin at
 each depth and recorded through the rig's sensors, then identified from that recording alone
-(patient mode's swarm, stall stop, and the intervals that decide the fallback), exactly as
-``axial-jax compensate --mode patient`` does. Prints and saves (result.json + summary.md) each depth's
-identification wall time (first call, compile included, and a second call), the identified k and c
-beside the patient's truth.
+(patient mode's swarm, stall stop, and the intervals that decide the fallback), and its correction
+velocity planned on the identified twin, exactly as ``axial-jax compensate --mode patient`` does.
+Prints and saves (result.json + summary.md) each depth's identification and plan wall times (first
+call, compile included, and a second call), the identified k and c beside the patient's truth.
 
     python benchmarks/patient_timing.py --out results/patient_timing
 """
@@ -56,10 +56,13 @@ def run(args):
             start = time.perf_counter()
             _, _, patients, batches = experiments.identify_patients(engine, scene, cfg, trial_config, cohort,
                                                                     needles, cmd, (depth_mm,), controller)
+            _, plan = experiments.plan_patients(engine, scene, cfg, controller, cohort, patients, protocol, cmd,
+                                                (depth_mm,))
             wall = time.perf_counter() - start
             p, b = patients[0], batches[0]
             row = {"depth_mm": depth_mm, "call": call, "identification_s": b["wall_s"],
-                   "swarm_s": b["swarm_wall_s"], "compile_s": b["compile_s"], "with_recording_s": wall,
+                   "swarm_s": b["swarm_wall_s"], "compile_s": b["compile_s"], "plan_s": plan["wall_s"],
+                   "between_needles_s": b["wall_s"] + plan["wall_s"], "with_recording_s": wall,
                    "iterations": int(np.max(b["iterations"])), "patient": p}
             print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in row.items() if k != "patient"},
                   flush=True)
@@ -67,9 +70,11 @@ def run(args):
     out = {"device": sharding.device_name(), "tissue": args.tissue, "seed": args.seed, "rows": rows,
            "command": " ".join(sys.argv)}
     table = (f"{out['device']}; {args.tissue}, seed {args.seed}\n\n| depth (mm) | call | identification (s) | "
-             "swarm + compile (s) | compile (s) | iterations |\n|---|---|---|---|---|---|\n"
+             "swarm + compile (s) | compile (s) | iterations | plan (s) | between needles (s) | planned velocity "
+             "(mm/s) |\n|---|---|---|---|---|---|---|---|---|\n"
              + "".join(f"| {r['depth_mm']:g} | {r['call']} | {r['identification_s']:.2f} | {r['swarm_s']:.2f} | "
-                       f"{r['compile_s']:.2f} | {r['iterations']} |\n" for r in rows))
+                       f"{r['compile_s']:.2f} | {r['iterations']} | {r['plan_s']:.2f} | {r['between_needles_s']:.2f} | "
+                       f"{r['patient']['correction_velocity_mm_s']:g} |\n" for r in rows))
     results.write(args.out, out)
     with atomic.writing(f"{args.out}/summary.md") as f:
         f.write(table)

@@ -4,12 +4,13 @@ On the identification's workload (the prescribed-motion fitness of --batch (k, c
 candidates over the first --steps steps of the paper's puncture), on the default
 JAX device:
 
-* per engine variant (the MJX engine's lean step, the generic ``mjx.forward`` step,
-  scan unrolls, the reduced engine): compile s, run s (best of --reps),
+* per engine variant (the MJX engine's lean step with its constant-inverse solves, the lean
+  step with MJX's solves (``constant_solves=False``), the generic ``mjx.forward`` step, scan
+  unrolls of the lean step, the reduced engine): compile s, run s (best of --reps),
   rollout-steps/s and the kernels XLA launches per step (the non-trivial
   instructions of the compiled time loop's body over the unroll);
-* a profile (``jax.profiler`` trace, --trace-steps steps) of the lean and generic
-  MJX steps: device time per stage of the step (the named scopes of
+* a profile (``jax.profiler`` trace, --trace-steps steps) of those three MJX steps
+  (lean, lean with MJX's solves, generic): device time per stage of the step (the named scopes of
   :mod:`axial_jax.rollout`: interaction, kinematics, ..., sensor_acc, objective,
   euler), the device-busy share of the wall time (the rest is launch gaps and the
   host), per step;
@@ -59,6 +60,12 @@ def parser():
     p.add_argument("--out", metavar="DIR", default="results/profile_step", help="result directory")
     return p
 
+
+MJX_STEPS = (("MJX lean step (engine default)", {}),
+             ("MJX lean step, MJX's solves (constant_solves=False)", {"constant_solves": False}),
+             ("MJX generic step (mjx.forward)", {"lean": False}))
+"""The MJX steps timed and profiled: (name, MjxEngine keyword arguments); the first is the baseline
+of the fitness differences."""
 
 SCOPES = ("interaction", "kinematics", "com_pos", "transmission", "sensor_pos", "actuator_velocity", "com_vel",
           "passive", "fwd_actuation", "fwd_acceleration", "fwd_position", "fwd_velocity", "solve", "sensor_acc",
@@ -164,10 +171,10 @@ def time_fitness(engine, params, signals, reps, unroll=1):
 
 
 def variant_rows(scene, cfg, params, signals, args):
-    """The lean and generic MJX steps, the lean step unrolled, the reduced engine; their fitness differences."""
+    """The lean step (with and without its constant-inverse solves) and the generic MJX step, the
+    lean step unrolled, the reduced engine; their fitness differences from the first."""
     steps, rows, fits = len(signals.t), [], {}
-    variants = [("MJX lean step (engine default)", lambda: rollout.MjxEngine(scene, cfg.drive), 1),
-                ("MJX generic step (mjx.forward)", lambda: rollout.MjxEngine(scene, cfg.drive, lean=False), 1)]
+    variants = [(name, lambda kw=kw: rollout.MjxEngine(scene, cfg.drive, **kw), 1) for name, kw in MJX_STEPS]
     variants += [(f"MJX lean, unroll {u}", lambda u=u: rollout.MjxEngine(scene, cfg.drive, unroll=u), u)
                  for u in args.unrolls]
     variants += [("reduced engine", lambda: ReducedEngine(scene, cfg.drive), 1)]
@@ -248,9 +255,9 @@ def run(args):
     short = Signals(*(None if a is None else a[:args.trace_steps] for a in signals))
     prof = {}
     with tempfile.TemporaryDirectory() as where:
-        for name, lean in (("MJX lean step", True), ("MJX generic step", False)):
+        for i, (name, kw) in enumerate(MJX_STEPS):
             try:
-                prof[name] = profile(rollout.MjxEngine(scene, cfg.drive, lean=lean), params, short, f"{where}/{lean}")
+                prof[name] = profile(rollout.MjxEngine(scene, cfg.drive, **kw), params, short, f"{where}/{i}")
             except Exception as e:  # a profiler that cannot trace here (no CUPTI): say so, keep the timings
                 print(f"profile of {name} failed: {type(e).__name__}: {e}", file=sys.stderr)
     out = {"device": sharding.device_name(), "batch": args.batch, "steps": len(signals.t), "stages": variants,

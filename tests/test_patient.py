@@ -14,7 +14,7 @@ from axial_jax.pso import PSOConfig
 from axial_jax.signals import Measurement
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
-COHORT = experiments.Cohort(patients=2, needles=3,
+COHORT = experiments.Cohort(patients=2, needles=3, plan_velocities_mm_s=(12.3, 20.0),
                             pso=PSOConfig(n_particles=16, max_iterations=20, stall_iterations=5))
 POSITIONING = experiments.Positioning(depth_mm=LOOP.depth_mm, dwell_s=LOOP.dwell_s)
 MODES = ("direct", "nominal", "patient")
@@ -30,7 +30,9 @@ def test_cohort_draws_one_tissue_per_patient_and_its_own_needles():
     assert len(set(a.lead_error)) == len(a.lead_error)
     assert len({tuple(k) for k in a.noise_key}) == len(a.noise_key)
     for bad in ({"identify_needles": 3, "needles": 3}, {"fit": ("c_Ns_per_mm",)}, {"patients": 0},
-                {"deformation": "no"}):
+                {"deformation": "no"}, {"plan_velocities_mm_s": (10.0, 0.0)}, {"plan_velocities_mm_s": (10, 10)},
+                {"plan_velocities_mm_s": ("fast",)}, {"plan_velocities_mm_s": 12.3}, {"plan_force_fraction": 0},
+                {"plan_force_fraction": 1.5}, {"plan_deviation_mm": float("nan")}):
         with pytest.raises(InputError):
             experiments.Cohort(**bad)
 
@@ -42,6 +44,32 @@ def test_a_rollouts_own_k_and_settle_time_replace_the_controllers():
     for t in (0.001, 0.002):
         s, _ = ctl.command(s, jnp.float32(t), x, Measurement(x, jnp.float32(2.0), jnp.float32(0.0)))
     assert float(s.offset) == pytest.approx(2.0 / 4e3, rel=1e-5)  # judged at once, with its own k
+
+
+def test_a_rollouts_own_correction_velocity_replaces_the_controllers():
+    ctl = compensation.Compensation(correction_velocity_mm_s=10.0)
+    states = compensation.initial_states(np.zeros((2, 2), np.uint32), [True, True],
+                                         correction_velocity_mm_s=np.array([0.0, 40.0]))
+    np.testing.assert_allclose(states.velocity, [0.0, 0.04])
+    applied = []
+    for i in range(2):
+        s = jax.tree_util.tree_map(lambda a: a[i], states)._replace(offset=jnp.float32(1e-3))
+        s, _ = ctl.command(s, jnp.float32(0.01), jnp.float32(0.0), Measurement(*(jnp.float32(0.0),) * 3))
+        applied.append(float(s.applied))
+    np.testing.assert_allclose(applied, [1e-4, 4e-4], rtol=1e-5)  # 10 mm/s (the controller's), 40 mm/s
+
+
+def test_the_plan_takes_the_lowest_force_among_the_accurate_safe_velocities():
+    deviation = [[0.01, 0.05, 0.08, 0.3],   # three within 0.1 mm: the lowest peak of them (20 N)
+                 [0.6, 0.3, 0.2, np.nan],   # none within: the safe one of least deviation
+                 [0.0, 0.1, 0.2, 0.3],      # none safe: the lowest peak
+                 [0.0, 0.02, 0.05, 0.09]]   # the lowest peak (index 3) stops: index 1
+    peak = [[28.0, 24.0, 20.0, 15.0], [10.0, 27.0, 28.6, 1.0], [31.0, 29.0, 30.0, np.nan], [25.0, 22.0, 23.0, 5.0]]
+    stopped = np.zeros((4, 4), bool)
+    stopped[3, 3] = True
+    choice, safe, close = experiments.choose_velocity(deviation, peak, stopped, 30.0, 0.95, 0.1)
+    assert choice.tolist() == [2, 1, 1, 1]
+    assert safe.tolist() == [True, True, False, True] and close.tolist() == [True, False, False, True]
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +93,12 @@ def test_patient_mode_identifies_each_patient_and_compensates_its_needles(patien
         assert not p["fallback"] and k["identifiable"] and k["ci95"][0] < k["value"] < k["ci95"][1]
         assert p["k_N_per_mm"] == k["value"] and abs(k["value"] / p["truth"]["k_N_per_mm"] - 1) < 0.2
         assert p["identify_wall_s"] > 0
+        plan = p["plan"]
+        assert plan["candidates_mm_s"] == list(COHORT.plan_velocities_mm_s) and plan["safe"]
+        assert p["correction_velocity_mm_s"] in COHORT.plan_velocities_mm_s
+        assert len(plan["predicted_deviation_mm"]) == len(plan["predicted_peak_force_N"]) == 2
     assert r["identification"][0]["swarms"] == COHORT.patients
+    assert r["plan"]["rollouts"] == COHORT.patients * len(COHORT.plan_velocities_mm_s) and r["plan"]["wall_s"] > 0
 
 
 def test_the_controller_never_reads_the_truth(monkeypatch, patient_run, engine, scene, scene_config, reduced):
@@ -109,6 +142,7 @@ def test_an_undetermined_patient_falls_back_to_the_nominal_k(monkeypatch, engine
         [(5.0, 0, True), (5.0, 1, False), (10.0, 0, True), (10.0, 1, False)]
     fell = r["patients"][0]
     assert fell["k_N_per_mm"] == CONTROLLER.k_N_per_mm and fell["why"].startswith("k not determined")
+    assert fell["plan"] is None and fell["correction_velocity_mm_s"] == CONTROLLER.correction_velocity_mm_s
     # patient 0's needles are compensated exactly as the nominal mode compensates them
     first = r["needle_patient"] == 0
     np.testing.assert_allclose(r["patient_deviation_mm"][:, first], r["compensated_mm"][:, first], atol=1e-6)
@@ -134,7 +168,9 @@ def test_compensate_patient_mode_end_to_end(tmp_path, capsys):
 @pytest.mark.parametrize("argv", [["--mode", "patient,bogus"], ["--mode", ","], ["--patients", "2"],
                                   ["--no-deformation"], ["--mode", "patient", "--patients", "0"],
                                   ["--mode", "patient", "--needles", "2", "--identify-needles", "2"],
-                                  ["--mode", "patient", "--trials", "5"]])
+                                  ["--mode", "patient", "--trials", "5"], ["--plan-velocities", "20"],
+                                  ["--mode", "patient", "--plan-velocities", "fast"],
+                                  ["--mode", "patient", "--plan-velocities", "20,-5"]])
 def test_compensate_patient_bad_input_exits_2_with_one_line(tmp_path, capsys, argv):
     out = tmp_path / "bad"
     assert cli.main(["compensate", *argv, "--out", str(out)]) == 2

@@ -69,8 +69,9 @@ def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scen
                 a, b = getattr(got, channel)[i, steps], getattr(want, channel)[i, steps]
                 np.testing.assert_allclose(a, b, rtol=0, atol=atol[channel], err_msg=f"{channel} {phase} {i}")
     objective = fitness.Objective()
+    # rtol on the candidates' fitness; the truth's is a float32 residual (~1e-4) whose rounding both share
     np.testing.assert_allclose(reduced.fitness(params, signals, objective),
-                               engine.fitness(params, signals, objective), rtol=1e-4)
+                               engine.fitness(params, signals, objective), rtol=1e-4, atol=1e-7)
 
 
 def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):

@@ -94,24 +94,118 @@ def test_fitness_memory_does_not_grow_with_rollout_length(engine, scene, scene_c
     assert m2 < 1.2 * m1 + 4096
 
 
-def test_lean_step_equals_the_generic_mjx_step(servo, engine, scene, scene_config):
-    """The lean step (inertia and bias forces kept from the initial state) is the generic mjx.forward
-    step to the bit, in servo and prescribed mode, with and without an unrolled scan."""
+@pytest.fixture(scope="module")
+def generic(scene, scene_config):
+    return MjxEngine(scene, scene_config.drive, lean=False)
+
+
+@pytest.fixture(scope="module")
+def replay(servo):
+    """A servo rollout's recorded motion, and two candidates (its own k and k + 10 %) to replay it."""
     params, cmd, tr = servo
-    assert engine.lean
-    generic = MjxEngine(scene, scene_config.drive, lean=False)
-    other = generic.traces(params, signals_from_command(cmd))
-    for a, b in zip((tr.x_mm, tr.force_N, tr.deformation_mm, tr.target_mm), (other.x_mm, other.force_N,
-                                                                            other.deformation_mm, other.target_mm)):
-        np.testing.assert_array_equal(a, b)
     recorded = Signals(cmd.t, tr.x_mm[0] * 1e-3, np.deg2rad(tr.theta_deg[0]), tr.force_N[0],
                        tr.deformation_mm[0] * 1e-3)
-    batch = interaction.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
+    return recorded, interaction.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
+
+
+def test_lean_step_equals_the_generic_mjx_step(servo, replay, engine, generic, scene, scene_config):
+    """The lean step (inertia and bias forces kept from the initial state, constant-inverse solves)
+    is the generic mjx.forward + mjx.euler step up to float32 rounding, in servo and prescribed mode,
+    with and without an unrolled scan. Measured: prescribed fitness within 5e-9 (abs) of the generic
+    step's; in servo mode the rounding moves a few stepper pulses by a step (force spikes of 3.3 mN,
+    rms 0.4 mN; x within 1e-4 mm, deformation 8e-6 mm, target 3e-5 mm). Tolerances: ~3x those."""
+    params, cmd, tr = servo
+    assert engine.lean and engine.constant_solves
+    other = generic.traces(params, signals_from_command(cmd))
+    np.testing.assert_allclose(tr.x_mm, other.x_mm, rtol=0, atol=3e-4)
+    np.testing.assert_allclose(tr.deformation_mm, other.deformation_mm, rtol=0, atol=3e-5)
+    np.testing.assert_allclose(tr.target_mm, other.target_mm, rtol=0, atol=1e-4)
+    error = tr.force_N - other.force_N
+    assert np.abs(error).max() < 1e-2 and np.sqrt(np.mean(np.square(error))) < 1.5e-3
+    recorded, batch = replay
     j = np.asarray(engine.fitness(batch, recorded, fitness.Objective()))
-    np.testing.assert_array_equal(j, np.asarray(generic.fitness(batch, recorded, fitness.Objective())))
+    j_generic = np.asarray(generic.fitness(batch, recorded, fitness.Objective()))
+    np.testing.assert_allclose(j, j_generic, rtol=1e-6, atol=2e-8)
     unrolled = MjxEngine(scene, scene_config.drive, unroll=2)
     np.testing.assert_allclose(np.asarray(unrolled.fitness(batch, recorded, fitness.Objective())), j, rtol=1e-5,
                                atol=1e-7)
+
+
+def test_constant_solves_equal_mjx_for_one_step(engine, scene):
+    """The constant-inverse acceleration and Euler step equal mjx.fwd_acceleration and mjx.euler on
+    random forces, velocities and tissue dampings (half from rest: qvel after the step is dt·qacc)."""
+    from mujoco import mjx
+
+    solves, tv, n = engine.solves, scene.dof["tissue"], 64
+    rng = np.random.default_rng(0)
+    shape = (n,) + engine.d0.qpos.shape
+    qpos = np.asarray(engine.d0.qpos) + rng.uniform(-1e-2, 1e-2, shape)
+    qvel = rng.normal(size=shape) * (np.arange(n) % 2)[:, None]  # every other state from rest
+    force = rng.normal(size=shape) * np.array([100.0, 1e-3, 0.1, 1.0])
+    xfrc = rng.normal(size=(n,) + engine.d0.xfrc_applied.shape)
+    damping = rng.uniform(0.0, 2e3, n)
+
+    def one(qpos, qvel, force, xfrc, damping):
+        m = engine.mx.replace(dof_damping=engine.mx.dof_damping.at[tv].set(damping))
+        d = engine.d0.replace(qpos=qpos, qvel=qvel, qfrc_passive=force, xfrc_applied=xfrc)
+        ours, theirs = solves.acceleration(m, d), mjx.fwd_acceleration(m, d)
+        accelerations = (ours.qfrc_smooth, ours.qacc_smooth, theirs.qfrc_smooth, theirs.qacc_smooth)
+        d = theirs.replace(qacc=theirs.qacc_smooth)
+        return accelerations, solves.euler(m, d), mjx.euler(m, d)
+
+    args = (jnp.asarray(a, engine.dtype) for a in (qpos, qvel, force, xfrc, damping))
+    (f, a, f_mjx, a_mjx), ours, theirs = jax.jit(jax.vmap(one))(*args)
+    rest = slice(0, None, 2)
+
+    def scaled_error(x, y):  # per dof, relative to the dof's largest value
+        return np.max(np.abs(x - y).max(axis=0) / np.abs(y).max(axis=0))
+
+    np.testing.assert_array_equal(f, f_mjx)
+    assert scaled_error(a, a_mjx) < 3e-7  # measured 7e-8
+    assert scaled_error(ours.qvel[rest], theirs.qvel[rest]) < 3e-7  # dt·qacc; measured 1.1e-7
+    assert scaled_error(ours.qvel, theirs.qvel) < 3e-7  # measured 7e-8
+    assert scaled_error(ours.qpos, theirs.qpos) < 3e-7  # measured 6e-8
+    np.testing.assert_array_equal(ours.time, theirs.time)
+
+
+def test_constant_solves_fall_back_where_a_varying_damping_is_coupled(replay, generic, scene, scene_config,
+                                                                      monkeypatch):
+    """Where a dof whose damping varies is coupled to another in the inertia (two slides in one
+    tree; the tissue dof made to look coupled to the feed), the lean step keeps MJX's solves: then it
+    is the generic step to the bit. constant_solves=True is refused there and without the lean step."""
+    import mujoco
+
+    from axial_jax.errors import InputError
+
+    chain = mujoco.MjModel.from_xml_string(
+        "<mujoco><option><flag constraint='disable'/></option><worldbody><body>"
+        "<joint type='slide' axis='1 0 0'/><geom size='0.1' mass='1'/><body>"
+        "<joint type='slide' axis='1 0 0'/><geom size='0.1' mass='1'/></body></body></worldbody></mujoco>")
+    assert rollout.constant_inertia(chain)
+    rollout.ConstantSolves(chain, (), np.float32)
+    with pytest.raises(InputError, match="coupled"):
+        rollout.ConstantSolves(chain, (1,), np.float32)
+
+    true_inertia = rollout.full_inertia
+    feed, tissue = scene.dof["feed"], scene.dof["tissue"]
+
+    def coupled(model, data):
+        inertia = true_inertia(model, data)
+        inertia[feed, tissue] = inertia[tissue, feed] = 1e-3
+        return inertia
+
+    monkeypatch.setattr(rollout, "full_inertia", coupled)
+    with pytest.raises(InputError, match="coupled"):
+        MjxEngine(scene, scene_config.drive, constant_solves=True)
+    fallback = MjxEngine(scene, scene_config.drive)
+    assert fallback.lean and not fallback.constant_solves and fallback.solves is None
+    recorded, batch = replay
+    np.testing.assert_array_equal(np.asarray(fallback.fitness(batch, recorded, fitness.Objective())),
+                                  np.asarray(generic.fitness(batch, recorded, fitness.Objective())))
+    with pytest.raises(InputError, match="lean"):
+        MjxEngine(scene, scene_config.drive, lean=False, constant_solves=True)
+    with pytest.raises(InputError, match="constant_solves"):
+        MjxEngine(scene, scene_config.drive, constant_solves="yes")
 
 
 def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(scene, scene_config, monkeypatch):

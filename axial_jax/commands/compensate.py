@@ -28,6 +28,10 @@ def register(sub):
     p.add_argument("--identify-needles", type=common.positive_int, default=None, metavar="M",
                    help="patient mode: the first M needles of each patient are inserted directly and recorded; "
                    "the patient's parameters pool their identifications (default 1)")
+    p.add_argument("--plan-velocities", default=None, metavar="MM_S,...",
+                   help="patient mode: correction velocities tried on each patient's identified twin, mm/s; the "
+                   "plan takes the one predicted to land within 0.1 mm at the lowest peak force, 'none' corrects "
+                   "every patient at 12.3 mm/s (default 12.3,15,17.5,20,22.5,25,30)")
     p.add_argument("--no-deformation", action="store_true",
                    help="patient mode: the rig has no deformation channel; identify from force and feed x alone")
     p.add_argument("--trials", type=common.positive_int, default=None,
@@ -96,6 +100,19 @@ def depths(text) -> tuple:
     return values
 
 
+def velocities(text):
+    """--plan-velocities: comma-separated mm/s, 'none' for no plan, None when not given."""
+    if text is None:
+        return None
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--plan-velocities must be comma-separated velocities (mm/s) or 'none', got {text!r}") \
+            from None
+
+
 def modes(text) -> tuple:
     """--mode: comma-separated mode names, in canonical order."""
     return experiments.check_modes(tuple(m.strip() for m in text.split(",") if m.strip()))
@@ -103,11 +120,13 @@ def modes(text) -> tuple:
 
 def cohort(args, selected) -> experiments.Cohort:
     """The patient cohort of patient mode (None without it); its flags mean nothing elsewhere."""
-    flags = {"patients": args.patients, "needles": args.needles, "identify_needles": args.identify_needles}
+    flags = {"patients": args.patients, "needles": args.needles, "identify_needles": args.identify_needles,
+             "plan_velocities_mm_s": velocities(args.plan_velocities)}
     given = {k: v for k, v in flags.items() if v is not None}
     if "patient" not in selected:
         if given or args.no_deformation:
-            raise InputError("--patients, --needles, --identify-needles and --no-deformation need --mode patient")
+            raise InputError("--patients, --needles, --identify-needles, --plan-velocities and --no-deformation "
+                             "need --mode patient")
         return None
     if args.trials is not None or args.trials_per_depth is not None:
         raise InputError("--trials and --trials-per-depth size the experiments without patient mode; with "
