@@ -338,8 +338,8 @@ class MjxEngine(Batched):
         in_axes = in_axes.tree_replace({"jnt_stiffness": 0, "dof_damping": 0})
         return model, in_axes
 
-    def _rollout(self, m, p, xs, objective, prescribed, record, controller, cst=None):
-        """One puncture; returns the accumulated objective and (if record) per-step outputs."""
+    def _step(self, objective, prescribed, record, controller):
+        """One timestep of one puncture, ``(carry, inp, m, p) -> (carry, outputs if record)``."""
         s, dt = self.scene, self.scene.dt
         fq, fv = s.qpos["feed"], s.dof["feed"]
         rq, rv = s.qpos["rotation"], s.dof["rotation"]
@@ -351,7 +351,7 @@ class MjxEngine(Batched):
         acceleration, euler = ((self.solves.acceleration, self.solves.euler) if self.solves
                                else (mjx.fwd_acceleration, mjx.euler))
 
-        def step(carry, inp):
+        def step(carry, inp, m, p):
             (qpos, qvel), ist, pid, cst, meas, j = carry
             d = self.d0.replace(qpos=qpos, qvel=qvel)
             t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = inp
@@ -395,13 +395,26 @@ class MjxEngine(Batched):
                 d = euler(m_step, d)
             return ((d.qpos, d.qvel), ist, pid, cst, meas, j), out
 
+        return step
+
+    def _rollouts(self, m, m_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed, record, controller):
+        """A batch of punctures as one scan over time of the batched step (tracing the step once,
+        where a vmap of per-rollout scans batches its traced body again until its carry settles);
+        returns each rollout's objective and (if record) its per-step outputs, batch-major."""
+        dtype, n = self.dtype, p.k.shape[0]
         zero = jnp.zeros((), dtype)
-        if cst is None:
-            cst = controller.init(dtype) if controller is not None else zero
-        carry = ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
-                 Measurement(zero, zero, zero), zero)
-        (*_, j), out = jax.lax.scan(step, carry, xs, unroll=self.unroll)
-        return sanitize(j), out
+
+        def initial(cst):
+            if cst is None:
+                cst = controller.init(dtype) if controller is not None else zero
+            return ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
+                    Measurement(zero, zero, zero), zero)
+
+        carry = jax.vmap(initial, in_axes=(cst_axis,), axis_size=n)(cst)
+        step = jax.vmap(self._step(objective, prescribed, record, controller), in_axes=(0, xs_axis, m_axes, 0))
+        time_major = xs if xs_axis is None else tuple(jnp.swapaxes(a, 0, 1) for a in xs)
+        (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), carry, time_major, unroll=self.unroll)
+        return sanitize(j), jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), out)
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
         """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable.
@@ -412,9 +425,9 @@ class MjxEngine(Batched):
         dtype = self.dtype
         params = interaction.Params(*(jnp.asarray(v, dtype) for v in params))
         model, in_axes = self._model(params.k, params.c)
-        one = lambda m, p, xs, cst: self._rollout(m, p, xs, objective, prescribed, record, controller, cst)
         xs_axis = 0 if xs[0].ndim == 2 else None
         cst_axis = None if controller_state is None else 0
+        run = lambda m, p, xs, cst: self._rollouts(m, in_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed,
+                                                   record, controller)
         axes = (in_axes, 0, xs_axis, cst_axis)
-        return sharding.over_batch(self.mesh, jax.vmap(one, in_axes=axes), (model, params, xs, controller_state),
-                                   axes, params.k.shape[0])
+        return sharding.over_batch(self.mesh, run, (model, params, xs, controller_state), axes, params.k.shape[0])
