@@ -324,7 +324,11 @@ class MjxEngine(Batched):
             except InputError:
                 if constant_solves:
                     raise
-        self.constant_solves = self.solves is not None
+
+    @property
+    def constant_solves(self) -> bool:
+        """Whether the step solves by constant inverses (:class:`ConstantSolves`)."""
+        return self.solves is not None
 
     def _model(self, k, c):
         """The batched model (Kelvin fields per rollout) and its in_axes."""

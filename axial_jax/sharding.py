@@ -114,7 +114,7 @@ def _leaves_axes(axes, tree):
 
 
 def over_batch(batch_mesh: Mesh, fn, args, in_axes, size: int):
-    """``fn(*args)`` (a vmap over ``in_axes`` of a batch of ``size``) laid out over ``batch_mesh``.
+    """``fn(*args)`` (a function of a batch of ``size`` along ``in_axes``) laid out over ``batch_mesh``.
 
     Outputs must carry the batch on axis 0. With one device this is ``fn(*args)``.
     """

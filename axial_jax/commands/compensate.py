@@ -92,12 +92,15 @@ def nominal(args) -> dict:
     return dict(values, source=str(path.resolve()))
 
 
-def depths(text) -> tuple:
+def _floats(text, flag, what) -> tuple:
     try:
-        values = tuple(float(v) for v in text.split(","))
+        return tuple(float(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"--depths must be comma-separated numbers (mm), got {text!r}") from None
-    return values
+        raise InputError(f"{flag} must be comma-separated {what}, got {text!r}") from None
+
+
+def depths(text) -> tuple:
+    return _floats(text, "--depths", "numbers (mm)")
 
 
 def velocities(text):
@@ -106,11 +109,7 @@ def velocities(text):
         return None
     if text.strip().lower() == "none":
         return ()
-    try:
-        return tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise InputError(f"--plan-velocities must be comma-separated velocities (mm/s) or 'none', got {text!r}") \
-            from None
+    return _floats(text, "--plan-velocities", "velocities (mm/s) or 'none'")
 
 
 def modes(text) -> tuple:
