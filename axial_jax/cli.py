@@ -19,13 +19,13 @@ class _Parser(argparse.ArgumentParser):
 
 def compile_cache():
     """A persistent JAX compilation cache (``AXIAL_JAX_CACHE``, empty for none), so repeated runs skip
-    most compiles; the benchmarks share it."""
+    the compiles; the benchmarks share it."""
     import jax
 
     path = os.environ.get("AXIAL_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax"))
     if path:
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # also the small ones: each costs a process ~50 ms
 
 
 def parser() -> argparse.ArgumentParser:

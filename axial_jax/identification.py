@@ -16,6 +16,7 @@ is set), when its best fitness stalls, or at the iteration cap; each swarm's
 (:mod:`axial_jax.polish`) and gives the intervals at the polished estimate.
 """
 
+import concurrent.futures
 import functools
 import math
 import time
@@ -153,6 +154,7 @@ class Result:
     compile_s: float
     warnings: list
     diagnostics_s: float = 0.0  # the fit and intervals after the swarm (not in wall_s)
+    compile_ahead_s: float = 0.0  # the step's compile overlapping the recording (identify_recording; not in wall_s)
     uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
     fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
     references: list = None  # the recordings, one per row
@@ -240,7 +242,7 @@ class Result:
                      for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
                                                  self.target, self.row)],
             force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
-            diagnostics_s=self.diagnostics_s,
+            diagnostics_s=self.diagnostics_s, compile_ahead_s=self.compile_ahead_s,
             rollout_steps=self.rollout_steps,
             rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
             parameter_set=self.parameters,
@@ -368,6 +370,76 @@ def _compiled_step(fitness_fn, pso_config, states, args):
     return _COMPILED[key], time.perf_counter() - start
 
 
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _start(seed, n, dims, pso_config, target):
+    """``n`` fresh swarms over the unit cube of ``dims`` parameters (keys split from ``seed``), each with
+    its fit target (n,): one program, where eager ops would each compile one."""
+    zeros, ones = jnp.zeros(dims, jnp.float32), jnp.ones(dims, jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    states = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, pso_config))(keys)
+    return states._replace(extra=states.extra._replace(target=target.astype(states.extra.target.dtype)))
+
+
+_done = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.done(s, config))(states), static_argnums=1)
+_stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_reason(s, config))(states),
+                       static_argnums=1)
+_to_physical = jax.jit(params_lib.Box.to_physical)
+
+
+def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base):
+    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time."""
+    xs = engine.inputs(signals)
+    box = pset.box(xs[0].dtype)
+    one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
+    fitness_fn = one if rows == 1 else RowFitness(one, rows)
+    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
+    return (lambda s: compiled(s, xs, base, box)), compile_s
+
+
+def _objective(objective: Objective, force_only: bool) -> Objective:
+    """The objective of an identification: without the deformation term where the recording has none."""
+    if force_only:
+        if not objective.use_force:
+            raise InputError("the objective uses only the deformation, but the reference has none")
+        objective = replace(objective, use_deformation=False)
+    return objective
+
+
+def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, rows: int = 1,
+                  force_only: bool = False) -> float:
+    """Compile the swarm step of an identification of ``rows`` recordings ``steps`` simulation steps long
+    before they exist (e.g. while the twin records one, :func:`identify_recording`); :func:`identify` of
+    such recordings with this engine then reuses it. Returns the compile time (0: compiled already, or
+    an engine without a traceable batch). A wrong guess costs only time: identify compiles its own."""
+    if not isinstance(engine, rollout.TraceableEngine):
+        return 0.0
+    pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
+    n = rows * config.repeats
+    states = _start(config.seed, n, pset.size, config.pso, np.zeros(n, np.float32))
+    t = np.arange(steps) * scene.dt
+    zeros = np.zeros((rows, steps) if rows > 1 else steps)
+    signals = Signals(t, zeros, zeros, zeros, zeros, zeros)
+    _, compile_s = _traceable_step(engine, _objective(config.objective, force_only), pset, config.pso, rows, signals,
+                                   states, params_lib.base_params(scene_config, scene.gap_mm))
+    return compile_s
+
+
+def identify_recording(record, steps: int, scene: Scene, scene_config: Config, config: IdentifyConfig,
+                       engine=None, progress=True) -> tuple:
+    """:func:`identify` of the reference ``record()`` returns, with the swarm's compile
+    (:func:`compile_ahead`, another thread) overlapping the recording: for a twin reference still to be
+    simulated, whose length of ``steps`` simulation steps is known before. Returns (reference, result);
+    the result's ``compile_ahead_s`` is the overlapped compile."""
+    engine = engine or reduced.auto(scene, scene_config.drive)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        ahead = pool.submit(compile_ahead, scene, scene_config, config, engine, steps)
+        reference = record()
+        ahead_s = ahead.result()
+    result = identify(reference, scene, scene_config, config, engine=engine, progress=progress)
+    result.compile_ahead_s = ahead_s
+    return reference, result
+
+
 def stack_signals(signals: list) -> Signals:
     """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
     n = max(len(s.t) for s in signals)
@@ -412,12 +484,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     force_only = not refs[0].has_deformation
     if any(r.has_deformation != refs[0].has_deformation for r in refs):
         raise InputError("the references of one identification must all have, or all lack, a deformation channel")
-    objective, notes = config.objective, []
-    if force_only:
-        if not objective.use_force:
-            raise InputError("the objective uses only the deformation, but the reference has none")
-        objective = replace(objective, use_deformation=False)
-        notes.append(FORCE_ONLY_NOTE)
+    objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
     engine = engine or reduced.auto(scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
@@ -429,40 +496,29 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if config.noise_floor_factor is not None:
         target = np.maximum(target, config.noise_floor_factor * floors)
     n = rows * repeats
-    keys = jax.random.split(jax.random.PRNGKey(config.seed), n)
-    dims = pset.size
-    zeros, ones = jnp.zeros(dims, jnp.float32), jnp.ones(dims, jnp.float32)
-    states = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, config.pso))(keys)
-    states = states._replace(extra=states.extra._replace(
-        target=jnp.asarray(np.repeat(target, repeats), states.extra.target.dtype)))
+    states = _start(config.seed, n, pset.size, config.pso, np.repeat(target, repeats).astype(np.float32))
 
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
     bar.phase(f"compiling the step of {n} swarm(s) × {config.pso.n_particles} particles")
     start = time.perf_counter()
     if isinstance(engine, rollout.TraceableEngine):
-        xs = engine.inputs(signals)
-        box = pset.box(xs[0].dtype)
-        one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
-        fitness_fn = one if rows == 1 else RowFitness(one, rows)
-        compiled, compile_s = _compiled_step(fitness_fn, config.pso, states, (xs, base, box))
-        step = lambda s: compiled(s, xs, base, box)
+        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base)
     else:
         step, compile_s = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0
     bar.running(f"compiled in {compile_s:.1f} s" if compile_s else "")
     history = []
-    done = lambda s: np.asarray(jax.vmap(lambda one_state: pso_lib.done(one_state, config.pso))(s))
-    while not bool(np.all(done(states))):
+    while not np.asarray(_done(states, config.pso)).all():
         states = step(states)
         history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
         bar.update(1, f"best J {float(history[-1][0].min()):.4g}")
-    reasons = np.asarray(jax.vmap(lambda s: pso_lib.stop_reason(s, config.pso))(states))
+    reasons = np.asarray(_stop_reason(states, config.pso))
     stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
     bar.close(f"stopped at {len(history)}/{config.pso.max_iterations}: "
               + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
 
     box = pset.box(jnp.float32)
     best_f = np.stack([h[0] for h in history]).astype(float)
-    best_x = np.asarray(box.to_physical(jnp.asarray(np.stack([h[1] for h in history])))).astype(float)
+    best_x = np.asarray(_to_physical(box, np.stack([h[1] for h in history]))).astype(float)
     capped = stop.count("max_iterations")
     if capped:
         notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "

@@ -81,7 +81,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
-    return Params(*(jnp.asarray(v, dtype) for v in values))
+    return Params(*(jnp.asarray(np.asarray(v, dtype)) for v in values))  # converted on the host: no compile
 
 
 def broadcast(params: Params, n: int, xp=jnp) -> Params:

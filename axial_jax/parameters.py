@@ -233,7 +233,7 @@ class ParameterSet:
         return dict(self.values)[name]
 
     def box(self, dtype=jnp.float32) -> Box:
-        return Box(jnp.asarray(self.lower, dtype), jnp.asarray(self.upper, dtype), jnp.asarray(self.log, bool))
+        return Box(*(jnp.asarray(np.asarray(v, t)) for v, t in ((self.lower, dtype), (self.upper, dtype), (self.log, bool))))
 
     def nominal(self) -> np.ndarray:
         """(S,) the free parameters' values before identification."""

@@ -265,13 +265,13 @@ class Batched:
                 lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
         xs = self.inputs(signals)
         n = max(interaction.batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        return self._compiled[key](interaction.broadcast(params, n), xs, controller_state)
+        return self._compiled[key](interaction.broadcast(params, n, xp=np), xs, controller_state)
 
     def inputs(self, signals: Signals):
         """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
         arrays = step_inputs(signals, self.scene.dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        return tuple(jnp.asarray(np.broadcast_to(a, shape), self.dtype) for a in arrays)
+        return tuple(jnp.asarray(np.asarray(np.broadcast_to(a, shape), self.dtype)) for a in arrays)
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""

@@ -51,8 +51,8 @@ def rollout_bytes(model, steps=0) -> int:
     """Bytes one rollout holds at least: its ``mjx.Data`` (measured) and ``steps`` recorded steps."""
     from mujoco import mjx
 
-    data = mjx.make_data(model)
-    return sum(leaf.nbytes for leaf in jax.tree_util.tree_leaves(data)) + steps * TRACE_STEP_BYTES
+    data = jax.eval_shape(lambda: mjx.make_data(model))  # shapes only: nothing runs or compiles
+    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree_util.tree_leaves(data)) + steps * TRACE_STEP_BYTES
 
 
 def check_batch(n_rollouts: int, bytes_per_rollout: int):

@@ -7,8 +7,8 @@ Prints and saves (result.json + summary.md) the mean, std, min and max of k and 
 over the repeats, the iterations to convergence and the fraction converged, the
 reference, compile and run times, rollout-steps per second and the peak device
 memory; figures: best fitness vs iteration for every repeat (Fig. 7a) and the
-repeats' (k, c) around their mean (Fig. 7c). Smaller --repeats/--particles/--depth
-run it on a CPU.
+repeats' (k, c) around their mean (Fig. 7c). The swarm's step compiles while the reference
+runs (another thread). Smaller --repeats/--particles/--depth run it on a CPU.
 
     python benchmarks/repeat_stats.py --out results/repeat_stats
 """
@@ -88,6 +88,7 @@ def summary_table(out):
         ("iterations run (batch)", f"{out['iterations_run']}"),
         ("reference time (s)", f"{out['reference_s']:.2f}"),
         ("compile time (s)", f"{out['compile_s']:.2f}"),
+        ("compile time while the reference ran (s)", f"{out['compile_ahead_s']:.2f}"),
         ("run time (s)", f"{out['run_s']:.2f}"),
         ("total wall (s)", f"{out['total_s']:.2f}"),
         ("rollout-steps", f"{out['rollout_steps']:.4g}"),
@@ -110,12 +111,19 @@ def run(args):
     start = time.perf_counter()
     scene = Scene()
     scene_cfg = scene.default_config()
-    tissue = dataclasses.replace(scene_cfg.tissue, **parameters.PAPER_TRUTH)
-    reference = twin.simulate(scene, dataclasses.replace(scene_cfg, tissue=tissue), protocol, args.noise,
-                              args.deformation_noise, args.seed)
-    reference_s = time.perf_counter() - start
+    truth_cfg = dataclasses.replace(scene_cfg, tissue=dataclasses.replace(scene_cfg.tissue, **parameters.PAPER_TRUTH))
     engine = (reduced.ReducedEngine if args.engine == "reduced" else rollout.MjxEngine)(scene, scene_cfg.drive)
-    result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+    reference_s = []
+
+    def record():
+        started = time.perf_counter()
+        ref = twin.simulate(scene, truth_cfg, protocol, args.noise, args.deformation_noise, args.seed)
+        reference_s.append(time.perf_counter() - started)
+        return ref
+
+    steps = drive.steps(protocol, scene.gap_mm, scene.dt)
+    _, result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
+                                                progress=not args.quiet)
     total_s = time.perf_counter() - start
 
     iterations = np.asarray(result.iterations)
@@ -138,8 +146,9 @@ def run(args):
         "iterations": {"min": int(iterations.min()), "median": float(np.median(iterations)),
                        "max": int(iterations.max()), "histogram": dict(zip(values.tolist(), counts.tolist()))},
         "iterations_run": int(result.history_fitness.shape[0]),
-        "reference_s": reference_s,
+        "reference_s": reference_s[0],
         "compile_s": result.compile_s,
+        "compile_ahead_s": result.compile_ahead_s,
         "run_s": result.wall_s - result.compile_s,
         "total_s": total_s,
         "rollout_steps": result.rollout_steps,

@@ -44,7 +44,8 @@ def test_repeat_stats_small(repeat_stats, tmp_path):
     assert 1 <= it["min"] <= it["median"] <= it["max"] <= 2 and sum(it["histogram"].values()) == 2
     assert result["iterations_run"] == it["max"]
     assert result["rollout_steps"] > 0 and result["rollout_steps_per_s"] > 0
-    assert result["compile_s"] > 0 and result["run_s"] > 0 and result["total_s"] >= result["run_s"]
+    assert result["compile_ahead_s"] > 0 and result["compile_s"] == 0  # compiled while the reference ran
+    assert result["run_s"] > 0 and result["total_s"] >= result["reference_s"] + result["run_s"]
     assert math.isfinite(result["k_error_percent"]) and math.isfinite(result["c_error_percent"])
     assert result["versions"]["mujoco"]
     for name in ("summary.md", "convergence.png", "scatter.png", "history.npz"):

@@ -8,7 +8,7 @@ identifications runs against its own twin reference, drawn from the tissue prese
 import dataclasses
 from pathlib import Path
 
-from axial_jax import experiments
+from axial_jax import drive, experiments
 from axial_jax import identification as identify_lib
 from axial_jax import parameters as params_lib
 from axial_jax import plots, polish, progress, pso, recording, results, sharding
@@ -164,8 +164,21 @@ def run(args):
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
         return _run_tissue(args, toml, config, scene, scene_cfg, engine)
-    reference, source, truth, notes = _reference(args, toml, scene, scene_base)
-    result = identify_lib.identify(reference, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+    found = []
+
+    def record():
+        found.append(_reference(args, toml, scene, scene_base))
+        return found[0][0]
+
+    if args.reference is None:  # a twin reference: the swarm compiles while it is simulated
+        prot = common.protocol(args, toml)
+        drive.check_reach(prot, scene.gap_mm, scene.feed_range_mm)  # refused before the compile starts
+        steps = drive.steps(prot, scene.gap_mm, scene.dt)
+        _, result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
+                                                    progress=not args.quiet)
+    else:
+        result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+    reference, source, truth, notes = found[0]
     result.warnings[:0] = notes
     context = {
         "command": "identify",
