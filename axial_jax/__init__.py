@@ -24,7 +24,7 @@ from axial_jax.errors import InputError
 from axial_jax.experiments import Depth, Positioning
 from axial_jax.fitness import Objective
 from axial_jax.friction import Friction
-from axial_jax.identification import Bounds, IdentifyConfig, Result, identify
+from axial_jax.identification import Bounds, IdentifyConfig, Result, compile_ahead, identify, identify_recording
 from axial_jax.interaction import Params, make_params
 from axial_jax.native import NativeEngine
 from axial_jax.parameters import ParameterSet
@@ -43,6 +43,6 @@ __all__ = [
     "Bounds", "Compensation", "Depth", "Drive", "Engine", "Format", "Friction", "IdentifyConfig", "InputError",
     "Layer", "Measurement", "MjxEngine", "NativeEngine", "Objective", "ParameterSet", "Params", "PSOConfig",
     "Positioning", "Protocol", "ReducedEngine", "Reference", "Result", "Rig", "Scene", "Signals", "Tissue",
-    "TissuePreset", "Trace", "TraceableEngine", "TrialConfig", "__version__", "bundled_path", "identify",
-    "make_params", "read", "read_csv", "simulate",
+    "TissuePreset", "Trace", "TraceableEngine", "TrialConfig", "__version__", "bundled_path", "compile_ahead",
+    "identify", "identify_recording", "make_params", "read", "read_csv", "simulate",
 ]

@@ -25,7 +25,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from axial_jax import parameters as params_lib
 from axial_jax import units
@@ -74,7 +74,7 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
         meat += var[:, None, None] * np.einsum("rni,rnj->rij", jac[:, sel], jac[:, sel])
     cov = inv @ meat @ inv
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-    half = stats.t.ppf(0.5 + level / 2, n - p) * sd
+    half = special.stdtrit(n - p, 0.5 + level / 2) * sd  # the Student-t quantile (scipy.stats costs a second to import)
     ci = np.stack([estimate - half, estimate + half], axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
