@@ -401,19 +401,24 @@ class MjxEngine(Batched):
 
         return step
 
-    def _rollout(self, m, p, xs, cst, objective, prescribed, record, controller):
-        """One puncture as a scan over time of its step; returns its objective and (if record) its
-        per-step outputs. ``batch`` vmaps it: on the CPU a vmap of per-rollout scans ran 1.75× faster
-        than one scan of the vmapped step (``benchmarks/RESULTS.md``)."""
-        dtype = self.dtype
+    def _rollouts(self, m, m_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed, record, controller):
+        """A batch of punctures as one scan over time of the batched step (tracing the step once,
+        where a vmap of per-rollout scans batches its traced body again until its carry settles);
+        returns each rollout's objective and (if record) its per-step outputs, batch-major."""
+        dtype, n = self.dtype, p.k.shape[0]
         zero = jnp.zeros((), dtype)
-        if cst is None:
-            cst = controller.init(dtype) if controller is not None else zero
-        carry = ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
-                 Measurement(zero, zero, zero), zero)
-        step = self._step(objective, prescribed, record, controller)
-        (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), carry, xs, unroll=self.unroll)
-        return sanitize(j), out
+
+        def initial(cst):
+            if cst is None:
+                cst = controller.init(dtype) if controller is not None else zero
+            return ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
+                    Measurement(zero, zero, zero), zero)
+
+        carry = jax.vmap(initial, in_axes=(cst_axis,), axis_size=n)(cst)
+        step = jax.vmap(self._step(objective, prescribed, record, controller), in_axes=(0, xs_axis, m_axes, 0))
+        time_major = xs if xs_axis is None else tuple(jnp.swapaxes(a, 0, 1) for a in xs)
+        (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), carry, time_major, unroll=self.unroll)
+        return sanitize(j), jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), out)
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
         """Rollouts of a batch of params (leaves (B,)) over scan inputs xs; traceable.
@@ -426,7 +431,7 @@ class MjxEngine(Batched):
         model, in_axes = self._model(params.k, params.c)
         xs_axis = 0 if xs[0].ndim == 2 else None
         cst_axis = None if controller_state is None else 0
-        one = lambda m, p, xs, cst: self._rollout(m, p, xs, cst, objective, prescribed, record, controller)
+        run = lambda m, p, xs, cst: self._rollouts(m, in_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed,
+                                                   record, controller)
         axes = (in_axes, 0, xs_axis, cst_axis)
-        return sharding.over_batch(self.mesh, jax.vmap(one, in_axes=axes), (model, params, xs, controller_state), axes,
-                                   params.k.shape[0])
+        return sharding.over_batch(self.mesh, run, (model, params, xs, controller_state), axes, params.k.shape[0])
