@@ -25,7 +25,8 @@ def compile_cache():
     path = os.environ.get("AXIAL_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax"))
     if path:
         jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)  # also the small ones: each costs a process ~50 ms
+        # every compile, also the small ones: uncached, each costs a process about 50 ms
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def parser() -> argparse.ArgumentParser:

@@ -425,11 +425,11 @@ def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, en
 
 
 def identify_recording(record, steps: int, scene: Scene, scene_config: Config, config: IdentifyConfig,
-                       engine=None, progress=True) -> tuple:
+                       engine=None, progress=True) -> Result:
     """:func:`identify` of the reference ``record()`` returns, with the swarm's compile
     (:func:`compile_ahead`, another thread) overlapping the recording: for a twin reference still to be
-    simulated, whose length of ``steps`` simulation steps is known before. Returns (reference, result);
-    the result's ``compile_ahead_s`` is the overlapped compile."""
+    simulated, whose length of ``steps`` simulation steps is known before. The result's
+    ``compile_ahead_s`` is the overlapped compile; its ``references`` hold the recording."""
     engine = engine or reduced.auto(scene, scene_config.drive)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         ahead = pool.submit(compile_ahead, scene, scene_config, config, engine, steps)
@@ -437,7 +437,7 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
         ahead_s = ahead.result()
     result = identify(reference, scene, scene_config, config, engine=engine, progress=progress)
     result.compile_ahead_s = ahead_s
-    return reference, result
+    return result
 
 
 def stack_signals(signals: list) -> Signals:

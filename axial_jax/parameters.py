@@ -233,7 +233,8 @@ class ParameterSet:
         return dict(self.values)[name]
 
     def box(self, dtype=jnp.float32) -> Box:
-        return Box(*(jnp.asarray(np.asarray(v, t)) for v, t in ((self.lower, dtype), (self.upper, dtype), (self.log, bool))))
+        on_host = lambda v, t: jnp.asarray(np.asarray(v, t))  # converted on the host: no compile
+        return Box(on_host(self.lower, dtype), on_host(self.upper, dtype), on_host(self.log, bool))
 
     def nominal(self) -> np.ndarray:
         """(S,) the free parameters' values before identification."""

@@ -122,8 +122,8 @@ def run(args):
         return ref
 
     steps = drive.steps(protocol, scene.gap_mm, scene.dt)
-    _, result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
-                                                progress=not args.quiet)
+    result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
+                                             progress=not args.quiet)
     total_s = time.perf_counter() - start
 
     iterations = np.asarray(result.iterations)

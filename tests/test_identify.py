@@ -48,10 +48,10 @@ def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, eng
 def test_identify_recording_compiles_the_swarm_while_the_reference_is_recorded(scene, scene_config, engine, reduced):
     config = dataclasses.replace(CONFIG, repeats=3)  # shapes of its own, so a compile of its own
     steps = drive.steps(SHORT, scene.gap_mm, scene.dt)
-    ref, result = identification.identify_recording(lambda: _reference(scene, scene_config, engine), steps, scene,
-                                                    scene_config, config, engine=reduced, progress=False)
+    result = identification.identify_recording(lambda: _reference(scene, scene_config, engine), steps, scene,
+                                               scene_config, config, engine=reduced, progress=False)
     assert result.compile_ahead_s > 0 and result.compile_s == 0.0
-    alone = identification.identify(ref, scene, scene_config, config, engine=reduced, progress=False)
+    alone = identification.identify(result.references[0], scene, scene_config, config, engine=reduced, progress=False)
     np.testing.assert_array_equal(result.estimates, alone.estimates)
     assert identification.compile_ahead(scene, scene_config, config, reduced, steps) == 0.0  # already compiled
 

@@ -174,8 +174,8 @@ def run(args):
         prot = common.protocol(args, toml)
         drive.check_reach(prot, scene.gap_mm, scene.feed_range_mm)  # refused before the compile starts
         steps = drive.steps(prot, scene.gap_mm, scene.dt)
-        _, result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
-                                                    progress=not args.quiet)
+        result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
+                                                 progress=not args.quiet)
     else:
         result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     reference, source, truth, notes = found[0]
