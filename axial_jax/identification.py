@@ -383,7 +383,6 @@ def _start(seed, n, dims, pso_config, target):
 _done = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.done(s, config))(states), static_argnums=1)
 _stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_reason(s, config))(states),
                        static_argnums=1)
-_to_physical = jax.jit(params_lib.Box.to_physical)
 
 
 def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base):
@@ -407,15 +406,17 @@ def _objective(objective: Objective, force_only: bool) -> Objective:
 
 def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, rows: int = 1,
                   force_only: bool = False) -> float:
-    """Compile the swarm step of an identification of ``rows`` recordings ``steps`` simulation steps long
-    before they exist (e.g. while the twin records one, :func:`identify_recording`); :func:`identify` of
+    """Compile the swarm step (and stop test) of an identification of ``rows`` recordings ``steps``
+    simulation steps long before they exist (e.g. while the twin records one, :func:`identify_recording`); :func:`identify` of
     such recordings with this engine then reuses it. Returns the compile time (0: compiled already, or
     an engine without a traceable batch). A wrong guess costs only time: identify compiles its own."""
-    if not isinstance(engine, rollout.TraceableEngine):
-        return 0.0
     pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
     n = rows * config.repeats
     states = _start(config.seed, n, pset.size, config.pso, np.zeros(n, np.float32))
+    for program in (_done, _stop_reason):  # the loop's stop test and its decoding: ahead too
+        program(states, config.pso)
+    if not isinstance(engine, rollout.TraceableEngine):
+        return 0.0
     t = np.arange(steps) * scene.dt
     zeros = np.zeros((rows, steps) if rows > 1 else steps)
     signals = Signals(t, zeros, zeros, zeros, zeros, zeros)
@@ -516,9 +517,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     bar.close(f"stopped at {len(history)}/{config.pso.max_iterations}: "
               + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
 
-    box = pset.box(jnp.float32)
     best_f = np.stack([h[0] for h in history]).astype(float)
-    best_x = np.asarray(_to_physical(box, np.stack([h[1] for h in history]))).astype(float)
+    best_x = pset.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
     capped = stop.count("max_iterations")
     if capped:
         notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "

@@ -30,7 +30,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import friction, units
+from axial_jax import friction, sharding, units
 
 LAYER_FIELDS = ("layer_depth", "layer_force")
 """Params fields with a trailing layer axis (L,)."""
@@ -81,7 +81,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
-    return Params(*(jnp.asarray(np.asarray(v, dtype)) for v in values))  # converted on the host: no compile
+    return Params(*(sharding.put(v, dtype) for v in values))
 
 
 def broadcast(params: Params, n: int, xp=jnp) -> Params:

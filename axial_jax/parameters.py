@@ -34,7 +34,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import interaction, units
+from axial_jax import interaction, sharding, units
 from axial_jax.errors import InputError
 from axial_jax.scene import Config
 
@@ -189,11 +189,11 @@ class Box(NamedTuple):
     upper: jnp.ndarray  # (S,)
     log: jnp.ndarray  # (S,) bool: searched in log scale
 
-    def to_physical(self, u):
-        """Unit-cube coordinates (…, S) to parameter values."""
+    def to_physical(self, u, xp=jnp):
+        """Unit-cube coordinates (…, S) to parameter values (``xp=np``: on the host, for a host box)."""
         lin = self.lower + (self.upper - self.lower) * u
-        ratio = jnp.where(self.log, self.upper / jnp.where(self.log, self.lower, 1.0), 1.0)
-        return jnp.where(self.log, jnp.where(self.log, self.lower, 1.0) * ratio ** u, lin)
+        ratio = xp.where(self.log, self.upper / xp.where(self.log, self.lower, 1.0), 1.0)
+        return xp.where(self.log, xp.where(self.log, self.lower, 1.0) * ratio ** u, lin)
 
     def to_unit(self, theta):
         """Parameter values (…, S) to unit-cube coordinates."""
@@ -232,9 +232,10 @@ class ParameterSet:
     def value(self, name: str) -> float:
         return dict(self.values)[name]
 
-    def box(self, dtype=jnp.float32) -> Box:
-        on_host = lambda v, t: jnp.asarray(np.asarray(v, t))  # converted on the host: no compile
-        return Box(on_host(self.lower, dtype), on_host(self.upper, dtype), on_host(self.log, bool))
+    def box(self, dtype=jnp.float32, xp=jnp) -> Box:
+        """The box as device arrays of ``dtype`` (``xp=np``: host arrays)."""
+        put = np.asarray if xp is np else sharding.put
+        return Box(put(self.lower, dtype), put(self.upper, dtype), put(self.log, bool))
 
     def nominal(self) -> np.ndarray:
         """(S,) the free parameters' values before identification."""

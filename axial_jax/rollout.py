@@ -271,7 +271,7 @@ class Batched:
         """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
         arrays = step_inputs(signals, self.scene.dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        return tuple(jnp.asarray(np.asarray(np.broadcast_to(a, shape), self.dtype)) for a in arrays)
+        return tuple(sharding.put(np.broadcast_to(a, shape), self.dtype) for a in arrays)
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""
@@ -404,7 +404,8 @@ class MjxEngine(Batched):
     def _rollouts(self, m, m_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed, record, controller):
         """A batch of punctures as one scan over time of the batched step (tracing the step once,
         where a vmap of per-rollout scans batches its traced body again until its carry settles);
-        returns each rollout's objective and (if record) its per-step outputs, batch-major."""
+        returns each rollout's objective and (if record) its per-step outputs, batch-major. A batch
+        of one (a twin's reference) scans the step itself: no batching to trace, the same numbers."""
         dtype, n = self.dtype, p.k.shape[0]
         zero = jnp.zeros((), dtype)
 
@@ -414,8 +415,16 @@ class MjxEngine(Batched):
             return ((self.d0.qpos, self.d0.qvel), interaction.init(dtype), drive_lib.pid_init(dtype), cst,
                     Measurement(zero, zero, zero), zero)
 
+        step = self._step(objective, prescribed, record, controller)
+        if n == 1:
+            first = lambda tree, axis: tree if axis is None else jax.tree_util.tree_map(lambda a: a[0], tree)
+            m = jax.tree_util.tree_map(lambda a, axis: first(a, axis), m, m_axes)
+            p, xs = first(p, 0), first(xs, xs_axis)
+            (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), initial(first(cst, cst_axis)), xs,
+                                        unroll=self.unroll)
+            return sanitize(j[None]), jax.tree_util.tree_map(lambda a: a[None], out)
         carry = jax.vmap(initial, in_axes=(cst_axis,), axis_size=n)(cst)
-        step = jax.vmap(self._step(objective, prescribed, record, controller), in_axes=(0, xs_axis, m_axes, 0))
+        step = jax.vmap(step, in_axes=(0, xs_axis, m_axes, 0))
         time_major = xs if xs_axis is None else tuple(jnp.swapaxes(a, 0, 1) for a in xs)
         (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), carry, time_major, unroll=self.unroll)
         return sanitize(j), jax.tree_util.tree_map(lambda a: jnp.swapaxes(a, 0, 1), out)
