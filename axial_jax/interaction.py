@@ -27,10 +27,11 @@ yield falls back to the cutting force (a force drop, as at the capsule).
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import friction, sharding, units
+from axial_jax import friction, units
 
 LAYER_FIELDS = ("layer_depth", "layer_force")
 """Params fields with a trailing layer axis (L,)."""
@@ -81,7 +82,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
-    return Params(*(sharding.put(v, dtype) for v in values))
+    return jax.device_put(Params(*(np.asarray(v, dtype) for v in values)))  # a transfer, where jnp.asarray compiles
 
 
 def broadcast(params: Params, n: int, xp=jnp) -> Params:

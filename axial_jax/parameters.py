@@ -31,10 +31,11 @@ import re
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import interaction, sharding, units
+from axial_jax import interaction, units
 from axial_jax.errors import InputError
 from axial_jax.scene import Config
 
@@ -234,8 +235,8 @@ class ParameterSet:
 
     def box(self, dtype=jnp.float32, xp=jnp) -> Box:
         """The box as device arrays of ``dtype`` (``xp=np``: host arrays)."""
-        put = np.asarray if xp is np else sharding.put
-        return Box(put(self.lower, dtype), put(self.upper, dtype), put(self.log, bool))
+        box = Box(np.asarray(self.lower, dtype), np.asarray(self.upper, dtype), np.asarray(self.log, bool))
+        return box if xp is np else jax.device_put(box)  # a transfer, where jnp.asarray compiles per shape
 
     def nominal(self) -> np.ndarray:
         """(S,) the free parameters' values before identification."""

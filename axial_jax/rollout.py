@@ -271,7 +271,7 @@ class Batched:
         """The scan inputs: signals on the device with their neighbours, (T,) shared or (B, T) per rollout."""
         arrays = step_inputs(signals, self.scene.dt)
         shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        return tuple(sharding.put(np.broadcast_to(a, shape), self.dtype) for a in arrays)
+        return jax.device_put(tuple(np.asarray(np.broadcast_to(a, shape), self.dtype) for a in arrays))
 
     def fitness(self, params, signals, objective, prescribed=True):
         """The objective of each rollout of the batch, (B,)."""

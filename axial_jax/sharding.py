@@ -76,12 +76,6 @@ def host():
         return None
 
 
-def put(value, dtype=None):
-    """A host value (array, list or scalar) as a device array of ``dtype`` on the default device: a
-    transfer, where ``jnp.asarray`` of a host value compiles a program for each shape."""
-    return jax.device_put(np.asarray(value, dtype))
-
-
 def host_devices():
     """``devices`` for an engine on the host CPU (None, all devices, where there is no CPU backend)."""
     cpu = host()
