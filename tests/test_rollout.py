@@ -230,3 +230,33 @@ def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(s
     assert reduced.auto(scene, scene_config.drive).name == "mjx"
     with pytest.raises(InputError, match="unroll"):
         MjxEngine(scene, scene_config.drive, unroll=0)
+
+
+def test_a_batch_of_one_is_its_row_of_a_batch(servo, engine):
+    """A single rollout (the twin's reference, scanned without vmap) is the rollout it is in a batch."""
+    params, cmd, one = servo
+    pair = interaction.broadcast(params, 2)._replace(k=np.array([params.k, 1.5 * params.k], np.float32))
+    both = engine.traces(pair, signals_from_command(cmd))
+    for name in ("force_N", "x_mm", "deformation_mm", "target_mm", "theta_deg", "inserted_mm"):
+        np.testing.assert_allclose(getattr(both, name)[0], getattr(one, name)[0], rtol=0, atol=1e-5, err_msg=name)
+    assert np.array_equal(both.ruptured[0], one.ruptured[0])
+    assert np.max(np.abs(both.force_N[1] - both.force_N[0])) > 0.01  # the other row is another tissue
+
+
+def test_host_values_reach_the_device_without_a_compile(engine, scene, scene_config):
+    """Scan inputs and parameter boxes are transfers: an eager conversion would compile a program for
+    every new shape, each one a device compile on a GPU (shapes chosen to be new in this process)."""
+    from axial_jax import parameters
+
+    lowered = []
+    listen = lambda event, secs, **kw: lowered.append(event) if event.endswith("jaxpr_to_mlir_module_duration") else None
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        t = np.arange(37) * scene.dt
+        xs = engine.inputs(Signals(t, t, t, t, t, np.ones(37)))
+        fit = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale", "contact_mm", "force_bias_N")
+        box = parameters.choose(scene_config, scene.gap_mm, fit).box()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert xs[0].shape == (37,) and box.lower.shape == (5,)
+    assert lowered == []
