@@ -407,9 +407,10 @@ def _objective(objective: Objective, force_only: bool) -> Objective:
 def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, rows: int = 1,
                   force_only: bool = False) -> float:
     """Compile the swarm step (and stop test) of an identification of ``rows`` recordings ``steps``
-    simulation steps long before they exist (e.g. while the twin records one, :func:`identify_recording`); :func:`identify` of
-    such recordings with this engine then reuses it. Returns the compile time (0: compiled already, or
-    an engine without a traceable batch). A wrong guess costs only time: identify compiles its own."""
+    simulation steps long before they exist (e.g. while the twin records one,
+    :func:`identify_recording`); :func:`identify` of such recordings with this engine then reuses it.
+    Returns the compile time (0: compiled already, or an engine without a traceable batch). A wrong
+    guess costs only time: identify compiles its own."""
     pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
     n = rows * config.repeats
     states = _start(config.seed, n, pset.size, config.pso, np.zeros(n, np.float32))

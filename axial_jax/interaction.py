@@ -82,7 +82,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
-    return jax.device_put(Params(*(np.asarray(v, dtype) for v in values)))  # a transfer, where jnp.asarray compiles
+    return jax.device_put(Params(*(np.asarray(v, dtype) for v in values)))  # a transfer: jnp.asarray compiles
 
 
 def broadcast(params: Params, n: int, xp=jnp) -> Params:

@@ -418,7 +418,7 @@ class MjxEngine(Batched):
         step = self._step(objective, prescribed, record, controller)
         if n == 1:
             first = lambda tree, axis: tree if axis is None else jax.tree_util.tree_map(lambda a: a[0], tree)
-            m = jax.tree_util.tree_map(lambda a, axis: first(a, axis), m, m_axes)
+            m = jax.tree_util.tree_map(first, m, m_axes)
             p, xs = first(p, 0), first(xs, xs_axis)
             (*_, j), out = jax.lax.scan(lambda c, inp: step(c, inp, m, p), initial(first(cst, cst_axis)), xs,
                                         unroll=self.unroll)

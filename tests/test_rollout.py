@@ -238,7 +238,7 @@ def test_a_batch_of_one_is_its_row_of_a_batch(servo, engine):
     pair = interaction.broadcast(params, 2)._replace(k=np.array([params.k, 1.5 * params.k], np.float32))
     both = engine.traces(pair, signals_from_command(cmd))
     for name in ("force_N", "x_mm", "deformation_mm", "target_mm", "theta_deg", "inserted_mm"):
-        np.testing.assert_allclose(getattr(both, name)[0], getattr(one, name)[0], rtol=0, atol=1e-5, err_msg=name)
+        np.testing.assert_allclose(getattr(both, name)[0], getattr(one, name)[0], atol=1e-5, err_msg=name)
     assert np.array_equal(both.ruptured[0], one.ruptured[0])
     assert np.max(np.abs(both.force_N[1] - both.force_N[0])) > 0.01  # the other row is another tissue
 
@@ -249,7 +249,11 @@ def test_host_values_reach_the_device_without_a_compile(engine, scene, scene_con
     from axial_jax import parameters
 
     lowered = []
-    listen = lambda event, secs, **kw: lowered.append(event) if event.endswith("jaxpr_to_mlir_module_duration") else None
+
+    def listen(event, secs, **kw):
+        if event.endswith("jaxpr_to_mlir_module_duration"):
+            lowered.append(event)
+
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
         t = np.arange(37) * scene.dt
