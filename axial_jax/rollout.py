@@ -17,6 +17,7 @@ objective accumulated inside the scan, O(batch) memory); the JAX engines
 which the swarm step, the polish and the intervals compile around.
 """
 
+import functools
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -242,16 +243,36 @@ def lean_forward(m, d, acceleration=mjx.fwd_acceleration):
     return d.replace(qacc=d.qacc_smooth)
 
 
+QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options for a program that runs once and briefly (a twin's reference): the CPU's loop emitters
+in place of its fusion emitters. On a 2-core CPU they compiled the reference in about 60 % of the time,
+to the same numbers up to float32 round-off; their code ran the swarm's step 2.4x slower, so every
+other program keeps the default."""
+
+
+@functools.cache
+def _quick_compile_options():
+    """:data:`QUICK_COMPILE` where this XLA knows its options, else None (the default compile)."""
+    try:
+        jax.jit(lambda x: x + 1, compiler_options=QUICK_COMPILE).lower(np.float32(0)).compile()
+    except RuntimeError:
+        return None
+    return QUICK_COMPILE
+
+
 class Batched:
     """``inputs``, ``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted
     program per kind of call (objective, mode, recording, controller), reused across calls of the same
     shapes. A subclass sets ``name`` and ``dtype`` (its scan's float type) and defines ``batch``."""
 
-    def __init__(self, scene: Scene, drive: Drive, devices=None):
-        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all)."""
+    def __init__(self, scene: Scene, drive: Drive, devices=None, quick_compile: bool = False):
+        """``devices``: where the batch is laid out (:func:`axial_jax.sharding.mesh`: None for all);
+        ``quick_compile``: compile with :data:`QUICK_COMPILE`, for a program that runs once and briefly
+        (a twin's reference), where the compile is most of its time."""
         self.scene = scene
         self.drive = drive
         self.mesh = sharding.mesh(devices)
+        self._compiler_options = _quick_compile_options() if quick_compile else None
         self._compiled = {}
 
     def check_mode(self, prescribed: bool):
@@ -262,7 +283,8 @@ class Batched:
         key = (objective, prescribed, record, controller, controller_state is None)
         if key not in self._compiled:
             self._compiled[key] = jax.jit(
-                lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst))
+                lambda p, xs, cst: self.batch(p, xs, objective, prescribed, record, controller, cst),
+                compiler_options=self._compiler_options)
         xs = self.inputs(signals)
         n = max(interaction.batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
         return self._compiled[key](interaction.broadcast(params, n, xp=np), xs, controller_state)
@@ -293,13 +315,14 @@ class MjxEngine(Batched):
     name = "mjx"
 
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1,
-                 constant_solves: bool = None):
+                 constant_solves: bool = None, quick_compile: bool = False):
         """``lean``: the step skips what this scene's chain makes constant (None: wherever
         :func:`constant_inertia` holds); ``unroll``: timesteps per iteration of the compiled scan;
         ``constant_solves``: the lean step's acceleration and Euler solves by constant inverses
         (:class:`ConstantSolves`, kept as ``self.solves``) instead of MJX's factorisations (None:
-        wherever its premises hold; True: required; False: MJX's, e.g. to compare)."""
-        super().__init__(scene, drive, devices)
+        wherever its premises hold; True: required; False: MJX's, e.g. to compare); ``quick_compile``: as
+        :class:`Batched`."""
+        super().__init__(scene, drive, devices, quick_compile)
         model = scene.tuned_model(drive)
         if lean is None:
             lean = constant_inertia(model)

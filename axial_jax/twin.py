@@ -17,7 +17,8 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     offsets (``config.rig``) are how it records: x counts from where the tip meets the
     surface at ``contact_mm``, and the force carries the sensor's tare ``force_bias_N``.
     A protocol beyond the feed's reach, or too long to record, is refused before any work.
-    Without an ``engine`` the puncture runs on MJX on the host CPU.
+    Without an ``engine`` the puncture runs on MJX on the host CPU, compiled quickly
+    (:data:`axial_jax.rollout.QUICK_COMPILE`).
     """
     drive.check_reach(protocol, scene.gap_mm, scene.feed_range_mm)
     sharding.check_batch(1, sharding.rollout_bytes(scene.model, drive.steps(protocol, scene.gap_mm, scene.dt)))
@@ -25,7 +26,8 @@ def simulate(scene: Scene, config: Config, protocol: drive.Protocol, force_noise
     signals = signals_from_command(drive.command(protocol, scene.gap_mm, scene.dt))
     if engine is None:  # one rollout, a chain of small steps: on the host CPU
         with sharding.on_host():
-            tr = rollout.MjxEngine(scene, config.drive, devices=sharding.host_devices()).traces(params, signals)
+            engine = rollout.MjxEngine(scene, config.drive, devices=sharding.host_devices(), quick_compile=True)
+            tr = engine.traces(params, signals)
     else:
         tr = engine.traces(params, signals)
     rng = np.random.default_rng(seed)

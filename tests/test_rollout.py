@@ -243,6 +243,17 @@ def test_a_batch_of_one_is_its_row_of_a_batch(servo, engine):
     assert np.max(np.abs(both.force_N[1] - both.force_N[0])) > 0.01  # the other row is another tissue
 
 
+def test_a_quick_compile_gives_the_same_rollout(servo, scene, scene_config):
+    """The twin's reference compiled quickly computes the same puncture, up to float32 round-off."""
+    params, cmd, one = servo
+    assert rollout._quick_compile_options() == rollout.QUICK_COMPILE  # this XLA knows the options
+    quick = MjxEngine(scene, scene_config.drive, quick_compile=True).traces(params, signals_from_command(cmd))
+    for name in ("force_N", "x_mm", "deformation_mm", "target_mm", "theta_deg"):
+        a, b = getattr(quick, name), getattr(one, name)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-4 * np.abs(b).max(), err_msg=name)
+    assert np.array_equal(quick.ruptured, one.ruptured)
+
+
 def test_host_values_reach_the_device_without_a_compile(engine, scene, scene_config):
     """Scan inputs and parameter boxes are transfers: an eager conversion would compile a program for
     every new shape, each one a device compile on a GPU (shapes chosen to be new in this process)."""
