@@ -501,13 +501,14 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     states = _start(config.seed, n, pset.size, config.pso, np.repeat(target, repeats).astype(np.float32))
 
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
-    bar.phase(f"compiling the step of {n} swarm(s) × {config.pso.n_particles} particles")
+    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles")
     start = time.perf_counter()
     if isinstance(engine, rollout.TraceableEngine):
         step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base)
+        note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
     else:
-        step, compile_s = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0
-    bar.running(f"compiled in {compile_s:.1f} s" if compile_s else "")
+        step, compile_s, note = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0, ""
+    bar.running(note)
     history = []
     while not np.asarray(_done(states, config.pso)).all():
         states = step(states)
