@@ -576,8 +576,10 @@ def _r2(recorded, fitted):
 
 @functools.lru_cache(maxsize=32)
 def _recorded(engine, objective):
-    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows)."""
-    return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True))
+    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows), compiled
+    quickly: it runs once per estimate."""
+    return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True),
+                   compiler_options=rollout.quick_compile_options())
 
 
 def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:

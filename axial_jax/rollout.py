@@ -244,14 +244,15 @@ def lean_forward(m, d, acceleration=mjx.fwd_acceleration):
 
 
 QUICK_COMPILE = {"xla_cpu_use_fusion_emitters": False}
-"""XLA options for a program that runs once and briefly (a twin's reference): the CPU's loop emitters
-in place of its fusion emitters. On a 2-core CPU they compiled the reference in about 60 % of the time,
-to the same numbers up to float32 round-off; their code ran the swarm's step 2.4x slower, so every
-other program keeps the default."""
+"""XLA options for a program that runs once and briefly (a twin's reference, an estimate's fit and
+intervals): the CPU's loop emitters in place of its fusion emitters (other backends ignore them). On a
+2-core CPU they compiled the reference in about 60 % of the time, to the same numbers up to float32
+round-off; their code ran the swarm's step 2.4x slower, so every program that runs long keeps the
+default."""
 
 
 @functools.cache
-def _quick_compile_options():
+def quick_compile_options():
     """:data:`QUICK_COMPILE` where this XLA knows its options, else None (the default compile)."""
     try:
         jax.jit(lambda x: x + 1, compiler_options=QUICK_COMPILE).lower(np.float32(0)).compile()
@@ -272,7 +273,7 @@ class Batched:
         self.scene = scene
         self.drive = drive
         self.mesh = sharding.mesh(devices)
-        self._compiler_options = _quick_compile_options() if quick_compile else None
+        self._compiler_options = quick_compile_options() if quick_compile else None
         self._compiled = {}
 
     def check_mode(self, prescribed: bool):

@@ -19,7 +19,7 @@ The formula holds at the least-squares optimum (the polish's), with independent
 noise per sample; memory is O(rows × steps) for the recorded residuals.
 """
 
-from functools import partial
+import functools
 from typing import NamedTuple
 
 import jax
@@ -28,7 +28,7 @@ import numpy as np
 from scipy import special
 
 from axial_jax import parameters as params_lib
-from axial_jax import units
+from axial_jax import rollout, units
 
 CONDITION_WARNING = 1e4
 """Condition numbers above this get a warning (ours): the best- and worst-determined relative
@@ -88,9 +88,8 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
                        corr_matrix)
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3))
 def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, estimate):
-    """Scaled residual channels (R, n) and their tangents (p, R, n); compiled once per engine/shape."""
+    """Scaled residual channels (R, n) and their tangents (p, R, n)."""
 
     def channels(theta):
         _, out = engine.batch(params_lib.apply(free, gap_mm, base, theta), xs, objective, prescribed=True,
@@ -103,6 +102,13 @@ def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, es
     p = estimate.shape[1]
     directions = jnp.stack([jnp.zeros_like(estimate).at[:, i].set(1.0) for i in range(p)])
     return jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
+
+
+@functools.cache
+def _compiled_channels():
+    """:func:`_channels` jitted (compiled once per engine and shape), compiled quickly: it runs once per
+    estimate."""
+    return jax.jit(_channels, static_argnums=(0, 1, 2, 3), compiler_options=rollout.quick_compile_options())
 
 
 def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
@@ -120,7 +126,8 @@ def residuals(engine, signals, estimate, objective, base, pset: params_lib.Param
     base = type(base)(*(jnp.asarray(v, dtype) for v in base))
     positive = np.asarray(weight)[np.asarray(weight) > 0]
     scale = jnp.sqrt(weight / float(np.median(positive)))
-    r, tangents = _channels(engine, objective, free, gap, xs, f_ref, e_ref, scale, base, jnp.asarray(estimate, dtype))
+    r, tangents = _compiled_channels()(engine, objective, free, gap, xs, f_ref, e_ref, scale, base,
+                                       jnp.asarray(estimate, dtype))
     keep = np.asarray(weight) > 0
     used = [g for g, on in enumerate((objective.use_force, objective.use_deformation)) if on]
     mask = np.concatenate([keep] * len(used))

@@ -246,7 +246,7 @@ def test_a_batch_of_one_is_its_row_of_a_batch(servo, engine):
 def test_a_quick_compile_gives_the_same_rollout(servo, scene, scene_config):
     """The twin's reference compiled quickly computes the same puncture, up to float32 round-off."""
     params, cmd, one = servo
-    assert rollout._quick_compile_options() == rollout.QUICK_COMPILE  # this XLA knows the options
+    assert rollout.quick_compile_options() == rollout.QUICK_COMPILE  # this XLA knows the options
     quick = MjxEngine(scene, scene_config.drive, quick_compile=True).traces(params, signals_from_command(cmd))
     for name in ("force_N", "x_mm", "deformation_mm", "target_mm", "theta_deg"):
         a, b = getattr(quick, name), getattr(one, name)
