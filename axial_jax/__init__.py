@@ -3,41 +3,43 @@
 The public API, in the order data flows: scene -> rollout -> fitness ->
 optimizer -> results -> reports. Units: mm·s·N at every user-facing surface,
 SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scene_config,
-IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification`).
+IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`).
 """
 
 import contextlib
 import io
-from importlib import metadata
 
 with contextlib.redirect_stdout(io.StringIO()):  # MJX prints that its optional Warp backend is absent
     from mujoco import mjx  # noqa: F401
 
-try:
-    __version__ = metadata.version("axial_jax")
-except metadata.PackageNotFoundError:  # a source tree that was not installed
-    __version__ = "0+unknown"
-
-from axial_jax.compensation import Compensation
-from axial_jax.drive import Drive, Protocol
+from axial_jax.control.compensation import Compensation
+from axial_jax.control.experiments import Depth, Positioning
+from axial_jax.control.trials import TissuePreset, TrialConfig
+from axial_jax.data.recording import Format, read
+from axial_jax.data.reference import Reference, read_csv
+from axial_jax.data.signals import Measurement, Signals, Trace
+from axial_jax.engines.native import NativeEngine
+from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.engines.rollout import Engine, MjxEngine, TraceableEngine
+from axial_jax.engines.twin import simulate
 from axial_jax.errors import InputError
-from axial_jax.experiments import Depth, Positioning
-from axial_jax.fitness import Objective
-from axial_jax.friction import Friction
-from axial_jax.identification import Bounds, IdentifyConfig, Result, compile_ahead, identify, identify_recording
-from axial_jax.interaction import Params, make_params
-from axial_jax.native import NativeEngine
-from axial_jax.parameters import ParameterSet
-from axial_jax.pso import PSOConfig
-from axial_jax.recording import Format, read
-from axial_jax.reduced import ReducedEngine
-from axial_jax.reference import Reference, read_csv
-from axial_jax.rollout import Engine, MjxEngine, TraceableEngine
-from axial_jax.scene import Rig, Scene, bundled_path
-from axial_jax.signals import Measurement, Signals, Trace
-from axial_jax.tissue import Layer, Tissue
-from axial_jax.trials import TissuePreset, TrialConfig
-from axial_jax.twin import simulate
+from axial_jax.identification.driver import (
+    Bounds,
+    IdentifyConfig,
+    Result,
+    compile_ahead,
+    identify,
+    identify_recording,
+)
+from axial_jax.model.drive import Drive, Protocol
+from axial_jax.model.fitness import Objective
+from axial_jax.model.friction import Friction
+from axial_jax.model.interaction import Params, make_params
+from axial_jax.model.parameters import ParameterSet
+from axial_jax.model.scene import Rig, Scene, bundled_path
+from axial_jax.model.tissue import Layer, Tissue
+from axial_jax.optim.pso import PSOConfig
+from axial_jax.version import __version__
 
 __all__ = [
     "Bounds", "Compensation", "Depth", "Drive", "Engine", "Format", "Friction", "IdentifyConfig", "InputError",

@@ -2,6 +2,6 @@
 
 import sys
 
-from axial_jax.cli import main
+from axial_jax.cli.main import main
 
 sys.exit(main())

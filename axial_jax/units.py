@@ -37,7 +37,7 @@ def per_mm_to_per_m(x):
 
 def per_mm_to_per_m_divided(x):
     """:func:`per_mm_to_per_m` as ``x / 1e-3``: the rollout parameters' conversion
-    (:func:`axial_jax.interaction.make_params`, :func:`axial_jax.parameters.apply`), whose
+    (:func:`axial_jax.model.interaction.make_params`, :func:`axial_jax.model.parameters.apply`), whose
     float32 rounding every identification has followed."""
     return x / MM
 

@@ -42,9 +42,9 @@ def run_script(name: str, parser, run, argv=None, compile_cache=False) -> int:
     try:
         args = parser().parse_args(argv)
         if compile_cache:
-            from axial_jax import cli
+            from axial_jax.cache import compile_cache
 
-            cli.compile_cache()
+            compile_cache()
         run(args)
         return 0
     except InputError as e:

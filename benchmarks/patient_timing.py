@@ -15,12 +15,15 @@ import sys
 import time
 
 import numpy as np
-
-from axial_jax import atomic, compensation, drive, experiments, results, rollout, sharding
-from axial_jax import trials as trials_lib
-from axial_jax.errors import InputError
-from axial_jax.scene import Scene
 from arguments import Parser, positive_int, run_script
+
+from axial_jax.control import compensation, experiments
+from axial_jax.control import trials as trials_lib
+from axial_jax.engines import rollout, sharding
+from axial_jax.errors import InputError
+from axial_jax.model import drive
+from axial_jax.model.scene import Scene
+from axial_jax.output import atomic, results
 
 
 def parser():

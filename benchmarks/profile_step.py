@@ -11,7 +11,7 @@ JAX device:
   instructions of the compiled time loop's body over the unroll);
 * a profile (``jax.profiler`` trace, --trace-steps steps) of those three MJX steps
   (lean, lean with MJX's solves, generic): device time per stage of the step (the named scopes of
-  :mod:`axial_jax.rollout`: interaction, kinematics, ..., sensor_acc, objective,
+  :mod:`axial_jax.engines.rollout`: interaction, kinematics, ..., sensor_acc, objective,
   euler), the device-busy share of the wall time (the rest is launch gaps and the
   host), per step;
 * the single reference rollout (servo mode, recorded, batch 1, the whole
@@ -33,11 +33,13 @@ import time
 import jax
 import numpy as np
 
-from axial_jax import atomic, drive, interaction, results, rollout, sharding
-from axial_jax.fitness import Objective
-from axial_jax.native import NativeEngine
-from axial_jax.reduced import ReducedEngine
-from axial_jax.signals import Signals, signals_from_command
+from axial_jax.data.signals import Signals, signals_from_command
+from axial_jax.engines import rollout, sharding
+from axial_jax.engines.native import NativeEngine
+from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.model import drive, interaction
+from axial_jax.model.fitness import Objective
+from axial_jax.output import atomic, results
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from arguments import Parser, positive_int, positive_ints, run_script  # noqa: E402

@@ -19,12 +19,15 @@ import sys
 import time
 
 import numpy as np
-
-from axial_jax import drive, parameters, plots, pso, reduced, results, rollout, sharding, twin
-from axial_jax import identification as identify_lib
-from axial_jax.errors import InputError
-from axial_jax.scene import Scene
 from arguments import Parser, positive_int, run_script
+
+from axial_jax.engines import reduced, rollout, sharding, twin
+from axial_jax.errors import InputError
+from axial_jax.identification import driver as identify_lib
+from axial_jax.model import drive, parameters
+from axial_jax.model.scene import Scene
+from axial_jax.optim import pso
+from axial_jax.output import plots, results
 
 
 def parser():

@@ -3,7 +3,7 @@
 The engines evaluate the identification's workload, the fitness of a batch of
 (k, c) candidates over the first --steps steps of the paper's puncture (60 mm at
 12.3 mm/s, sinusoidal rotation, prescribed motion), on the same scene in one run:
-MJX and the reduced engine (:mod:`axial_jax.reduced`) on the default JAX device
+MJX and the reduced engine (:mod:`axial_jax.engines.reduced`) on the default JAX device
 (compile timed apart, then --reps timed calls), the native engine on --threads CPU
 threads, in a child process run first: on the CPU backend, XLA after mujoco.batch
 in one process was seen to hang (see RESULTS.md). Prints and saves (result.json +
@@ -21,16 +21,19 @@ from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import numpy as np
-
-from axial_jax import atomic, drive, interaction, results, rollout, sharding, units
-from axial_jax.parameters import FIXED_BOXES
-from axial_jax.errors import InputError
-from axial_jax.fitness import Objective
-from axial_jax.native import NativeEngine
-from axial_jax.reduced import ReducedEngine
-from axial_jax.scene import Scene
-from axial_jax.signals import Signals, signals_from_command
 from arguments import Parser, positive_int, positive_ints, run_script
+
+from axial_jax import units
+from axial_jax.data.signals import Signals, signals_from_command
+from axial_jax.engines import rollout, sharding
+from axial_jax.engines.native import NativeEngine
+from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.errors import InputError
+from axial_jax.model import drive, interaction
+from axial_jax.model.fitness import Objective
+from axial_jax.model.parameters import FIXED_BOXES
+from axial_jax.model.scene import Scene
+from axial_jax.output import atomic, results
 
 ENGINES = ("mjx", "reduced", "native")
 JAX_ENGINES = {"mjx": rollout.MjxEngine, "reduced": ReducedEngine}

@@ -6,9 +6,9 @@ import jax
 import mujoco
 import pytest
 
-from axial_jax.drive import Protocol
-from axial_jax.rollout import MjxEngine
-from axial_jax.scene import Scene
+from axial_jax.engines.rollout import MjxEngine
+from axial_jax.model.drive import Protocol
+from axial_jax.model.scene import Scene
 
 if os.environ.get("AXIAL_JAX_CACHE"):
     jax.config.update("jax_compilation_cache_dir", os.environ["AXIAL_JAX_CACHE"])
@@ -40,6 +40,6 @@ def engine(scene, scene_config):
 
 @pytest.fixture(scope="session")
 def reduced(scene, scene_config):
-    from axial_jax.reduced import ReducedEngine
+    from axial_jax.engines.reduced import ReducedEngine
 
     return ReducedEngine(scene, scene_config.drive)

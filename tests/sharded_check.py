@@ -6,9 +6,12 @@ import sys
 import jax
 import numpy as np
 
-from axial_jax import drive, fitness, identification, interaction, pso, rollout, twin
-from axial_jax.scene import Scene
-from axial_jax.signals import signals_from_command
+from axial_jax.data.signals import signals_from_command
+from axial_jax.engines import rollout, twin
+from axial_jax.identification import driver as identification
+from axial_jax.model import drive, fitness, interaction
+from axial_jax.model.scene import Scene
+from axial_jax.optim import pso
 
 
 def main():

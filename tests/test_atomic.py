@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from axial_jax import atomic
 from axial_jax.errors import InputError
+from axial_jax.output import atomic
 
 OLD = {"result.json": "old", "history.npz": "old", "convergence.png": "old", "tissue.png": "old"}
 NEW = {"result.json": "new", "history.npz": "new", "scatter.png": "new"}

@@ -7,9 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from axial_jax import cli, progress
+from axial_jax import progress
+from axial_jax.cli.main import main as cli
+from axial_jax.data.reference import read_csv
 from axial_jax.errors import InputError
-from axial_jax.reference import read_csv
 
 SMALL = ["--particles", "12", "--repeats", "2", "--iterations", "3", "--quiet"]
 
@@ -123,7 +124,7 @@ def test_bad_config(tmp_path, capsys, toml, message):
 def test_toml_values_apply_and_flags_override(tmp_path):
     from argparse import Namespace
 
-    from axial_jax.commands.identify import configure
+    from axial_jax.cli.identify import configure
 
     toml = {"repeats": 4, "pso": {"n_particles": 20, "levy_beta": 1.5}, "bounds": {"c_Ns_per_mm": [0.2, 1.5]}}
     args = Namespace(particles=8, iterations=None, fit_target=None, levy_beta=None, levy_alpha0=None,
@@ -140,7 +141,7 @@ def test_bad_simulate_noise(tmp_path, capsys):
 
 
 def test_no_traceback_from_the_installed_entry_point(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "axial_jax.cli", "identify", "--reference",
+    proc = subprocess.run([sys.executable, "-m", "axial_jax.cli.main", "identify", "--reference",
                            str(tmp_path / "missing.csv"), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
@@ -194,7 +195,8 @@ def test_velocity_data_refuses_devices(tmp_path, capsys):
 
 
 def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
-    from axial_jax import plots, results, velocity
+    from axial_jax.output import plots, results
+    from axial_jax.velocity import study as velocity
 
     data = tmp_path / "v.csv"
     v = np.repeat(np.linspace(10, 15, 11), 2)

@@ -7,11 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from axial_jax import compensation, interaction
-from axial_jax.compensation import FORCE_LIMIT, Compensation
-from axial_jax.drive import Protocol, command
+from axial_jax.control import compensation
+from axial_jax.control.compensation import FORCE_LIMIT, Compensation
+from axial_jax.data.signals import Measurement, signals_from_command
 from axial_jax.errors import InputError
-from axial_jax.signals import Measurement, signals_from_command
+from axial_jax.model import interaction
+from axial_jax.model.drive import Protocol, command
 
 PRESET = 0.03  # m
 K = 2.165

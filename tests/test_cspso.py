@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from minima import outside_corner, rastrigin, rosenbrock
 
-from axial_jax import cspso
 from axial_jax.errors import InputError
+from axial_jax.optim import cspso
 
 CONFIG = cspso.CSPSOConfig(n_particles=30, max_iterations=300)
 REPEATS = 4

@@ -6,11 +6,14 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import drive, identification, interaction, pso, rollout, twin
+from axial_jax.data.signals import signals_from_command
+from axial_jax.engines import rollout, twin
+from axial_jax.engines.native import NativeEngine
 from axial_jax.errors import InputError
-from axial_jax.fitness import Objective
-from axial_jax.native import NativeEngine
-from axial_jax.signals import signals_from_command
+from axial_jax.identification import driver as identification
+from axial_jax.model import drive, interaction
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import pso
 
 ENGINES = ("mjx", "reduced", "native")
 

@@ -7,10 +7,12 @@ import pytest
 from conftest import SHORT
 from test_compensation import CONTROLLER, LOOP
 
-from axial_jax import cli, drive, experiments, parameters, trials
+from axial_jax.cli.main import main as cli
+from axial_jax.control import experiments, trials
 from axial_jax.errors import InputError
-from axial_jax.identification import IdentifyConfig
-from axial_jax.pso import PSOConfig
+from axial_jax.identification.driver import IdentifyConfig
+from axial_jax.model import drive, parameters
+from axial_jax.optim.pso import PSOConfig
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
 
@@ -89,7 +91,7 @@ def test_compensate_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, argv)
 
 
 def test_identified_result_file_gives_the_nominal(tmp_path):
-    from axial_jax.commands.compensate import nominal
+    from axial_jax.cli.compensate import nominal
     path = tmp_path / "result.json"
     path.write_text(json.dumps({"k_N_per_mm": 2.1, "c_Ns_per_mm": 0.8}))
     args = cli.parser().parse_args(["compensate", "--identified", str(path)])

@@ -21,7 +21,7 @@ import sys
 import numpy as np
 import pytest
 
-from axial_jax.cli import main
+from axial_jax.cli.main import main
 
 SEED_2_63 = str(2**63)
 HUGE = str(2**31 - 1)  # the largest count positive_int accepts
@@ -175,7 +175,7 @@ def test_a_huge_identify_batch_is_one_line_before_allocating(area):
     def cap():
         resource.setrlimit(resource.RLIMIT_AS, (32 * 2**30, 32 * 2**30))
     before = _tree(area)
-    proc = subprocess.run([sys.executable, "-m", "axial_jax.cli", "identify", "--reference", str(area / "good.csv"),
+    proc = subprocess.run([sys.executable, "-m", "axial_jax.cli.main", "identify", "--reference", str(area / "good.csv"),
                            "--repeats", "100000", "--particles", "100000", "--iterations", "1", "--engine",
                            "reduced", "--quiet", "--out", str(area / "out")],
                           capture_output=True, text=True, timeout=120, preexec_fn=cap)

@@ -4,11 +4,14 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from axial_jax import drive, identification, pso, twin
-from axial_jax.errors import InputError
-from axial_jax.reference import Reference
 from conftest import SHORT
+
+from axial_jax.data.reference import Reference
+from axial_jax.engines import twin
+from axial_jax.errors import InputError
+from axial_jax.identification import driver as identification
+from axial_jax.model import drive
+from axial_jax.optim import pso
 
 TRUTH = dict(k_N_per_mm=2.165, c_Ns_per_mm=0.754)
 # One configuration for every identification here, so the swarm step compiles once.

@@ -6,10 +6,14 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import cli, interaction, landscape, plots, twin
+from axial_jax.cli.main import main as cli
+from axial_jax.engines import twin
 from axial_jax.errors import InputError
-from axial_jax.fitness import Objective
-from axial_jax.identification import Bounds
+from axial_jax.identification import landscape
+from axial_jax.identification.driver import Bounds
+from axial_jax.model import interaction
+from axial_jax.model.fitness import Objective
+from axial_jax.output import plots
 
 # a box whose grid centre is the paper's truth (k = 2.165 N/mm, c = 0.754 N·s/mm)
 BOX = Bounds(k_N_per_mm=(1.865, 2.465), c_Ns_per_mm=(0.554, 0.954))

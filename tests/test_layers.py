@@ -12,22 +12,24 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS = (
-    ("foundation", ("errors", "units", "progress")),
-    ("physics", ("tissue", "friction", "drive", "interaction", "fitness", "finite")),
-    ("parameters and signals", ("parameters", "scene", "signals", "reference", "recording")),
-    ("engines", ("rollout", "reduced", "native", "sharding", "twin")),
-    ("optimisers", ("levy", "swarm", "pso", "cspso", "polish", "uncertainty")),
-    ("studies", ("identification", "landscape", "compensation", "trials", "experiments", "velocity", "polyfit")),
-    ("outputs", ("results", "atomic", "outputs", "plots", "report")),
-    ("command-line helpers", ("commands.common", "commands.formats")),
-    ("commands", ("commands.simulate", "commands.identify", "commands.landscape", "commands.compensate",
-                  "commands.velocity", "commands.report")),
-    ("command line and package", ("cli", "__main__", "commands", "")),
+    ("foundation", ("errors", "units", "progress", "cache", "version")),
+    ("model", ("model",)),
+    ("data", ("data",)),
+    ("engines", ("engines",)),
+    ("optimisers", ("optim",)),
+    ("identification", ("identification",)),
+    ("studies", ("control", "velocity")),
+    ("outputs", ("output",)),
+    ("command line", ("cli",)),
+    ("package", ("__main__", "")),
 )
-"""(layer, modules of axial_jax) bottom-up; "" is the package itself (its ``__init__``, the public API)."""
+"""(layer, its packages or foundation modules of axial_jax) bottom-up; a module belongs to the layer of its
+package; "" is the package itself (its ``__init__``, the public API)."""
 
-INDEPENDENT = {"commands"}
-"""Layers whose modules import none of each other: what two commands share lives in commands/common."""
+COMMANDS = "cli"
+SHARED = {"cli", "cli.common", "cli.formats", "cli.main"}
+"""The command line's package: its command modules import none of each other, only what they share (``cli.common``,
+``cli.formats``); ``cli.main`` finds the commands by name."""
 
 BENCHMARKS = "benchmarks"
 """On top of everything: the benchmark scripts use the library, never the command line's modules."""
@@ -53,7 +55,7 @@ def _layer(module: str):
         return len(LAYERS), BENCHMARKS
     key = module.removeprefix("axial_jax").removeprefix(".")
     for i, (name, members) in enumerate(LAYERS):
-        if key in members:
+        if key in members or key.partition(".")[0] in members:
             return i, name
     raise KeyError(module)
 
@@ -73,7 +75,7 @@ def _targets(module: str, node) -> list:
     return [name for name in dict.fromkeys(names) if name in MODULES and name != module]
 
 
-SAVES = ("studies", "outputs")
+SAVES = {("identification", "outputs"), ("studies", "outputs")}
 """(layer, the higher layer its result objects' ``save`` methods may import)."""
 
 
@@ -93,8 +95,13 @@ def _imports() -> list:
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 edges += [(module, target, path, node.lineno) for target in _targets(module, node)
-                          if not (id(node) in saves and (_layer(module)[1], _layer(target)[1]) == SAVES)]
+                          if not (id(node) in saves and (_layer(module)[1], _layer(target)[1]) in SAVES)]
     return edges
+
+
+def _command(module: str) -> bool:
+    key = module.removeprefix("axial_jax.")
+    return key.startswith(f"{COMMANDS}.") and key not in SHARED
 
 
 def _where(path, line) -> str:
@@ -118,15 +125,15 @@ def test_no_module_imports_a_higher_layer_or_a_sibling_command():
         if high > low:
             problems.append(f"{_where(path, line)}: {importer} ({low_name}) imports {imported}, of the higher "
                             f"layer {high_name}")
-        elif high == low and low_name in INDEPENDENT:
+        elif _command(importer) and _command(imported):
             problems.append(f"{_where(path, line)}: {importer} imports {imported}: one command imports no "
-                            f"other (shared pieces go to commands/common or the library)")
+                            f"other (shared pieces go to cli/common or the library)")
     assert not problems, "imports against the layers:\n" + "\n".join(problems)
 
 
 def test_benchmarks_use_the_library_not_the_command_line():
     problems = [f"{_where(path, line)}: {importer} imports {imported}" for importer, imported, path, line in _imports()
-                if importer.startswith(f"{BENCHMARKS}.") and imported.startswith("axial_jax.commands")]
+                if importer.startswith(f"{BENCHMARKS}.") and imported.startswith("axial_jax.cli")]
     assert not problems, "benchmarks importing the command line's modules:\n" + "\n".join(problems)
 
 
@@ -162,7 +169,7 @@ def test_no_import_cycles():
 
 def test_the_check_sees_lazy_and_relative_imports():
     """The parser's own cases: an import inside a function, ``from package import module``, relative."""
-    tree = ast.parse("def f():\n    from axial_jax import plots\nfrom . import units\nfrom .scene import Scene\n")
+    tree = ast.parse("def f():\n    from axial_jax.output import plots\nfrom . import signals\nfrom ..model.scene import Scene\n")
     nodes = [n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
-    found = sorted(t for n in nodes for t in _targets("axial_jax.reference", n))
-    assert found == ["axial_jax.plots", "axial_jax.scene", "axial_jax.units"]
+    found = sorted(t for n in nodes for t in _targets("axial_jax.data.reference", n))
+    assert found == ["axial_jax.data.signals", "axial_jax.model.scene", "axial_jax.output.plots"]

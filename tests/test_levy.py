@@ -6,8 +6,8 @@ import jax
 import numpy as np
 import pytest
 
-from axial_jax import levy
 from axial_jax.errors import InputError
+from axial_jax.optim import levy
 
 N = 1_000_000
 # One compile for every alpha: the shape is static, alpha is traced.

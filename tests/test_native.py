@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import drive, interaction
+from axial_jax.data.signals import Signals, signals_from_command
+from axial_jax.engines.native import NativeEngine
 from axial_jax.errors import InputError
-from axial_jax.fitness import Objective
-from axial_jax.native import NativeEngine
-from axial_jax.signals import Signals, signals_from_command
+from axial_jax.model import drive, interaction
+from axial_jax.model.fitness import Objective
 
 K_N_PER_M = np.array([1700.0, 2900.0])
 C_NS_PER_M = np.array([300.0, 1800.0])

@@ -12,11 +12,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from axial_jax import cli, identification, parameters, polish, pso, twin
-from axial_jax.drive import Protocol
+from axial_jax.cli.main import main as cli
+from axial_jax.data.reference import Reference
+from axial_jax.engines import twin
 from axial_jax.errors import InputError
-from axial_jax.reference import Reference
-from axial_jax.tissue import Layer
+from axial_jax.identification import driver as identification
+from axial_jax.model import parameters
+from axial_jax.model.drive import Protocol
+from axial_jax.model.tissue import Layer
+from axial_jax.optim import polish, pso
 
 PUNCTURE = Protocol(depth_mm=20.0, velocity_mm_s=12.3, rotation=False, dwell_s=1.5)
 NOISE = dict(force_noise_N=0.02, deformation_noise_mm=0.01)

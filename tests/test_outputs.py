@@ -9,8 +9,9 @@ import tempfile
 
 import pytest
 
-from axial_jax import atomic, outputs
-from axial_jax.cli import main
+from axial_jax.cli.main import main
+from axial_jax.output import atomic
+from axial_jax.output import checks as outputs
 
 DIRECTORY_COMMANDS = ("identify", "compensate", "velocity", "landscape")
 

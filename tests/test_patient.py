@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 from test_compensation import CONTROLLER, LOOP
 
-from axial_jax import cli, compensation, experiments, trials
+from axial_jax.cli.main import main as cli
+from axial_jax.control import compensation, experiments, trials
+from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
-from axial_jax.pso import PSOConfig
-from axial_jax.signals import Measurement
+from axial_jax.optim.pso import PSOConfig
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
 COHORT = experiments.Cohort(patients=2, needles=3, plan_velocities_mm_s=(12.3, 20.0),

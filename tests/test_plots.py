@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from matplotlib.patches import Ellipse
 
-from axial_jax import plots
+from axial_jax.output import plots
 
 TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
 

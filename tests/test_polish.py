@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax import interaction, parameters, polish, rollout, twin, uncertainty
+from axial_jax.engines import rollout, twin
 from axial_jax.errors import InputError
-from axial_jax.fitness import Objective
+from axial_jax.model import interaction, parameters
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import polish, uncertainty
 
 TRUTH = np.array([2.165, 0.754])
 # before rupture the tissue is pushed, after it cut and dragged, then the needle stops (SHORT covers all)

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from minima import outside_corner, rastrigin, rosenbrock, sphere
 
-from axial_jax import pso
 from axial_jax.errors import InputError
+from axial_jax.optim import pso
 
 REPEATS = 4
 BENCH = pso.PSOConfig(n_particles=40, max_iterations=500, fit_target=1e-6)

@@ -5,10 +5,10 @@ import argparse
 import numpy as np
 import pytest
 
-from axial_jax.commands import formats
+from axial_jax.cli import formats
+from axial_jax.data.recording import MAX_FORCE_N, MAX_SIMULATED_S, Format, check_plausible, noise_std, read
+from axial_jax.data.reference import Reference, read_csv
 from axial_jax.errors import InputError
-from axial_jax.recording import MAX_FORCE_N, MAX_SIMULATED_S, Format, check_plausible, noise_std, read
-from axial_jax.reference import Reference, read_csv
 
 
 def puncture(rate_hz=1000.0, seconds=2.0, velocity=10.0, noise=0.01, seed=0):

@@ -4,14 +4,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from axial_jax import drive, fitness, interaction
-from axial_jax.errors import InputError
-from axial_jax.reduced import ReducedEngine
-from axial_jax.rollout import MjxEngine
-from axial_jax.signals import Signals, signals_from_command
-from axial_jax.tissue import Layer, Tissue
 from conftest import SHORT
+
+from axial_jax.data.signals import Signals, signals_from_command
+from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.engines.rollout import MjxEngine
+from axial_jax.errors import InputError
+from axial_jax.model import drive, fitness, interaction
+from axial_jax.model.tissue import Layer, Tissue
 
 K = (1612.0, 3164.0, 1612.0, 3164.0, 2165.0)  # N/m: the identification box's corners and the scene's k
 C = (100.0, 100.0, 2000.0, 2000.0, 754.0)  # N·s/m

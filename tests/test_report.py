@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from axial_jax import plots, report, results
-from axial_jax.cli import main
+from axial_jax.cli.main import main
+from axial_jax.output import plots, report, results
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

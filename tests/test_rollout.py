@@ -4,11 +4,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from axial_jax import drive, fitness, interaction, rollout
-from axial_jax.rollout import MjxEngine
-from axial_jax.signals import Signals, signals_from_command
 from conftest import SHORT
+
+from axial_jax.data.signals import Signals, signals_from_command
+from axial_jax.engines import rollout
+from axial_jax.engines.rollout import MjxEngine
+from axial_jax.model import drive, fitness, interaction
 
 
 @pytest.fixture(scope="module")
@@ -213,7 +214,7 @@ def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(s
     lean=True is refused, lean=None takes the generic step and auto picks MJX over the reduced engine."""
     import mujoco
 
-    from axial_jax import reduced
+    from axial_jax.engines import reduced
     from axial_jax.errors import InputError
 
     pendulum = mujoco.MjModel.from_xml_string(
@@ -257,7 +258,7 @@ def test_a_quick_compile_gives_the_same_rollout(servo, scene, scene_config):
 def test_host_values_reach_the_device_without_a_compile(engine, scene, scene_config):
     """Scan inputs and parameter boxes are transfers: an eager conversion would compile a program for
     every new shape, each one a device compile on a GPU (shapes chosen to be new in this process)."""
-    from axial_jax import parameters
+    from axial_jax.model import parameters
 
     lowered = []
 

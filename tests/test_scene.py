@@ -6,7 +6,7 @@ import pytest
 from mujoco import mjx
 
 from axial_jax.errors import InputError
-from axial_jax.scene import Scene, bundled_path
+from axial_jax.model.scene import Scene, bundled_path
 
 
 def test_bundled_scene_loads_in_mujoco_and_mjx(scene):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from axial_jax import sharding
+from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from minima import CENTRE, rosenbrock, shifted_quadratic, sphere
 
-from axial_jax import cspso, pso, swarm
+from axial_jax.optim import cspso, pso, swarm
 
 ALGORITHMS = {
     "pso": (pso, pso.PSOConfig(n_particles=30, max_iterations=400, fit_target=1e-6)),

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from axial_jax import friction, tissue
+from axial_jax.model import friction, tissue
 
 
 def test_mjx_tissue_joint_follows_analytic_creep(scene, scene_config):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.special
 
-from axial_jax import uncertainty
+from axial_jax.optim import uncertainty
 
 TRUE = np.array([2.0, -0.5])
 

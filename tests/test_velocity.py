@@ -6,8 +6,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from axial_jax import cli, cspso, friction, polyfit, velocity
+from axial_jax.cli.main import main as cli
 from axial_jax.errors import InputError
+from axial_jax.model import friction
+from axial_jax.optim import cspso, polyfit
+from axial_jax.velocity import study as velocity
 
 FAST = cspso.CSPSOConfig(n_particles=20, max_iterations=40)
 

@@ -1,0 +1,212 @@
+"""What the subcommands share: TOML configuration, the scene flag, overrides, the twin reference."""
+
+import argparse
+import dataclasses
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+from axial_jax import progress
+from axial_jax.data.reference import read_csv
+from axial_jax.engines import twin
+from axial_jax.errors import InputError
+from axial_jax.model import drive, parameters
+from axial_jax.model.scene import Scene
+
+SECTIONS = frozenset({"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"})
+"""The TOML sections of the identification-style commands."""
+
+
+def check_sections(toml: dict, known=SECTIONS):
+    """Unknown TOML sections are errors (a typo would otherwise be ignored)."""
+    for key, value in toml.items():
+        if isinstance(value, dict) and key not in known:
+            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(known))})")
+
+
+def load_toml(path) -> dict:
+    """A TOML configuration file as a dict (empty when no path)."""
+    if path is None:
+        return {}
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise InputError(f"config file not found: {path}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"config file {path} is not UTF-8 text") from None
+    except IsADirectoryError:
+        raise InputError(f"config file {path} is a directory") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"config file {path} is not valid TOML: {e}") from None
+    except OSError as e:
+        raise InputError(f"cannot read config file {path}: {e}") from None
+
+
+def build(cls, base, values: dict, section: str):
+    """``base`` (an instance of dataclass ``cls``) with ``values`` replaced; unknown keys are errors."""
+    if not isinstance(values, dict):
+        raise InputError(f"config [{section}] must be a table")
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in values:
+        if key not in names:
+            raise InputError(f"unknown config key {key!r} in [{section}] (known: {', '.join(names)})")
+    try:
+        return dataclasses.replace(base, **values)
+    except TypeError as e:
+        raise InputError(f"bad config in [{section}]: {e}") from None
+
+
+def overrides(args, mapping: dict) -> dict:
+    """{field: flag value} for the flags the user gave (argparse default None means not given)."""
+    return {field: getattr(args, flag) for flag, field in mapping.items() if getattr(args, flag, None) is not None}
+
+
+def add_scene(parser):
+    parser.add_argument("--scene", metavar="PATH", default=None,
+                        help="MJCF scene file (SI units inside); default: the bundled prostate phantom")
+    parser.add_argument("--config", metavar="FILE.toml", default=None,
+                        help="TOML configuration; flags override its values")
+
+
+def add_devices(parser):
+    parser.add_argument("--devices", type=positive_int, default=None, metavar="N",
+                        help="lay the rollout batch over the first N devices (default: all visible devices)")
+
+
+def add_quiet(parser):
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress on stderr (the bar on a terminal, its start and end lines elsewhere); "
+                             "the summary line and the warnings still print")
+
+
+def add_protocol(p):
+    """The puncture protocol flags of the twin reference (simulate, identify, landscape)."""
+    p.add_argument("--depth", type=float, default=None, metavar="MM",
+                   help="insertion depth past the tissue surface, mm (default 60)")
+    p.add_argument("--velocity", type=float, default=None, metavar="MM_S",
+                   help="insertion velocity, mm/s (default 12.3)")
+    p.add_argument("--rotation", action=argparse.BooleanOptionalAction, default=None,
+                   help="sinusoidal rotation puncture (default) or direct puncture (--no-rotation); "
+                        "rotation f = 1.32 Hz, peak-to-peak angle 202.88 deg")
+
+
+PROTOCOL_FLAGS = {"depth": "depth_mm", "velocity": "velocity_mm_s", "rotation": "rotation"}
+
+
+def protocol(args, toml):
+    """The twin's puncture protocol: [protocol] from TOML, then the flags."""
+    base = build(drive.Protocol, drive.Protocol(), toml.get("protocol", {}), "protocol")
+    return build(drive.Protocol, base, overrides(args, PROTOCOL_FLAGS), "protocol")
+
+
+def twin_puncture(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=None, quiet=False):
+    """One twin puncture, with its compile and run shown on stderr unless ``quiet``."""
+    with progress.Progress("twin", 1, "puncture", enabled=not quiet) as bar:
+        bar.phase(f"compiling and simulating {prot.depth_mm:g} mm at {prot.velocity_mm_s:g} mm/s")
+        ref = twin.simulate(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
+        bar.update(1)
+        bar.close(f"{len(ref.t_s)} samples")
+    return ref
+
+
+def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, deformation_noise_mm=0.0, seed=0):
+    """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's).
+
+    Returns (reference, its source for result.json, the truth or None).
+    """
+    if args.reference is not None:
+        return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
+    truth = dict(parameters.PAPER_TRUTH, **toml.get("truth", {}))
+    truth_cfg = with_settings(scene_cfg, truth, "truth")
+    prot = protocol(args, toml)
+    ref = twin_puncture(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine, args.quiet)
+    source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
+                       "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
+    return ref, source, truth
+
+
+def warn(notes):
+    """Each distinct warning once, on stderr."""
+    for note in dict.fromkeys(notes):
+        print(f"axial-jax: warning: {note}", file=sys.stderr)
+
+
+def scene_and_config(args, toml: dict):
+    """The scene and its physical configuration, with [tissue], [friction], [drive] from TOML applied."""
+    scene = Scene(args.scene)
+    cfg = scene.default_config()
+    tissue = build(type(cfg.tissue), cfg.tissue, toml.get("tissue", {}), "tissue")
+    friction = build(type(cfg.friction), cfg.friction, toml.get("friction", {}), "friction")
+    drive = build(type(cfg.drive), cfg.drive, toml.get("drive", {}), "drive")
+    return scene, dataclasses.replace(cfg, tissue=tissue, friction=friction, drive=drive)
+
+
+def build_config_tissue(cfg, values: dict, section: str):
+    """The scene configuration with some Tissue fields replaced."""
+    from axial_jax.model.tissue import Tissue
+
+    return dataclasses.replace(cfg, tissue=build(Tissue, cfg.tissue, values, section))
+
+
+def with_settings(cfg, values: dict, source: str):
+    """The configuration with named parameters (:mod:`axial_jax.model.parameters`) and ``tip_law`` set;
+    values may be numbers or their text; ``source`` (a flag or section) names them in errors."""
+    values = dict(values)
+    if "tip_law" in values:
+        cfg = build_config_tissue(cfg, {"tip_law": values.pop("tip_law")}, source)
+    numbers = {n: v if isinstance(v, (int, float)) and not isinstance(v, bool) else number(source, n, str(v))
+               for n, v in values.items()}
+    return parameters.with_values(cfg, numbers) if numbers else cfg
+
+
+def engine(args, scene, scene_cfg):
+    """The rollout engine ``--engine`` names (MJX for a command without the flag), over ``--devices``;
+    auto: the exact reduced engine where the scene admits it, else MJX."""
+    from axial_jax.engines import native, reduced, rollout
+
+    name = getattr(args, "engine", "mjx")
+    devices = getattr(args, "devices", None)
+    if name == "native":
+        if devices is not None:
+            raise InputError("--devices lays out an MJX or reduced batch; the native engine uses CPU threads")
+        return native.NativeEngine(scene, scene_cfg.drive)
+    cls = {"auto": reduced.auto, "reduced": reduced.ReducedEngine, "mjx": rollout.MjxEngine}[name]
+    return cls(scene, scene_cfg.drive, devices=devices)
+
+
+def pairs(items, flag, split_value=None):
+    """NAME=VALUE items from repeated and comma-separated flag values."""
+    out = {}
+    for item in items or []:
+        for part in (p.strip() for p in item.split(",")):
+            if not part:
+                continue
+            name, eq, value = part.partition("=")
+            if not eq or not name.strip() or not value.strip():
+                raise InputError(f"{flag} expects NAME=VALUE, got {part!r}")
+            out[name.strip()] = value.strip() if split_value is None else split_value(name.strip(), value.strip())
+    return out
+
+
+def number(flag, name, text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{flag} {name}: {text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise InputError(f"{flag} {name}: {text!r} is not finite")
+    return value
+
+
+def positive_int(text):
+    """argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value < 2**31:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value

@@ -1,0 +1,68 @@
+"""The ``axial-jax`` command line. Bad input: one line on stderr, exit status 2."""
+
+import argparse
+import importlib
+import sys
+import warnings
+
+from axial_jax.cache import compile_cache
+from axial_jax.errors import InputError
+from axial_jax.output import checks as outputs
+from axial_jax.version import __version__
+
+COMMANDS = ("simulate", "identify", "report", "velocity", "landscape", "compensate")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise InputError(message)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="axial-jax", description="The axial-jax command line: needle-tissue identification "
+                "and axial compensation (units: mm, s, N).")
+    p.add_argument("--version", action="version", version=f"axial-jax {__version__}")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() first, to run one command over several hosts "
+                        "(every process runs the same command; the cluster is detected from the environment)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name in COMMANDS:
+        importlib.import_module(f"axial_jax.cli.{name}").register(sub)
+    return p
+
+
+def _distributed():
+    """Join the cluster the environment describes; none found is one line, not a traceback."""
+    import jax
+
+    try:
+        jax.distributed.initialize()
+    except Exception as e:  # jax raises ValueError or RuntimeError, depending on what is missing
+        reason = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise InputError(f"--distributed: no cluster to join ({reason})") from None
+
+
+def main(argv=None) -> int:
+    # the library's warnings land in each result and its summary: printed once, by the command
+    warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
+    try:
+        args = parser().parse_args(argv)
+        outputs.check(args)
+        if args.distributed:
+            _distributed()
+        compile_cache()
+        return args.func(args) or 0
+    except InputError as e:
+        print(f"axial-jax: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # writing the result: disk full, permissions changed during the run
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"axial-jax: error: {where}{e.strerror or e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("axial-jax: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

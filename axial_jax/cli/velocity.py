@@ -1,0 +1,96 @@
+"""``axial-jax velocity``: the puncture-velocity study (paper Figs. 10-12), on the twin or on measured data."""
+
+import argparse
+
+from axial_jax.cli import common
+from axial_jax.engines import sharding
+from axial_jax.errors import InputError
+from axial_jax.model import drive
+from axial_jax.optim import cspso
+from axial_jax.velocity import study as velocity_lib
+
+FLAGS = {"depth": "depth_mm", "degree": "degree", "seed": "seed", "groups": "groups", "runs": "runs",
+         "searches": "searches"}
+
+SECTIONS = {"study", "variability", "cspso", "tissue", "friction", "drive"}
+
+
+def register(sub):
+    p = sub.add_parser("velocity", help="optimal insertion velocity: sweeps, polynomial fit, CS-PSO, surface",
+                       description="The puncture-velocity study: direct punctures at the coarse velocities "
+                       "(2-30 mm/s) and the fine sweep (10-15 mm/s, groups x runs), a polynomial fit f(v) of "
+                       "the axial deviation (mm) against velocity (mm/s) with its R², its minimum by CS-PSO, "
+                       "and the depth-velocity surface over 54-60 mm. With --data, the fit and the minimum "
+                       "of measured data instead.")
+    p.add_argument("--depth", type=float, default=None, metavar="MM",
+                   help="depth of the coarse and fine sweeps, mm (default 50)")
+    p.add_argument("--data", metavar="FILE.csv", default=None,
+                   help="measured data: header velocity_mm_s,deviation_mm, one row per run "
+                        "(repeated velocities allowed); skips the twin")
+    p.add_argument("--degree", type=common.positive_int, default=None,
+                   help="degree of the fitted polynomial f(v) (default 3)")
+    p.add_argument("--groups", type=common.positive_int, default=None,
+                   help="fine-sweep velocities over 10-15 mm/s (default 50)")
+    p.add_argument("--runs", type=common.positive_int, default=None,
+                   help="runs per velocity, each its own seeded trial (default 5)")
+    p.add_argument("--searches", type=common.positive_int, default=None,
+                   help="independent CS-PSO minimisations of each f(v) (default 10)")
+    p.add_argument("--surface", action=argparse.BooleanOptionalAction, default=True,
+                   help="the depth-velocity surface over 54-60 mm (default on; --no-surface skips it)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the trials and the searches, 0 to 2**32 - 1 (default 0)")
+    common.add_scene(p)
+    common.add_devices(p)
+    p.add_argument("--out", metavar="DIR", default="results/velocity",
+                   help="result directory (default results/velocity)")
+    common.add_quiet(p)
+    p.set_defaults(func=run)
+
+
+def configure(args, toml) -> velocity_lib.Study:
+    """The study from TOML ([study], [variability], [cspso]), then flags."""
+    for key, value in toml.items():
+        if not isinstance(value, dict):
+            raise InputError(f"unexpected top-level config key {key!r} (known sections: {', '.join(sorted(SECTIONS))})")
+        if key not in SECTIONS:
+            raise InputError(f"unknown config section [{key}] (known: {', '.join(sorted(SECTIONS))})")
+    base = velocity_lib.Study()
+    variability = common.build(velocity_lib.Variability, base.variability, toml.get("variability", {}),
+                               "variability")
+    search = common.build(cspso.CSPSOConfig, base.cspso, toml.get("cspso", {}), "cspso")
+    study = common.build(velocity_lib.Study, base, toml.get("study", {}), "study")
+    values = common.overrides(args, FLAGS)
+    if not args.surface:
+        values["surface_depths_mm"] = ()
+    study = common.build(velocity_lib.Study, study, dict(values, variability=variability, cspso=search), "study")
+    if not 0 <= study.seed < 2**32:
+        raise InputError(f"--seed must be in [0, 2**32), got {study.seed}")
+    return study
+
+
+def check_study(scene, study):
+    """Refuse, before any work, sweeps beyond the feed's reach or the rig's velocity, or too large a batch."""
+    deepest = max((study.depth_mm, *study.surface_depths_mm))
+    for depth_mm, velocities, n in ((study.depth_mm, study.coarse_mm_s, len(study.coarse_mm_s)),
+                                    (deepest, study.fine_range_mm_s, study.groups)):
+        protocols = [drive.Protocol(depth_mm, v, rotation=False, dwell_s=study.dwell_s) for v in velocities]
+        drive.check_reach(protocols[0], scene.gap_mm, scene.feed_range_mm)
+        steps = max(drive.steps(p, scene.gap_mm, scene.dt) for p in protocols)
+        sharding.check_batch(n * study.runs, sharding.rollout_bytes(scene.model, steps))
+
+
+def run(args):
+    toml = common.load_toml(args.config)
+    study = configure(args, toml)
+    if args.data is not None:
+        if args.devices is not None:
+            raise InputError("--devices lays out the twin's sweeps; --data runs none")
+        result = velocity_lib.study_data(args.data, study)
+    else:
+        scene, scene_cfg = common.scene_and_config(args, toml)
+        check_study(scene, study)
+        result = velocity_lib.study_twin(common.engine(args, scene, scene_cfg), scene, scene_cfg, study,
+                                         progress=not args.quiet)
+    result.save(args.out)
+    print(f"{result.summary()} -> {args.out}/result.json")
+    return 0

@@ -1,0 +1,138 @@
+"""Measured puncture signals: a rig's recording or a twin's, and their CSV form.
+
+Columns (header required): ``t_s, x_mm, force_N`` and, optionally,
+``deformation_mm`` (tissue deformation, e.g. from vision or laser ranging),
+``theta_deg`` (needle rotation) and ``target_mm`` (target displacement).
+"""
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from axial_jax import units
+from axial_jax.data.signals import Signals
+from axial_jax.errors import InputError
+
+REQUIRED = ("t_s", "x_mm", "force_N")
+OPTIONAL = ("deformation_mm", "theta_deg", "target_mm")
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A puncture recording in mm·s·N; optional channels are None when not measured."""
+
+    t_s: np.ndarray
+    x_mm: np.ndarray
+    force_N: np.ndarray
+    deformation_mm: Optional[np.ndarray] = None
+    theta_deg: Optional[np.ndarray] = None
+    target_mm: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        n = len(self.t_s)
+        if n < 2:
+            raise InputError(f"reference needs at least two samples, got {n}")
+        for name in REQUIRED + OPTIONAL:
+            a = getattr(self, name)
+            if a is None:
+                continue
+            if len(a) != n:
+                raise InputError(f"reference column {name} has {len(a)} samples, t_s has {n}")
+            bad = ~np.isfinite(a)
+            if bad.any():
+                raise InputError(f"reference column {name} has a non-finite value at sample {int(np.argmax(bad)) + 1}")
+        steps = np.diff(self.t_s)
+        if (steps <= 0).any():
+            raise InputError(f"reference time t_s is not strictly increasing at sample {int(np.argmax(steps <= 0)) + 2}")
+
+    @property
+    def has_deformation(self) -> bool:
+        return self.deformation_mm is not None
+
+    @property
+    def columns(self):
+        return tuple(n for n in REQUIRED + OPTIONAL if getattr(self, n) is not None)
+
+    @property
+    def sample_interval_s(self) -> float:
+        """The recording's median sample interval."""
+        return float(np.median(np.diff(self.t_s)))
+
+    def _grid(self, dt):
+        """Each sample's time since the first, the simulation grid on that clock, each sample's nearest step."""
+        since = self.t_s - self.t_s[0]
+        t = np.arange(int(math.floor(since[-1] / dt + 1e-9)) + 1) * dt
+        return since, t, np.clip(np.rint(since / dt).astype(np.int64), 0, len(t) - 1)
+
+    def signals(self, dt: float) -> Signals:
+        """The recording on a simulation grid of step dt, in SI.
+
+        The needle's motion (x, rotation) is interpolated linearly onto every step; the needle
+        starts at rest where the recording starts. The measured force and deformation are
+        compared where they were measured: each sample at its nearest step (several samples
+        on one step are averaged), and a step's objective weight is the time its samples stand
+        for (``count × median sample interval``; zero on steps with no sample). On a recording
+        sampled on the grid itself this is every step with weight dt. Time counts from the
+        first sample.
+        """
+        since, t, step = self._grid(dt)
+        at = lambda a: np.interp(t, since, a) if a is not None else np.zeros_like(t)
+        count = np.bincount(step, minlength=len(t)).astype(float)
+        mean = lambda a: (np.bincount(step, weights=a, minlength=len(t)) / np.maximum(count, 1)
+                          if a is not None else np.zeros_like(t))
+        weight = count * self.sample_interval_s
+        return Signals(t, units.mm_to_m(at(self.x_mm)), np.deg2rad(at(self.theta_deg)), mean(self.force_N),
+                       units.mm_to_m(mean(self.deformation_mm)), weight)
+
+    def resample(self, values, dt: float) -> np.ndarray:
+        """Per-step values of a simulation (…, T) at the recording's samples (…, N), by linear interpolation."""
+        since, t, _ = self._grid(dt)
+        values = np.asarray(values)
+        flat = values.reshape(-1, values.shape[-1])
+        out = np.stack([np.interp(since, t, row) for row in flat])
+        return out.reshape(*values.shape[:-1], len(self.t_s))
+
+    def to_csv(self) -> str:
+        """The recording as :func:`read_csv` reads it: a header, floats to 9 significant digits."""
+        names, text = self.columns, io.StringIO()
+        w = csv.writer(text, lineterminator="\n")
+        w.writerow(names)
+        for row in zip(*(getattr(self, n) for n in names)):
+            w.writerow([f"{v:.9g}" for v in row])
+        return text.getvalue()
+
+
+def read_csv(path) -> Reference:
+    """Read and validate a reference CSV; any problem is an :class:`InputError`."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as f:
+            rows = list(csv.reader(f))
+    except FileNotFoundError:
+        raise InputError(f"reference file not found: {path}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read reference {path}: {e}") from None
+    if not rows:
+        raise InputError(f"reference {path} is empty")
+    header = [h.strip() for h in rows[0]]
+    for name in REQUIRED:
+        if name not in header:
+            raise InputError(f"reference {path} has no column {name!r} (header: {','.join(header)})")
+    data = {}
+    for name in REQUIRED + OPTIONAL:
+        if name not in header:
+            continue
+        i = header.index(name)
+        values = []
+        for r, row in enumerate(rows[1:], start=2):
+            try:
+                values.append(float(row[i]))
+            except (IndexError, ValueError):
+                raise InputError(f"reference {path} line {r}: column {name} is not a number") from None
+        data[name] = np.asarray(values)
+    return Reference(**data)

@@ -1,0 +1,79 @@
+"""What flows between the rig, the engines and the studies (SI in, mm·s·N out).
+
+Per-step signals and the scan inputs every engine makes of them, traces, measurements.
+"""
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax import units
+from axial_jax.model import drive as drive_lib
+
+
+class Signals(NamedTuple):
+    """Per-step inputs shared by a batch (SI), on the simulation's time grid."""
+
+    t: np.ndarray  # (T,) time, s
+    x: np.ndarray  # (T,) feed displacement: commanded (servo) or prescribed (recorded), m
+    theta: np.ndarray  # (T,) needle rotation angle, commanded or prescribed, rad
+    force: np.ndarray  # (T,) reference axial force, N (zeros when there is none)
+    deformation: np.ndarray  # (T,) reference tissue deformation, m (zeros when there is none)
+    weight: np.ndarray = None  # (T,) objective weight of each step, s (None: dt at every step)
+
+
+def signals_from_command(cmd: drive_lib.Command) -> Signals:
+    """Signals of a commanded puncture with no reference to compare against."""
+    zeros = np.zeros_like(cmd.t)
+    return Signals(cmd.t, cmd.x, cmd.theta, zeros, zeros)
+
+
+class Trace(NamedTuple):
+    """Per-step outputs of a batch of rollouts, (B, T) each, in mm·s·N."""
+
+    t_s: np.ndarray
+    x_mm: np.ndarray  # linear displacement sensor (feed)
+    force_N: np.ndarray  # six-axis sensor, axial, positive when the tissue resists insertion
+    deformation_mm: np.ndarray  # tissue deformation
+    target_mm: np.ndarray  # target point displacement
+    theta_deg: np.ndarray  # needle rotation angle
+    ruptured: np.ndarray  # surface punctured (bool)
+    inserted_mm: np.ndarray  # inserted length carrying friction
+    controller: object = None  # per-step controller state (leaves (B, T, ...)), if a controller ran
+
+
+class Measurement(NamedTuple):
+    """What the rig's sensors read at the end of the previous step (SI)."""
+
+    x: jnp.ndarray  # linear displacement sensor, m
+    force: jnp.ndarray  # six-axis sensor, axial, N (positive when the tissue resists insertion)
+    deformation: jnp.ndarray  # tissue deformation, m
+
+
+def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, controller=None) -> Trace:
+    """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) outputs in SI."""
+    t = np.broadcast_to(np.asarray(t), x.shape)
+    return Trace(t, units.m_to_mm(x), force, units.m_to_mm(deformation), units.m_to_mm(target), np.rad2deg(theta),
+                 ruptured, units.m_to_mm(inserted), controller)
+
+
+def step_inputs(signals: Signals, dt: float):
+    """The per-step scan inputs of a rollout, shared by every engine: t, x and theta with their
+    neighbours, the reference force and deformation, and each step's objective weight; (T,)
+    shared or (B, T) per rollout."""
+    weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), dt)
+    return (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force, signals.deformation,
+            weight)
+
+
+def _neighbours(a):
+    """(previous, current, next) samples of a per-step signal, held at both ends.
+
+    A prescribed motion takes its velocity from the backward difference and its
+    acceleration from the central second difference: exactly what the
+    semi-implicit Euler step of a recorded rollout produced.
+    """
+    a = np.asarray(a)
+    return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
+            np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))

@@ -1,0 +1,745 @@
+"""Identification of any set of named tissue and rig parameters by the adaptive PSO + Levy swarm.
+
+The one identification driver: the CLI, the tissue experiments, the benchmarks and the
+notebooks all call :func:`identify`. The twin is driven by each reference's recorded
+needle motion (prescribed feed and rotation), and each particle is one rollout whose
+sensor force and tissue deformation are compared with the reference's inside the scan
+(paper §4, Eq. 15). The free parameters (:mod:`axial_jax.model.parameters`; by default the
+paper's k and c) are searched in the unit cube of their boxes.
+
+``references`` is one recording or a list (one row each, e.g. a tissue's trials); every
+row gets ``repeats`` independent swarms, and all rows × repeats × particles are one batch
+of rollouts per iteration. A swarm stops at its fit target (the config's; raised to a
+factor of the recording's noise floor, :func:`noise_floor`, when ``noise_floor_factor``
+is set), when its best fitness stalls, or at the iteration cap; each swarm's
+``stop_reason`` says which. :func:`polish_after_swarm` refines every repeat by gradients
+(:mod:`axial_jax.optim.polish`) and gives the intervals at the polished estimate.
+"""
+
+import concurrent.futures
+import functools
+import math
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax import progress as progress_lib
+from axial_jax import units
+from axial_jax.data.recording import noise_std
+from axial_jax.data.reference import Reference
+from axial_jax.data.signals import Signals
+from axial_jax.engines import reduced, rollout
+from axial_jax.errors import InputError
+from axial_jax.model import parameters as params_lib
+from axial_jax.model.fitness import Objective
+from axial_jax.model.scene import Config, Scene
+from axial_jax.optim import polish as polish_lib
+from axial_jax.optim import pso as pso_lib
+from axial_jax.optim import uncertainty
+
+FORCE_ONLY_NOTE = ("reference has no deformation: identified from the force alone, which leaves some parameters "
+                   "poorly determined; see each parameter's "
+                   "'identifiable' and 'why' for what the force determines")
+
+IDENTIFIABLE_RELATIVE = 0.1
+"""A magnitude is identifiable when its 95 % interval's half-width is below this fraction of its value."""
+
+IDENTIFIABLE_BOX = 0.05
+"""An offset (contact, tare) is identifiable when its 95 % half-width is below this fraction of its box."""
+
+CORRELATED = 0.95
+"""|correlation| above which two parameters are reported as traded against each other."""
+
+MISFIT = 2.0
+"""A fitted force deviating by more than this many times the recording's own noise (RMS against σ, and
+above 1 % of the force's range) means the twin does not explain the recording."""
+
+
+class Bounds:
+    """Search boxes by parameter name, (low, high) in the name's units; unnamed ones keep their default."""
+
+    def __init__(self, **boxes):
+        self._boxes = tuple(sorted((name, params_lib.box_pair(name, box)) for name, box in boxes.items()))
+
+    def __iter__(self):
+        return iter(dict(self._boxes))
+
+    def __getitem__(self, name):
+        return dict(self._boxes)[name]
+
+    def __len__(self):
+        return len(self._boxes)
+
+    def items(self):
+        return self._boxes
+
+    def __eq__(self, other):
+        return isinstance(other, Bounds) and self._boxes == other._boxes
+
+    def __hash__(self):
+        return hash(self._boxes)
+
+    def __repr__(self):
+        return f"Bounds({', '.join(f'{n}={b}' for n, b in self._boxes)})"
+
+    def to_dict(self):
+        return {n: list(b) for n, b in self._boxes}
+
+
+@dataclass(frozen=True)
+class IdentifyConfig:
+    """Everything an identification needs besides the references and the scene.
+
+    Attributes:
+      pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01,
+        β = 2); the stall rule is on by default (15 iterations below 0.1 % relative progress).
+      objective: fitness definition (ITAE over force and deformation by default).
+      fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
+      bounds: boxes that replace the free parameters' default boxes.
+      repeats: independent identifications per reference, run as one batch (paper: 150).
+      seed: PRNG seed; every swarm's stream is split from it.
+      noise_floor_factor: a swarm also stops once its fitness is within this factor of the
+        expected fitness at the truth given the recording's own noise (:func:`noise_floor`);
+        None: the config's fit target only.
+      diagnostics: each reference's fit (R², RMS, the fitted signals) and the Gauss–Newton intervals of
+        every free parameter at its estimate (one recorded rollout with a tangent per parameter).
+    """
+
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(stall_iterations=15))
+    objective: Objective = field(default_factory=Objective)
+    fit: tuple = params_lib.DEFAULT_FIT
+    bounds: Bounds = field(default_factory=Bounds)
+    repeats: int = 1
+    seed: int = 0
+    noise_floor_factor: float | None = None
+    diagnostics: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
+            raise InputError(f"repeats must be a positive integer, got {self.repeats!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**32:
+            raise InputError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
+        if isinstance(self.fit, str):
+            object.__setattr__(self, "fit", tuple(n.strip() for n in self.fit.split(",") if n.strip()))
+        object.__setattr__(self, "fit", tuple(self.fit))
+        if isinstance(self.bounds, dict):
+            object.__setattr__(self, "bounds", Bounds(**self.bounds))
+        f = self.noise_floor_factor
+        if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
+            raise InputError(f"noise_floor_factor must be a number >= 1 (or none), got {f!r}")
+
+
+@dataclass
+class Result:
+    """Every swarm's estimate, the run's history and costs, and each reference's fit (mm·s·N).
+
+    Swarm s identifies reference ``row[s]``; with one reference the swarms are its repeats.
+    """
+
+    parameters: params_lib.ParameterSet
+    estimates: np.ndarray  # (n, S) best position of each swarm
+    fitness: np.ndarray  # (n,)
+    iterations: np.ndarray  # (n,) iterations until the swarm stopped
+    stop_reason: list  # (n,) "fit_target", "stall" or "max_iterations"
+    target: np.ndarray  # (n,) the fit target each swarm had
+    row: np.ndarray  # (n,) the reference each swarm identified
+    history_fitness: np.ndarray  # (I, n) best fitness after each iteration
+    history: np.ndarray  # (I, n, S) best position after each iteration
+    noise_floor: np.ndarray  # (rows,) expected fitness at the truth given each recording's noise
+    force_only: bool
+    rollout_steps: int
+    wall_s: float
+    compile_s: float
+    warnings: list
+    diagnostics_s: float = 0.0  # the fit and intervals after the swarm (not in wall_s)
+    compile_ahead_s: float = 0.0  # the step's compile overlapping the recording (identify_recording; not in wall_s)
+    uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
+    fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
+    references: list = None  # the recordings, one per row
+
+    @property
+    def names(self) -> tuple:
+        return self.parameters.free
+
+    def _column(self, array, name) -> np.ndarray:
+        """A parameter's slice of ``array`` (…, S), or its fixed value where it was not identified."""
+        if name in self.names:
+            return array[..., self.names.index(name)].astype(float)
+        return np.full(array.shape[:-1], self.parameters.value(name))
+
+    def values(self, name) -> np.ndarray:
+        """(n,) each swarm's value of a parameter (its fixed value if it was not identified)."""
+        return self._column(self.estimates, name)
+
+    @property
+    def k_N_per_mm(self):
+        return self.values("k_N_per_mm")
+
+    @property
+    def c_Ns_per_mm(self):
+        return self.values("c_Ns_per_mm")
+
+    @property
+    def k_mean(self):
+        return float(np.mean(self.k_N_per_mm))
+
+    @property
+    def c_mean(self):
+        return float(np.mean(self.c_Ns_per_mm))
+
+    @property
+    def converged(self) -> np.ndarray:
+        return np.array([r == "fit_target" for r in self.stop_reason])
+
+    @property
+    def history_k(self):
+        return self._column(self.history, "k_N_per_mm")
+
+    @property
+    def history_c(self):
+        return self._column(self.history, "c_Ns_per_mm")
+
+    def row_best(self, row=0) -> np.ndarray:
+        """(S,) the estimate of a reference's best swarm (lowest fitness): robust to a repeat stuck elsewhere."""
+        return self.estimates[_best(self, row)]
+
+    def stop_counts(self) -> dict:
+        return {r: self.stop_reason.count(r) for r in pso_lib.STOP_REASONS[1:] if r in self.stop_reason}
+
+    def __repr__(self):
+        est = ", ".join(f"{n}={v:.4g}" for n, v in zip(self.names, self.estimates.mean(axis=0)))
+        return f"identification.Result({len(self.fitness)} swarms: {est}; stops {self.stop_counts()})"
+
+    def to_dict(self, truth: dict = None) -> dict:
+        """The result as ``result.json`` holds it (mm·s·N keys); ``truth`` adds errors against a twin's truth."""
+        names = self.parameters.free
+        out = {}
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            v = self.values(name)
+            out[name] = float(np.mean(v))
+            out[name.replace("_N", "_std_N")] = float(np.std(v))
+        rows = int(self.row.max()) + 1
+        if rows == 1:
+            out["parameters"] = identifiability(self, 0)
+            for i, name in enumerate(names):
+                out["parameters"][name]["repeat_std"] = float(np.std(self.estimates[:, i]))
+            if self.fits:
+                out["fit"] = {k: v for k, v in self.fits[0].items() if not k.endswith(("fit_N", "fit_mm"))}
+            if self.uncertainty:
+                unc = self.uncertainty[0]
+                out.update(condition_number=unc["condition_number"], noise_std=unc["noise_std"])
+        out.update(
+            fitness_mean=float(np.mean(self.fitness)),
+            converged_fraction=float(np.mean(self.converged)),
+            stop_reasons=self.stop_counts(),
+            noise_floor=self.noise_floor[0] if rows == 1 else self.noise_floor,
+            fitness_over_noise_floor=float(np.min(self.fitness) / self.noise_floor[0])
+            if rows == 1 and self.noise_floor[0] > 0 else None,
+            repeats=[{**{n: float(v) for n, v in zip(names, x)}, "fitness": float(f), "iterations": int(i),
+                      "converged": r == "fit_target", "stop_reason": r, "fit_target": float(t), "reference": int(w)}
+                     for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
+                                                 self.target, self.row)],
+            force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
+            diagnostics_s=self.diagnostics_s, compile_ahead_s=self.compile_ahead_s,
+            rollout_steps=self.rollout_steps,
+            rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
+            parameter_set=self.parameters,
+        )
+        if truth:
+            errors = {n: 100 * (float(np.mean(self.values(n))) / truth[n] - 1) for n in names
+                      if truth.get(n) not in (None, 0)}
+            out["errors_percent"] = errors
+            for name in ("k_N_per_mm", "c_Ns_per_mm"):
+                if name in errors:
+                    out[name.split("_")[0] + "_error_percent"] = errors[name]
+        return out
+
+    def fit_csv(self, row: int = 0) -> str:
+        """The best swarm's fitted signals beside the recorded ones, on the recording's samples."""
+        ref, fit = self.references[row], self.fits[row]
+        columns = {"t_s": ref.t_s, "x_mm": ref.x_mm, "force_N": ref.force_N, "force_fit_N": fit["force_fit_N"]}
+        if ref.has_deformation:
+            columns.update(deformation_mm=ref.deformation_mm, deformation_fit_mm=fit["deformation_fit_mm"])
+        lines = [",".join(columns)]
+        lines += [",".join(f"{v:.9g}" for v in row_values) for row_values in zip(*columns.values())]
+        return "\n".join(lines) + "\n"
+
+    def save(self, out_dir, context: dict = None, truth: dict = None):
+        """The result directory (:func:`axial_jax.output.results.save_identification`): result.json with
+        ``context``, history.npz, fit.csv and the figures."""
+        from axial_jax.output import results
+
+        results.save_identification(self, out_dir, context, truth)
+
+    def summary(self) -> str:
+        """One line: the estimates with their intervals, how the swarms stopped, the time."""
+        table = identifiability(self, 0)
+        parts = []
+        for name in self.names:
+            e = table[name]
+            digits = _digits(*e["ci95"]) if e.get("ci95") else 4
+            ci = f" [{e['ci95'][0]:.{digits}g}, {e['ci95'][1]:.{digits}g}]" if e.get("ci95") else ""
+            parts.append(f"{name} = {e['value']:.{digits}g}{ci}")
+        stops = ", ".join(f"{k} {v}" for k, v in self.stop_counts().items())
+        return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
+
+
+def _digits(lo, hi, least=4, most=8) -> int:
+    """Significant digits that tell an interval's ends apart (at least ``least``, at most ``most``)."""
+    digits = least
+    while digits < most and f"{lo:.{digits}g}" == f"{hi:.{digits}g}":
+        digits += 1
+    return digits
+
+
+def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
+    """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
+
+    Each channel's per-sample noise σ is estimated from the recording (robust second
+    differences, :func:`axial_jax.data.recording.noise_std`); a step averaging n samples then
+    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE). ``signals``
+    is the recording on the simulation grid (:meth:`Reference.signals`), whose step weights are
+    n × the sample interval.
+    """
+    n = np.rint(signals.weight / reference.sample_interval_s)
+    has = n > 0
+    floor = np.zeros_like(n)
+    channels = ((objective.use_force, reference.force_N, objective.force_scale_N),
+                (objective.use_deformation and reference.has_deformation, reference.deformation_mm,
+                 objective.deformation_scale_mm))
+    for on, values, scale in channels:
+        if not on:
+            continue
+        sigma = noise_std(values) / scale
+        if objective.kind == "ise":
+            floor[has] += sigma**2 / n[has]
+        else:
+            floor[has] += sigma * math.sqrt(2 / math.pi) / np.sqrt(n[has])
+    time_weight = signals.t if objective.kind == "itae" else 1.0
+    return float(np.sum(time_weight * floor * signals.weight))
+
+
+def check_reference(reference: Reference, scene: Scene, pset: params_lib.ParameterSet = None):
+    """The contact point must lie within the recording, and the recorded motion, placed in the
+    scene by it, must stay within the feed's limit switch (prescribed runs may start behind it)."""
+    lo, hi = scene.feed_range_mm
+    x = reference.x_mm
+    contact = [scene.gap_mm]
+    if pset is not None:
+        contact = [pset.value("contact_mm")]
+        if "contact_mm" in pset.free:
+            i = pset.free.index("contact_mm")
+            contact = [pset.lower[i], pset.upper[i]]
+    if x.max() + scene.gap_mm - min(contact) > hi + 1e-6 or (pset is None and x.min() < lo - 1e-6):
+        raise InputError(
+            f"reference x_mm spans [{x.min():.3f}, {x.max():.3f}] mm, which puts the needle outside the feed's "
+            f"limit switch range [{lo:.3f}, {hi:.3f}] mm"
+        )
+    for c in contact if pset is not None else ():
+        if not x.min() <= c <= x.max():
+            raise InputError(f"contact_mm {c:g} lies outside the recording's x_mm [{x.min():.3f}, "
+                             f"{x.max():.3f}] mm: the tip must meet the surface during the recording")
+
+
+@dataclass(frozen=True)
+class RowFitness:
+    """Candidates of ``rows`` references ((rows·k, S), reference r's block r), per-row scan inputs."""
+
+    one: rollout.CandidateFitness
+    rows: int
+
+    def __call__(self, candidates, xs, base, box):
+        per = candidates.reshape(self.rows, -1, candidates.shape[-1])
+        return jax.vmap(self.one, in_axes=(0, 0, None, None))(per, xs, base, box).reshape(-1)
+
+
+_COMPILED = {}
+
+
+def _compiled_step(fitness_fn, pso_config, states, args):
+    """The compiled swarm step for these shapes, and its compile time (0 when cached)."""
+    key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape,
+           tuple(a.shape for a in jax.tree_util.tree_leaves(args)))
+    if key in _COMPILED:
+        return _COMPILED[key], 0.0
+    start = time.perf_counter()
+    step = jax.jit(pso_lib.make_step(fitness_fn, pso_config))
+    _COMPILED[key] = step.lower(states, *args).compile()
+    return _COMPILED[key], time.perf_counter() - start
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+def _start(seed, n, dims, pso_config, target):
+    """``n`` fresh swarms over the unit cube of ``dims`` parameters (keys split from ``seed``), each with
+    its fit target (n,): one program, where eager ops would each compile one."""
+    zeros, ones = jnp.zeros(dims, jnp.float32), jnp.ones(dims, jnp.float32)
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    states = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, pso_config))(keys)
+    return states._replace(extra=states.extra._replace(target=target.astype(states.extra.target.dtype)))
+
+
+_done = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.done(s, config))(states), static_argnums=1)
+_stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_reason(s, config))(states),
+                       static_argnums=1)
+
+
+def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base):
+    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time."""
+    xs = engine.inputs(signals)
+    box = pset.box(xs[0].dtype)
+    one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
+    fitness_fn = one if rows == 1 else RowFitness(one, rows)
+    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
+    return (lambda s: compiled(s, xs, base, box)), compile_s
+
+
+def _objective(objective: Objective, force_only: bool) -> Objective:
+    """The objective of an identification: without the deformation term where the recording has none."""
+    if force_only:
+        if not objective.use_force:
+            raise InputError("the objective uses only the deformation, but the reference has none")
+        objective = replace(objective, use_deformation=False)
+    return objective
+
+
+def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, rows: int = 1,
+                  force_only: bool = False) -> float:
+    """Compile the swarm step (and stop test) of an identification of ``rows`` recordings ``steps``
+    simulation steps long before they exist (e.g. while the twin records one,
+    :func:`identify_recording`); :func:`identify` of such recordings with this engine then reuses it.
+    Returns the compile time (0: compiled already, or an engine without a traceable batch). A wrong
+    guess costs only time: identify compiles its own."""
+    pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
+    n = rows * config.repeats
+    states = _start(config.seed, n, pset.size, config.pso, np.zeros(n, np.float32))
+    for program in (_done, _stop_reason):  # the loop's stop test and its decoding: ahead too
+        program(states, config.pso)
+    if not isinstance(engine, rollout.TraceableEngine):
+        return 0.0
+    t = np.arange(steps) * scene.dt
+    zeros = np.zeros((rows, steps) if rows > 1 else steps)
+    signals = Signals(t, zeros, zeros, zeros, zeros, zeros)
+    _, compile_s = _traceable_step(engine, _objective(config.objective, force_only), pset, config.pso, rows, signals,
+                                   states, params_lib.base_params(scene_config, scene.gap_mm))
+    return compile_s
+
+
+def identify_recording(record, steps: int, scene: Scene, scene_config: Config, config: IdentifyConfig,
+                       engine=None, progress=True) -> Result:
+    """:func:`identify` of the reference ``record()`` returns, with the swarm's compile
+    (:func:`compile_ahead`, another thread) overlapping the recording: for a twin reference still to be
+    simulated, whose length of ``steps`` simulation steps is known before. The result's
+    ``compile_ahead_s`` is the overlapped compile; its ``references`` hold the recording."""
+    engine = engine or reduced.auto(scene, scene_config.drive)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        ahead = pool.submit(compile_ahead, scene, scene_config, config, engine, steps)
+        reference = record()
+        ahead_s = ahead.result()
+    result = identify(reference, scene, scene_config, config, engine=engine, progress=progress)
+    result.compile_ahead_s = ahead_s
+    return result
+
+
+def stack_signals(signals: list) -> Signals:
+    """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
+    n = max(len(s.t) for s in signals)
+    dt = signals[0].t[1] - signals[0].t[0]
+    pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
+    return Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
+                   np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
+                   np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
+
+
+def _host_step(engine, objective, pset, config, base, signals_rows):
+    """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native)."""
+    ask = jax.jit(jax.vmap(lambda s: pso_lib.ask(s, config)))
+    tell = jax.jit(jax.vmap(lambda s, c, f: pso_lib.tell(s, c, f, config)))
+    box = pset.box(jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
+    per_row = config.n_particles
+
+    def step(states):
+        candidates, states = ask(states)
+        runs = candidates.shape[0]
+        flat = np.asarray(candidates).reshape(len(signals_rows), -1, pset.size)
+        f = [engine.fitness(params_lib.apply(pset.free, pset.gap_mm, base, box.to_physical(jnp.asarray(c))),
+                            sig, objective) for c, sig in zip(flat, signals_rows)]
+        return tell(states, candidates, jnp.asarray(np.concatenate(f).reshape(runs, per_row), states.f.dtype))
+
+    return step
+
+
+def identify(references, scene: Scene, scene_config: Config, config: IdentifyConfig,
+             engine=None, progress=True) -> Result:
+    """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each.
+
+    ``engine``: the rollouts of the swarm and the diagnostics; None for :func:`axial_jax.engines.reduced.auto`
+    (the exact reduced engine where the scene admits it, MJX otherwise).
+    """
+    refs = [references] if isinstance(references, Reference) else list(references)
+    if not refs:
+        raise InputError("identify needs at least one reference")
+    pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
+    for ref in refs:
+        check_reference(ref, scene, pset)
+    force_only = not refs[0].has_deformation
+    if any(r.has_deformation != refs[0].has_deformation for r in refs):
+        raise InputError("the references of one identification must all have, or all lack, a deformation channel")
+    objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
+    engine = engine or reduced.auto(scene, scene_config.drive)
+    dt = scene.dt
+    rows, repeats = len(refs), config.repeats
+    signals_rows = [r.signals(dt) for r in refs]
+    signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
+    base = params_lib.base_params(scene_config, scene.gap_mm)
+    floors = np.array([noise_floor(r, objective, s) for r, s in zip(refs, signals_rows)])
+    target = np.full(rows, config.pso.fit_target)
+    if config.noise_floor_factor is not None:
+        target = np.maximum(target, config.noise_floor_factor * floors)
+    n = rows * repeats
+    states = _start(config.seed, n, pset.size, config.pso, np.repeat(target, repeats).astype(np.float32))
+
+    bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
+    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles")
+    start = time.perf_counter()
+    if isinstance(engine, rollout.TraceableEngine):
+        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base)
+        note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
+    else:
+        step, compile_s, note = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0, ""
+    bar.running(note)
+    history = []
+    while not np.asarray(_done(states, config.pso)).all():
+        states = step(states)
+        history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
+        bar.update(1, f"best J {float(history[-1][0].min()):.4g}")
+    reasons = np.asarray(_stop_reason(states, config.pso))
+    stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
+    bar.close(f"stopped at {len(history)}/{config.pso.max_iterations}: "
+              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
+
+    best_f = np.stack([h[0] for h in history]).astype(float)
+    best_x = pset.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
+    capped = stop.count("max_iterations")
+    if capped:
+        notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "
+                     f"reaching the fit target or stalling: raise --iterations or check the model")
+    result = Result(
+        parameters=pset,
+        estimates=best_x[-1],
+        fitness=best_f[-1],
+        iterations=np.asarray(states.iterations),
+        stop_reason=stop,
+        target=np.repeat(target, repeats),
+        row=np.repeat(np.arange(rows), repeats),
+        history_fitness=best_f,
+        history=best_x,
+        noise_floor=floors,
+        force_only=force_only,
+        rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history)),
+        wall_s=time.perf_counter() - start,
+        compile_s=compile_s,
+        warnings=notes,
+        references=refs,
+    )
+    if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
+        started = time.perf_counter()
+        with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
+            stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
+            result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                           for r, ref in enumerate(refs)]
+            stage.update(1, "fit done")
+            result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                                  for r, ref in enumerate(refs)]
+            stage.update(1)
+            stage.close("done")
+        notes.extend(identifiability_notes(result))
+        notes.extend(misfit_notes(result))
+        notes.extend(early_stop_notes(result))
+        result.diagnostics_s = time.perf_counter() - started
+    for note in notes:
+        warnings.warn(note, stacklevel=2)
+    return result
+
+
+def _best(result: Result, row: int) -> int:
+    """The swarm of a reference with the lowest fitness."""
+    idx = np.flatnonzero(result.row == row)
+    return int(idx[np.argmin(result.fitness[idx])])
+
+
+def _r2(recorded, fitted):
+    total = float(np.sum(np.square(recorded - recorded.mean())))
+    return 1.0 - float(np.sum(np.square(recorded - fitted))) / total if total > 0 else float("nan")
+
+
+@functools.lru_cache(maxsize=32)
+def _recorded(engine, objective):
+    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows), compiled
+    quickly: it runs once per estimate."""
+    return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True),
+                   compiler_options=rollout.quick_compile_options())
+
+
+def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:
+    """How well the fitted twin reproduces a recording: R² and RMS per channel, and the fitted
+    signals on the recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
+    signals = reference.signals(engine.scene.dt)
+    xs = engine.inputs(signals)
+    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype)[None])
+    _, out = _recorded(engine, objective)(params, xs)
+    force = reference.resample(np.asarray(out[1][0], float), engine.scene.dt)
+    fit = {"force_r2": _r2(reference.force_N, force),
+           "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
+           "force_fit_N": force}
+    if reference.has_deformation:
+        deformation = reference.resample(units.m_to_mm(np.asarray(out[2][0], float)), engine.scene.dt)
+        fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
+                   deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
+                   deformation_fit_mm=deformation)
+    return fit
+
+
+def identifiability(result: Result, row: int = 0) -> dict:
+    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval, and
+    whether the recording determines it (and why not)."""
+    pset, unc = result.parameters, (result.uncertainty or [None] * (row + 1))[row]
+    estimate = result.row_best(row)
+    out = {}
+    for i, name in enumerate(pset.free):
+        entry = {"value": float(estimate[i]), "free": True}
+        if unc is None:
+            out[name] = dict(entry, std=None, ci95=None, identifiable=None)
+            continue
+        std, (lo, hi) = float(unc["std"][i]), unc["ci95"][i]
+        if not math.isfinite(std):
+            out[name] = dict(entry, std=None, ci95=None, identifiable=False,
+                             why="the recording does not depend on it (zero sensitivity)")
+            continue
+        half = (hi - lo) / 2
+        if name in params_lib.OFFSETS:
+            ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
+                f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
+        else:
+            ok, width = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i]), \
+                f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value"
+        why = []
+        if not ok:
+            why.append(f"95 % interval {width}")
+        corr = unc["correlation"]
+        for j, other in enumerate(pset.free):
+            if j != i and abs(corr[i][j]) > CORRELATED:
+                why.append(f"correlated {corr[i][j]:+.3f} with {other}")
+        entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
+        if why:
+            entry["why"] = "; ".join(why)
+        out[name] = entry
+    for name, value in pset.values:
+        if name not in out:
+            out[name] = {"value": value, "free": False, "std": None, "ci95": None, "identifiable": None}
+    return out
+
+
+def misfit_notes(result: Result) -> list:
+    """One line when the fitted twin misses a recording by more than its noise explains."""
+    missed = []
+    for ref, fit in zip(result.references, result.fits):
+        sigma, rms = noise_std(ref.force_N), fit["force_rms_N"]
+        if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(ref.force_N)):
+            missed.append((rms, sigma))
+    if not missed:
+        return []
+    rms, sigma = missed[0]
+    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): its force misses by "
+            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; free more parameters (friction_scale, "
+            f"contact_mm, force_bias_N, cutting_force_N, layers) or check the model"]
+
+
+def identifiability_notes(result: Result) -> list:
+    """One line per undetermined parameter of the first reference."""
+    table = identifiability(result, 0)
+    return [f"{name} is not determined by this recording: {entry['why']}" for name, entry in table.items()
+            if entry.get("identifiable") is False]
+
+
+def early_stop_notes(result: Result) -> list:
+    """A line when the first reference's best swarm stopped at its fit target, above the fitness minimum:
+    its intervals are the curvature there, not the distance of the estimate from the minimum."""
+    best = _best(result, 0)
+    if result.stop_reason[best] != "fit_target":
+        return []
+    j, target = result.fitness[best], result.target[best]
+    return [f"the best swarm stopped at its fit target (J = {j:.3g} <= {target:.3g}) before the fitness minimum: "
+            "the 95 % intervals describe the curvature at that estimate, not its distance from the minimum "
+            "(--polish goes on to the minimum)"]
+
+
+def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
+                       polish_config: polish_lib.PolishConfig = None, truth: dict = None):
+    """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
+
+    ``swarm`` is the identification's result against ``reference`` on ``engine`` (traceable) with
+    ``scene_config`` and ``objective``; ``truth`` (a twin's, by parameter name) adds the errors.
+
+    Returns the ``result.json`` entries: ``parameters`` (every free parameter's polished value,
+    std, 95 % interval and identifiability), the legacy ``k_N_per_mm``/``c_Ns_per_mm`` with
+    ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``, ``kc_correlation`` where they were identified,
+    ``condition_number``, ``noise_std``, and a ``polish`` section with the before/after values,
+    least-squares (ISE) and paper (ITAE-kind) fitness, and costs; and the polished swarm result.
+    """
+    polish_config = polish_config or polish_lib.PolishConfig()
+    if not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"the gradient polish needs a traceable engine (mjx or reduced), not {engine.name}")
+    if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
+        engine = type(engine)(engine.scene, engine.drive, devices=1)
+    if swarm.force_only:
+        objective = replace(objective, use_deformation=False)
+    pset = swarm.parameters
+    xs = engine.inputs(reference.signals(engine.scene.dt))
+    base = params_lib.base_params(scene_config, engine.scene.gap_mm)
+    res = polish_lib.polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
+    box = pset.box(xs[0].dtype)
+    fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
+    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
+    unc = polished.uncertainty[0]
+    table = identifiability(polished)
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": unc["noise_std"]}
+    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
+        if name in pset.free:
+            out[name] = table[name]["value"]
+            out[legacy] = table[name]["ci95"]
+    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(pset.free):
+        out["kc_correlation"] = float(unc["correlation"][pset.free.index("k_N_per_mm"),
+                                                         pset.free.index("c_Ns_per_mm")])
+    out["polish"] = {
+        "config": polish_config,
+        "objective": polish_lib.least_squares(objective),
+        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_before,
+                   "fitness": swarm.fitness},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_after,
+                  "fitness": fitness_after},
+        "gradient_passes": res.gradient_passes,
+        "converged": res.converged,
+        "linesearch_rollouts": res.linesearch_rollouts,
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
+    }
+    notes = [uncertainty.warning(unc["uncertainty"])] + identifiability_notes(polished)
+    if not res.converged:
+        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
+                     "intervals assume the least-squares optimum")
+    if any(notes):
+        out["uncertainty_warning"] = "; ".join(n for n in notes if n)
+    if truth:
+        for name in pset.free:
+            if name in truth and truth[name]:
+                out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            if name in pset.free and name in truth:
+                out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+    return out, polished

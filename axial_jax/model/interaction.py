@@ -1,0 +1,204 @@
+"""Needle-tissue interaction along the puncture axis (paper Figs. 1-3, Eqs. 3-5).
+
+Computed in the simulation loop each step from the needle's and tissue's state:
+
+1. extrusion: the tip presses the surface through a local tip stiffness; the
+   tissue (Kelvin joint) is pushed. The surface ruptures when the tip force
+   reaches the puncture force.
+2. puncture: the tip force is capped at the cutting force (the tissue ahead of
+   the tip yields, elasto-plastically), and LuGre friction acts along the
+   inserted length.
+3. stop: with no relative motion the same elements hold statically: the tip
+   force stays below the cutting force and the bristles carry up to about
+   ``Fs·l``; the tissue relaxes only as far as they let it.
+
+The tip element is ``F_tip = k_tip·u·φ(b·u)`` with ``φ(x) = (eˣ − 1)/x`` (the
+exponential law ``k_tip/b·(e^(b·u) − 1)``; b = 0 is the linear law ``k_tip·u``),
+with compression u clipped to ``[0, u(F_yield)]`` (F_yield = puncture force before
+rupture, cutting force after): one mechanism for the extrusion force ramp, the
+force drop at rupture, steady cutting and the static hold at the stop.
+
+Internal layers: past the next layer's depth ``d`` below the (moving) surface, the
+tip indents that layer: the compression may grow to ``u_cut + (depth − d)``, so the
+tip force climbs again along the same law, continuously in d (its derivative in d is
+the ramp's); once it reaches the layer's rupture force the layer ruptures and the
+yield falls back to the cutting force (a force drop, as at the capsule).
+"""
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax import units
+from axial_jax.model import friction
+
+LAYER_FIELDS = ("layer_depth", "layer_force")
+"""Params fields with a trailing layer axis (L,)."""
+
+
+class Params(NamedTuple):
+    """Per-rollout physical parameters in SI (each leaf a scalar or a batch vector)."""
+
+    k: jnp.ndarray  # Kelvin stiffness, N/m
+    c: jnp.ndarray  # Kelvin damping, N·s/m
+    puncture_force: jnp.ndarray  # N
+    cutting_force: jnp.ndarray  # N
+    tip_stiffness: jnp.ndarray  # N/m
+    fc: jnp.ndarray  # Coulomb level, N/m of needle
+    fs: jnp.ndarray  # stiction level, N/m
+    vs: jnp.ndarray  # Stribeck velocity, m/s
+    sigma0: jnp.ndarray  # bristle stiffness, N/m²
+    sigma1: jnp.ndarray  # bristle damping, N·s/m²
+    sigma2: jnp.ndarray  # viscous friction, N·s/m²
+    lead_error: jnp.ndarray  # fractional lead-screw pitch error of the feed, 1
+    tip_stiffening: jnp.ndarray  # b of the exponential tip law, 1/m (0: linear)
+    layer_depth: jnp.ndarray  # (L,) depth of each internal layer below the surface, m
+    layer_force: jnp.ndarray  # (L,) rupture force of each internal layer, N
+    contact_shift: jnp.ndarray  # prescribed runs: scene feed position minus recorded x, m
+    force_bias: jnp.ndarray  # force-sensor tare added to the simulated reading, N
+
+
+def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_mm=0.0, force_bias_N=0.0) -> Params:
+    """Params from a :class:`~axial_jax.model.tissue.Tissue`, a :class:`~axial_jax.model.friction.Friction` and the
+    recording's offsets (``contact_shift_mm``: scene feed position minus recorded x; ``force_bias_N``: tare)."""
+    fc, fs, vs, s0, s1, s2 = fric.si()
+    values = (
+        units.per_mm_to_per_m_divided(tissue.k_N_per_mm),
+        units.per_mm_to_per_m_divided(tissue.c_Ns_per_mm),
+        tissue.puncture_force_N,
+        tissue.cutting_force_N,
+        units.per_mm_to_per_m_divided(tissue.tip_stiffness_N_per_mm),
+        fc,
+        fs,
+        vs,
+        s0,
+        s1,
+        s2,
+        lead_error,
+        units.per_mm_to_per_m_divided(tissue.stiffening_per_mm),
+        [units.mm_to_m(layer.depth_mm) for layer in tissue.layers],
+        [layer.force_N for layer in tissue.layers],
+        units.mm_to_m(contact_shift_mm),
+        force_bias_N,
+    )
+    return jax.device_put(Params(*(np.asarray(v, dtype) for v in values)))  # a transfer: jnp.asarray compiles
+
+
+def broadcast(params: Params, n: int, xp=jnp) -> Params:
+    """Every leaf with a leading batch axis of n: (n,), or (n, L) for the layer fields."""
+    def one(name, v):
+        v = xp.asarray(v)
+        return xp.broadcast_to(v, (n, v.shape[-1]) if name in LAYER_FIELDS else (n,))
+    return Params(*(one(name, v) for name, v in zip(Params._fields, params)))
+
+
+def batch_size(params: Params) -> int:
+    """The batch size of a params pytree (1 if no leaf has a batch axis)."""
+    own = lambda name: 1 if name in LAYER_FIELDS else 0  # a leaf's own dimensions, before any batch axis
+    return max(int(np.shape(v)[0]) if np.ndim(v) > own(name) else 1 for name, v in zip(Params._fields, params))
+
+
+class State(NamedTuple):
+    """Interaction state carried through the rollout."""
+
+    ruptured: jnp.ndarray  # () bool: the surface has been punctured
+    compression: jnp.ndarray  # () tip compression u of the tissue ahead of the tip, m
+    bristle: jnp.ndarray  # (2,) LuGre bristle deflection (axial, tangential), m
+    depth: jnp.ndarray  # () tip depth below the moving surface at the last step, m
+    layer: jnp.ndarray  # () int32 number of internal layers ruptured so far
+
+
+def init(dtype=jnp.float32) -> State:
+    """Needle outside the tissue, nothing ruptured."""
+    zero = jnp.zeros((), dtype)
+    return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero, jnp.zeros((), jnp.int32))
+
+
+def tip_force(u, k_tip, b, xp=jnp):
+    """Tip force ``k_tip·u·φ(b·u)``, φ(x) = (eˣ − 1)/x: linear at b = 0, exponential above."""
+    x = b * u
+    small = xp.abs(x) < 1e-4
+    safe = xp.where(small, 1.0, x)
+    phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
+    return k_tip * u * phi
+
+
+def tip_compression(force, k_tip, b, xp=jnp):
+    """The compression at which the tip force reaches ``force``: the inverse of :func:`tip_force`."""
+    y = b * force / k_tip
+    small = y < 1e-4
+    safe = xp.where(small, 1.0, y)
+    psi = xp.where(small, 1 - y / 2 + y * y / 3, xp.log1p(safe) / safe)
+    return force / k_tip * psi
+
+
+NO_LAYER_FORCE = 1e30
+"""The rupture force that stands for "no layer left" (finite, so its tangents stay finite)."""
+
+
+def _next_layer(p: Params, layer, xp):
+    """(depth, force) of the next unruptured layer; (inf, NO_LAYER_FORCE) when none is left."""
+    count = p.layer_depth.shape[-1]
+    if count == 0:
+        return xp.inf, NO_LAYER_FORCE
+    hit = xp.arange(count) == xp.asarray(layer)[..., None]
+    none = layer >= count
+    return (xp.sum(xp.where(hit, p.layer_depth, 0.0), axis=-1) + xp.where(none, xp.inf, 0.0),
+            xp.sum(xp.where(hit, p.layer_force, 0.0), axis=-1) + xp.where(none, NO_LAYER_FORCE, 0.0))
+
+
+class Force(NamedTuple):
+    """What the tissue does to the needle this step (SI)."""
+
+    axial: jnp.ndarray  # axial force the tissue exerts on the needle (negative resists insertion), N
+    torque: jnp.ndarray  # torque about the needle axis on the needle, N·m
+    inserted: jnp.ndarray  # inserted length carrying friction, m
+    damping: jnp.ndarray  # viscous coupling l·σ2 between needle and tissue, N·s/m
+
+
+def tissue_force(frc: Force, tissue_velocity):
+    """The explicit part of the force on the tissue when ``frc.damping`` joins its implicit damping.
+
+    The viscous term ``l·σ2·(v_needle − v_tissue)`` is stiff for soft, lightly damped
+    tissue; its ``−l·σ2·v_tissue`` part is integrated implicitly with the Kelvin damper.
+    """
+    return -frc.axial + frc.damping * tissue_velocity
+
+
+def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
+    """Advance the interaction by one step.
+
+    Args:
+      p: physical parameters.
+      s: state after the previous step.
+      depth: tip position minus surface position now, m (negative before contact).
+      rel_velocity: needle velocity minus tissue velocity along the axis, m/s.
+      omega: needle angular velocity about its axis, rad/s.
+      radius: needle outer radius D/2, m.
+      dt: timestep, s.
+      xp: array namespace, jax.numpy (default) or numpy (the native engine's batch arrays).
+
+    Returns:
+      (new state, :class:`Force` on the needle).
+    """
+    compression = lambda force: tip_compression(force, p.tip_stiffness, p.tip_stiffening, xp)
+    layer_depth, layer_force = _next_layer(p, s.layer, xp)
+    u_layer = xp.minimum(compression(layer_force),
+                         compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
+    u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
+    u = xp.clip(s.compression + (depth - s.depth), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    f_tip = tip_force(u, p.tip_stiffness, p.tip_stiffening, xp)
+    ruptured = s.ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
+    broke = s.ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
+    layer = s.layer + broke.astype(s.layer.dtype)
+
+    inserted = xp.where(ruptured, xp.maximum(depth, 0.0), 0.0)
+    vel = xp.stack([rel_velocity, omega * radius], axis=-1)
+    z, zdot = friction.bristle_step(s.bristle, vel, dt, p.fc, p.fs, p.vs, p.sigma0, xp)
+    z = xp.where((inserted > 0)[..., None], z, 0.0)
+    col = lambda v: xp.asarray(v)[..., None]  # a per-rollout value against the (axial, tangential) axis
+    f = friction.force_per_length(z, zdot, vel, col(p.sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
+    state = State(ruptured, u, z, depth, layer)
+    return state, Force(-(f_tip + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)

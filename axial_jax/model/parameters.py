@@ -1,0 +1,344 @@
+"""Named physical parameters: which ones an identification frees, their values and their search boxes.
+
+Every parameter has a name that carries its unit (mm·s·N), a value (the scene's, or
+one the user sets) and a documented default box. An identification frees any subset;
+the rest stay at their values. Names:
+
+=========================  ==================================================  =====================
+name                       what it is                                          default box
+=========================  ==================================================  =====================
+``k_N_per_mm``             Kelvin elastic coefficient k                        [1.612, 3.164]
+``c_Ns_per_mm``            Kelvin damping coefficient c                        [0.1, 2.0]
+``puncture_force_N``       tip force at which the surface (capsule) ruptures   [0.1, 10] (log)
+``cutting_force_N``        tip force while cutting                             [0.01, 3] (log)
+``tip_stiffness_N_per_mm`` k_tip of the tissue ahead of the tip                [0.05, 50] (log)
+``tip_stiffening_per_mm``  b of the exponential tip law                        [0.01, 2] (log)
+``friction_scale``         factor on the friction levels (Fc, Fs, σ2)          [0.1, 10] (log)
+``contact_mm``             recorded x at which the tip meets the surface       value ± 10 mm
+``force_bias_N``           force-sensor tare added to the simulated force      [−0.5, 0.5]
+``layerI_depth_mm``        depth of internal layer I (1-based) below surface   value ± 5 mm
+``layerI_force_N``         rupture force of internal layer I                   value ÷ 2 … value × 2
+=========================  ==================================================  =====================
+
+The k box is E ∈ [53.73, 105.45] kPa with A/L = 30 mm (ours); the others are ours,
+wide enough for soft tissues and phantoms. The swarm searches the unit cube: a
+box whose ends differ by 100× or more is searched in log scale ("log" above), the
+others linearly.
+"""
+
+import math
+import re
+from dataclasses import dataclass, replace
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax import units
+from axial_jax.errors import InputError
+from axial_jax.model import interaction
+from axial_jax.model.scene import Config
+
+FIXED_BOXES = {
+    "k_N_per_mm": (1.612, 3.164),
+    "c_Ns_per_mm": (0.1, 2.0),
+    "puncture_force_N": (0.1, 10.0),
+    "cutting_force_N": (0.01, 3.0),
+    "tip_stiffness_N_per_mm": (0.05, 50.0),
+    "tip_stiffening_per_mm": (0.01, 2.0),
+    "friction_scale": (0.1, 10.0),
+    "force_bias_N": (-0.5, 0.5),
+}
+"""Default boxes that do not depend on the value."""
+
+PHYSICAL = {
+    "k_N_per_mm": (1e-3, 1e3),
+    "c_Ns_per_mm": (1e-4, 1e3),
+    "puncture_force_N": (1e-3, 100.0),
+    "cutting_force_N": (0.0, 100.0),
+    "tip_stiffness_N_per_mm": (1e-3, 1e4),
+    "tip_stiffening_per_mm": (1e-4, 100.0),
+    "friction_scale": (1e-3, 1e3),
+    "force_bias_N": (-10.0, 10.0),
+    "contact_mm": (-1000.0, 1000.0),
+    "depth_mm": (0.0, 1000.0),
+    "force_N": (0.0, 100.0),
+}
+"""What a needle insertion into soft tissue can plausibly have (ours, wide): values and boxes beyond
+these are slips (units, exponents), refused rather than searched. Layers use the last two."""
+
+CONTACT_SPAN_MM = 10.0
+"""Half-width of contact_mm's default box around its value."""
+
+LAYER_DEPTH_SPAN_MM = 5.0
+"""Half-width of a layer depth's default box around its value."""
+
+LAYER_FORCE_FACTOR = 2.0
+"""A layer's rupture force is searched within this factor of its listed value by default."""
+
+LOG_RATIO = 100.0
+"""Boxes whose ends differ by this factor or more are searched in log scale."""
+
+OFFSETS = ("contact_mm", "force_bias_N")
+"""Parameters that are locations, not magnitudes: judged against their box, not their value."""
+
+DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
+"""The paper's identification: k and c."""
+
+PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+"""The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
+
+_LAYER = re.compile(r"^layer([1-9][0-9]*)_(depth_mm|force_N)$")
+
+
+def names(config: Config) -> tuple:
+    """Every parameter name this configuration has (its layers' included)."""
+    layers = tuple(f"layer{i}_{what}" for i in range(1, len(config.tissue.layers) + 1)
+                   for what in ("depth_mm", "force_N"))
+    return (*FIXED_BOXES.keys(), "contact_mm", *layers)
+
+
+def _check_name(name, config: Config):
+    known = names(config)
+    if name not in known:
+        m = _LAYER.match(name)
+        if m:
+            raise InputError(f"parameter {name!r} names layer {m.group(1)}, but the tissue has "
+                             f"{len(config.tissue.layers)} layer(s) (add them as [[tissue.layers]])")
+        raise InputError(f"unknown parameter {name!r} (known: {', '.join(known)})")
+
+
+def values(config: Config, gap_mm: float) -> dict:
+    """The value of every parameter in a configuration (friction_scale 1: the friction as configured)."""
+    t = config.tissue
+    out = {"k_N_per_mm": t.k_N_per_mm, "c_Ns_per_mm": t.c_Ns_per_mm, "puncture_force_N": t.puncture_force_N,
+           "cutting_force_N": t.cutting_force_N, "tip_stiffness_N_per_mm": t.tip_stiffness_N_per_mm,
+           "tip_stiffening_per_mm": t.tip_stiffening_per_mm, "friction_scale": 1.0,
+           "force_bias_N": config.rig.force_bias_N,
+           "contact_mm": gap_mm if config.rig.contact_mm is None else config.rig.contact_mm}
+    for i, layer in enumerate(t.layers, start=1):
+        out[f"layer{i}_depth_mm"] = layer.depth_mm
+        out[f"layer{i}_force_N"] = layer.force_N
+    return out
+
+
+def physical_range(name: str) -> tuple:
+    """The plausible range of a parameter (:data:`PHYSICAL`)."""
+    m = _LAYER.match(name)
+    return PHYSICAL[m.group(2) if m else name]
+
+
+def _plausible(name, value, what="value"):
+    lo, hi = physical_range(name)
+    if not lo <= value <= hi:
+        raise InputError(f"{name} {what} {value:g} is outside the plausible range [{lo:g}, {hi:g}] of a needle "
+                         f"insertion (check its units: the name gives them)")
+
+
+def with_values(config: Config, new: dict) -> Config:
+    """The configuration with some parameters set (friction_scale multiplies the friction levels)."""
+    for name, value in new.items():
+        _check_name(name, config)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"{name} must be a finite number, got {value!r}")
+        _plausible(name, value)
+    t, f, rig = config.tissue, config.friction, config.rig
+    tissue_fields = {n: v for n, v in new.items() if n in _TISSUE_FIELDS}
+    layers = list(t.layers)
+    for name, v in new.items():
+        m = _LAYER.match(name)
+        if m:
+            i = int(m.group(1)) - 1
+            layers[i] = replace(layers[i], **{m.group(2): float(v)})
+    tissue = replace(t, **tissue_fields, layers=tuple(layers))
+    if "friction_scale" in new:
+        s = float(new["friction_scale"])  # positive: its plausible range is
+        f = replace(f, coulomb_N_per_mm=f.coulomb_N_per_mm * s, static_N_per_mm=f.static_N_per_mm * s,
+                    viscous_Ns_per_mm2=f.viscous_Ns_per_mm2 * s)
+    rig = replace(rig, **{n: float(new[n]) for n in OFFSETS if n in new})
+    return replace(config, tissue=tissue, friction=f, rig=rig)
+
+
+def default_box(name: str, value: float) -> tuple:
+    """The documented default box of a parameter at this value."""
+    if name in FIXED_BOXES:
+        return FIXED_BOXES[name]
+    if name == "contact_mm":
+        return (value - CONTACT_SPAN_MM, value + CONTACT_SPAN_MM)
+    if name.endswith("_depth_mm"):
+        return (max(0.1, value - LAYER_DEPTH_SPAN_MM), value + LAYER_DEPTH_SPAN_MM)
+    return (value / LAYER_FORCE_FACTOR, value * LAYER_FORCE_FACTOR)
+
+
+def box_pair(name, value):
+    """A validated (low, high) box of a parameter."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise InputError(f"bounds of {name} must be a pair [low, high], got {value!r}") from None
+    magnitude = name not in OFFSETS
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi and (lo > 0 or not magnitude)):
+        rule = "0 < low < high" if magnitude else "low < high"
+        raise InputError(f"bounds of {name} must satisfy {rule} (finite), got [{lo:g}, {hi:g}]")
+    return lo, hi
+
+
+class Box(NamedTuple):
+    """The free parameters' box as arrays (traced, so a new box needs no new compile)."""
+
+    lower: jnp.ndarray  # (S,)
+    upper: jnp.ndarray  # (S,)
+    log: jnp.ndarray  # (S,) bool: searched in log scale
+
+    def to_physical(self, u, xp=jnp):
+        """Unit-cube coordinates (…, S) to parameter values (``xp=np``: on the host, for a host box)."""
+        lin = self.lower + (self.upper - self.lower) * u
+        ratio = xp.where(self.log, self.upper / xp.where(self.log, self.lower, 1.0), 1.0)
+        return xp.where(self.log, xp.where(self.log, self.lower, 1.0) * ratio ** u, lin)
+
+    def to_unit(self, theta):
+        """Parameter values (…, S) to unit-cube coordinates."""
+        lo = jnp.where(self.log, self.lower, 1.0)
+        lin = (theta - self.lower) / (self.upper - self.lower)
+        logu = jnp.log(jnp.where(self.log, theta / lo, 1.0)) / jnp.log(jnp.where(self.log, self.upper / lo, 2.0))
+        return jnp.where(self.log, logu, lin)
+
+
+@dataclass(frozen=True)
+class ParameterSet:
+    """Which parameters are free, their boxes, and every parameter's value (mm·s·N).
+
+    Build it with :func:`choose`. Hashable; only ``free`` and ``gap_mm`` shape the compiled
+    rollout (the box and the values travel as arrays).
+
+    Attributes:
+      free: names of the free parameters, in search order.
+      lower, upper: their boxes.
+      log: whether each is searched in log scale.
+      values: (name, value) of every parameter, the free ones at their nominal value.
+      gap_mm: the scene's tip-to-surface gap (contact_mm's reference).
+    """
+
+    free: tuple
+    lower: tuple
+    upper: tuple
+    log: tuple
+    values: tuple
+    gap_mm: float
+
+    @property
+    def size(self) -> int:
+        return len(self.free)
+
+    def value(self, name: str) -> float:
+        return dict(self.values)[name]
+
+    def box(self, dtype=jnp.float32, xp=jnp) -> Box:
+        """The box as device arrays of ``dtype`` (``xp=np``: host arrays)."""
+        box = Box(np.asarray(self.lower, dtype), np.asarray(self.upper, dtype), np.asarray(self.log, bool))
+        return box if xp is np else jax.device_put(box)  # a transfer, where jnp.asarray compiles per shape
+
+    def nominal(self) -> np.ndarray:
+        """(S,) the free parameters' values before identification."""
+        return np.array([self.value(n) for n in self.free], float)
+
+    def apply(self, base: interaction.Params, theta) -> interaction.Params:
+        """Rollout params (N,) from base params and the free parameters' values (N, S)."""
+        return apply(self.free, self.gap_mm, base, theta)
+
+    def to_dict(self) -> dict:
+        return {"free": list(self.free), "bounds": {n: [lo, hi] for n, lo, hi in zip(self.free, self.lower, self.upper)},
+                "log_scale": {n: bool(g) for n, g in zip(self.free, self.log)}, "values": dict(self.values)}
+
+
+_TISSUE_FIELDS = {
+    "k_N_per_mm": ("k", units.per_mm_to_per_m_divided),
+    "c_Ns_per_mm": ("c", units.per_mm_to_per_m_divided),
+    "puncture_force_N": ("puncture_force", lambda v: v),
+    "cutting_force_N": ("cutting_force", lambda v: v),
+    "tip_stiffness_N_per_mm": ("tip_stiffness", units.per_mm_to_per_m_divided),
+    "tip_stiffening_per_mm": ("tip_stiffening", units.per_mm_to_per_m_divided),
+}
+
+
+def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> interaction.Params:
+    """Rollout params (N,) from base params and the values (N, S) of the parameters ``free``."""
+    p = interaction.broadcast(base, theta.shape[0])
+    fields = {}
+    for i, name in enumerate(free):
+        v = theta[:, i]
+        m = _LAYER.match(name)
+        if m:
+            field = "layer_depth" if m.group(2) == "depth_mm" else "layer_force"
+            layer = int(m.group(1)) - 1
+            current = fields.get(field, getattr(p, field))
+            fields[field] = current.at[:, layer].set(units.mm_to_m(v) if field == "layer_depth" else v)
+        elif name == "friction_scale":
+            fields.update(fc=p.fc * v, fs=p.fs * v, sigma2=p.sigma2 * v)
+        elif name == "contact_mm":
+            fields["contact_shift"] = units.mm_to_m(gap_mm - v)
+        elif name == "force_bias_N":
+            fields["force_bias"] = v
+        else:
+            field, to_si = _TISSUE_FIELDS[name]
+            fields[field] = to_si(v)
+    return p._replace(**{k: v.astype(getattr(p, k).dtype) for k, v in fields.items()})
+
+
+
+def base_params(config: Config, gap_mm: float, dtype=jnp.float32) -> interaction.Params:
+    """The rollout params of a configuration with its rig offsets (prescribed runs)."""
+    contact = gap_mm if config.rig.contact_mm is None else config.rig.contact_mm
+    return interaction.make_params(config.tissue, config.friction, dtype=dtype, contact_shift_mm=gap_mm - contact,
+                                   force_bias_N=config.rig.force_bias_N)
+
+
+def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, held=()) -> ParameterSet:
+    """The free parameters ``fit`` of ``config`` (values set beforehand with :func:`with_values`),
+    with default boxes narrowed or moved by ``bounds`` ({name: (low, high)}).
+
+    A free parameter's value must lie in its box where the box is the default or the value was
+    set by the user (``held``: those names); a box the user gives for a value nobody set replaces it.
+    """
+    fit = tuple(fit)
+    if not fit:
+        raise InputError("no parameter to identify: --fit needs at least one name")
+    if len(set(fit)) != len(fit):
+        raise InputError(f"--fit names a parameter twice: {', '.join(fit)}")
+    for name in fit:
+        _check_name(name, config)
+    bounds = dict(bounds or {})
+    for name in bounds:
+        _check_name(name, config)
+        if name not in fit:
+            raise InputError(f"bounds given for {name!r}, which is not identified (add it to --fit)")
+    if "tip_stiffening_per_mm" in fit and config.tissue.tip_law != "exponential":
+        raise InputError("tip_stiffening_per_mm is the exponential tip law's; set tip_law=exponential to fit it")
+    vals = values(config, gap_mm)
+    lower, upper, log = [], [], []
+    for name in fit:
+        lo, hi = box_pair(name, bounds[name]) if name in bounds else default_box(name, vals[name])
+        if name in bounds:
+            _plausible(name, lo, "box low")
+            _plausible(name, hi, "box high")
+        if (name not in bounds or name in held) and not lo <= vals[name] <= hi:
+            raise InputError(f"{name} = {vals[name]:g} lies outside its box [{lo:g}, {hi:g}]: set it inside "
+                             f"(--set) or widen the box (--bounds {name}=LO:HI)")
+        lower.append(lo)
+        upper.append(hi)
+        log.append(bool(lo > 0 and hi / lo >= LOG_RATIO))
+    for name, lo, hi in zip(fit, lower, upper):
+        if not lo <= vals[name] <= hi:
+            vals[name] = _inside(lo, hi)
+    return ParameterSet(fit, tuple(lower), tuple(upper), tuple(log), tuple(sorted(vals.items())), float(gap_mm))
+
+
+def _inside(lo, hi):
+    """A nominal value moved into its box (its centre, geometric for a positive box)."""
+    return math.sqrt(lo * hi) if lo > 0 else 0.5 * (lo + hi)
+
+
+def config_at(config: Config, pset: ParameterSet, theta) -> Config:
+    """The configuration with the free parameters at ``theta`` (S,): the fitted twin."""
+    return with_values(config, {n: float(v) for n, v in zip(pset.free, theta)})

@@ -1,0 +1,161 @@
+"""How well the data pin the free parameters down: Gauss–Newton covariance at the least-squares optimum.
+
+Residuals are the deviations of the twin from the reference at the steps that carry
+recorded samples, scaled as in the objective: ``(F_sim − F)/F_s`` and
+``(ε_sim − ε)/ε_s``, one group per sensor, each weighted by ``√(w/w̃)`` for a step of
+objective weight w (w̃ the median weight: 1 on a recording sampled at or below the grid's
+rate; above it a step's residual is the mean of its samples, and so is the noise reported). Their Jacobian
+in the free parameters (mm·s·N) comes from forward mode (one ``jax.jvp`` tangent per
+parameter of the recorded rollout).
+
+With one group this is the textbook estimate (and mujoco.sysid's ``calculate_intervals``):
+``σ² = rᵀr/(n − p)``, ``Cov = σ²·(JᵀJ)⁻¹``. Force and deformation sensors have their
+own noise, so each group g gets its own ``σ_g² = r_gᵀr_g/(n_g − p)`` and the
+covariance of the least-squares estimate is the sandwich
+``(JᵀJ)⁻¹ (Σ_g σ_g² J_gᵀJ_g) (JᵀJ)⁻¹``, which reduces to the former for one group.
+95 % intervals are ``θ ± t_(n−p)(0.975)·√Cov_ii``. The condition number is that of
+``JᵀJ`` in relative parameters (∂r/∂ln k, ∂r/∂ln c), so it does not depend on units.
+The formula holds at the least-squares optimum (the polish's), with independent
+noise per sample; memory is O(rows × steps) for the recorded residuals.
+"""
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy import special
+
+from axial_jax import units
+from axial_jax.engines import rollout
+from axial_jax.model import parameters as params_lib
+
+CONDITION_WARNING = 1e4
+"""Condition numbers above this get a warning (ours): the best- and worst-determined relative
+combinations of k and c differ by more than 100× in standard deviation."""
+
+
+class Uncertainty(NamedTuple):
+    """Per-row uncertainty of p parameters (for the paper's two: k N/mm, c N·s/mm)."""
+
+    estimate: np.ndarray  # (R, p)
+    covariance: np.ndarray  # (R, p, p), in the parameters' units squared
+    ci95: np.ndarray  # (R, p, 2): [parameter][low, high]
+    correlation: np.ndarray  # (R,) correlation of the first two parameters (k-c); NaN when p != 2
+    condition_number: np.ndarray  # (R,)
+    noise: np.ndarray  # (R, G) estimated noise σ_g per group, in the residuals' scaled units
+    dof: int  # n − p
+    correlation_matrix: np.ndarray  # (R, p, p)
+
+
+def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
+    """Covariance, intervals, correlation and condition number from residuals at the optimum.
+
+    Args:
+      r: (R, n) residuals.
+      jac: (R, n, p) their Jacobian in the parameters.
+      groups: (n,) integer sensor label of each residual (one group when None).
+      estimate: (R, p) the optimum (the intervals' centre; zeros when None).
+      level: confidence level of the intervals.
+    """
+    r, jac = np.asarray(r, float), np.asarray(jac, float)
+    n, p = jac.shape[1:]
+    groups = np.zeros(n, int) if groups is None else np.asarray(groups)
+    estimate = np.zeros((r.shape[0], p)) if estimate is None else np.asarray(estimate, float)
+    hess = np.einsum("rni,rnj->rij", jac, jac)
+    inv = np.linalg.pinv(hess, hermitian=True)  # a parameter the data do not touch leaves JᵀJ singular
+    labels = np.unique(groups)
+    noise = np.zeros((r.shape[0], len(labels)))
+    meat = np.zeros_like(hess)
+    for i, g in enumerate(labels):
+        sel = groups == g
+        var = np.sum(r[:, sel] ** 2, axis=1) / (sel.sum() - p)
+        noise[:, i] = np.sqrt(var)
+        meat += var[:, None, None] * np.einsum("rni,rnj->rij", jac[:, sel], jac[:, sel])
+    cov = inv @ meat @ inv
+    sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
+    half = special.stdtrit(n - p, 0.5 + level / 2) * sd  # the Student-t quantile (scipy.stats costs a second to import)
+    ci = np.stack([estimate - half, estimate + half], axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
+        corr_matrix = cov / (sd[:, :, None] * sd[:, None, :])
+    scale = np.where(estimate != 0, estimate, 1.0)
+    relative = hess * scale[:, :, None] * scale[:, None, :]
+    eig = np.linalg.eigvalsh(relative)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = np.where(eig[:, 0] > 0, eig[:, -1] / eig[:, 0], np.inf)
+    return Uncertainty(estimate, cov, ci, corr, cond, noise, n - p,
+                       corr_matrix)
+
+
+def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, estimate):
+    """Scaled residual channels (R, n) and their tangents (p, R, n)."""
+
+    def channels(theta):
+        _, out = engine.batch(params_lib.apply(free, gap_mm, base, theta), xs, objective, prescribed=True,
+                              record=True)
+        force = (out[1] - f_ref) * scale / objective.force_scale_N
+        deformation = units.m_to_mm(out[2] - e_ref) * scale / objective.deformation_scale_mm
+        used = [a for a, on in ((force, objective.use_force), (deformation, objective.use_deformation)) if on]
+        return jnp.concatenate(used, axis=1)
+
+    p = estimate.shape[1]
+    directions = jnp.stack([jnp.zeros_like(estimate).at[:, i].set(1.0) for i in range(p)])
+    return jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
+
+
+@functools.cache
+def _compiled_channels():
+    """:func:`_channels` jitted (compiled once per engine and shape), compiled quickly: it runs once per
+    estimate."""
+    return jax.jit(_channels, static_argnums=(0, 1, 2, 3), compiler_options=rollout.quick_compile_options())
+
+
+def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
+    """Scaled residuals (R, n), their Jacobian (R, n, p) and group labels (n,) at the sampled steps.
+
+    ``estimate`` is (R, p) values of ``pset.free`` (default: k N/mm, c N·s/mm); the twin is
+    driven by the reference's motion (prescribed). Groups: 0 force, 1 deformation (the terms
+    the objective uses).
+    """
+    free, gap = (pset.free, pset.gap_mm) if pset is not None else (params_lib.DEFAULT_FIT, engine.scene.gap_mm)
+    xs = engine.inputs(signals)
+    dtype = xs[0].dtype
+    weight = xs[-1]
+    f_ref, e_ref = (jnp.asarray(a, dtype) for a in (signals.force, signals.deformation))
+    base = type(base)(*(jnp.asarray(v, dtype) for v in base))
+    positive = np.asarray(weight)[np.asarray(weight) > 0]
+    scale = jnp.sqrt(weight / float(np.median(positive)))
+    r, tangents = _compiled_channels()(engine, objective, free, gap, xs, f_ref, e_ref, scale, base,
+                                       jnp.asarray(estimate, dtype))
+    keep = np.asarray(weight) > 0
+    used = [g for g, on in enumerate((objective.use_force, objective.use_deformation)) if on]
+    mask = np.concatenate([keep] * len(used))
+    groups = np.concatenate([np.full(int(keep.sum()), g) for g in used])
+    return (np.asarray(r, float)[:, mask], np.moveaxis(np.asarray(tangents, float), 0, -1)[:, mask], groups)
+
+
+def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta) -> dict:
+    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,)."""
+    signals = reference.signals(engine.scene.dt)
+    r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
+    u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None])
+    names = [n for n, on in (("force_N", objective.use_force), ("deformation_mm", objective.use_deformation)) if on]
+    scales = {"force_N": objective.force_scale_N, "deformation_mm": objective.deformation_scale_mm}
+    std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
+    norms = np.linalg.norm(jac[0], axis=0)
+    dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
+    std[dead], ci95[dead] = np.inf, (-np.inf, np.inf)
+    return {"std": std, "ci95": ci95,
+            "correlation": u.correlation_matrix[0], "condition_number": float(u.condition_number[0]),
+            "noise_std": {n: float(sd * scales[n]) for n, sd in zip(names, u.noise[0])}, "uncertainty": u}
+
+
+def warning(u: Uncertainty, row=0):
+    """A one-line warning when the row's condition number is large, else None."""
+    cond = float(u.condition_number[row])
+    if cond > CONDITION_WARNING:
+        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only a combination "
+                f"of the parameters; their intervals are wide")
+    return None
