@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from axial_jax import progress
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.data.reference import read_csv
 from axial_jax.errors import InputError
 

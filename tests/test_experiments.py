@@ -7,7 +7,7 @@ import pytest
 from conftest import SHORT
 from test_compensation import CONTROLLER, LOOP
 
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.control import experiments, trials
 from axial_jax.errors import InputError
 from axial_jax.identification.driver import IdentifyConfig

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import SHORT
 
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
 from axial_jax.identification import landscape

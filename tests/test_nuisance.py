@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.data.reference import Reference
 from axial_jax.engines import twin
 from axial_jax.errors import InputError

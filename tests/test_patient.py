@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from test_compensation import CONTROLLER, LOOP
 
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.control import compensation, experiments, trials
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError

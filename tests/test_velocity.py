@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from axial_jax.cli.main import main as cli
+from axial_jax.cli import main as cli
 from axial_jax.errors import InputError
 from axial_jax.model import friction
 from axial_jax.optim import cspso, polyfit
