@@ -6,6 +6,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -39,11 +40,20 @@ def test_repeat_stats_small(repeat_stats, tmp_path):
         assert s["min"] <= s["mean"] <= s["max"] and s["std"] >= 0
         assert len(result["per_repeat"][name]) == 2
     assert 1.612 <= result["k_N_per_mm"]["min"] and result["k_N_per_mm"]["max"] <= 3.164
-    assert 0 <= result["converged_fraction"] <= 1
+    per = {name: np.asarray(result["per_repeat"][name], float) for name in ("k_N_per_mm", "c_Ns_per_mm")}
+    for name, truth in (("k_N_per_mm", 2.165), ("c_Ns_per_mm", 0.754)):  # the statistics are the repeats'
+        s = result[name]
+        assert (s["mean"], s["std"], s["min"], s["max"]) == pytest.approx(
+            (per[name].mean(), per[name].std(), per[name].min(), per[name].max()), rel=1e-12)
+        assert result[f"{name[0]}_error_percent"] == pytest.approx(100 * (per[name].mean() / truth - 1), rel=1e-9)
+    assert result["converged_fraction"] == np.mean(result["per_repeat"]["converged"])
+    fitness = np.asarray(result["per_repeat"]["fitness"], float)
+    assert np.all(np.isfinite(fitness)) and np.all(fitness >= 0)
     it = result["iterations"]
     assert 1 <= it["min"] <= it["median"] <= it["max"] <= 2 and sum(it["histogram"].values()) == 2
     assert result["iterations_run"] == it["max"]
-    assert result["rollout_steps"] > 0 and result["rollout_steps_per_s"] > 0
+    assert result["rollout_steps"] > 0
+    assert result["rollout_steps_per_s"] == pytest.approx(result["rollout_steps"] / result["run_s"], rel=1e-9)
     assert result["compile_ahead_s"] > 0 and result["compile_s"] == 0  # compiled while the reference ran
     assert result["run_s"] > 0 and result["total_s"] >= result["reference_s"] + result["run_s"]
     assert math.isfinite(result["k_error_percent"]) and math.isfinite(result["c_error_percent"])
@@ -63,6 +73,7 @@ def test_throughput_small(throughput, tmp_path):
     assert row["batch"] == 3
     for key in ("mjx_steps_per_s", "native_steps_per_s", "ratio_mjx_over_native", "mjx_run_s", "native_run_s"):
         assert row[key] > 0
+    assert row["ratio_mjx_over_native"] == pytest.approx(row["mjx_steps_per_s"] / row["native_steps_per_s"], rel=1e-9)
     assert row["max_rel_fitness_diff"] < 1e-3  # the two engines agree
     assert "| 3 |" in (out / "summary.md").read_text()
 

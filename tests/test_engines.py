@@ -17,6 +17,10 @@ from axial_jax.optim import pso
 
 ENGINES = ("mjx", "reduced", "native")
 
+AGREEMENT = {"mjx": (0.0, 0.0), "reduced": (2e-6, 5e-5), "native": (5e-4, 1e-3)}
+"""(fitness rtol, force atol N) against MJX in float32: about ten times the agreement measured on this recording
+(reduced 2.2e-7 and 4.7e-6 N, native 6.5e-5 and 1.0e-4 N)."""
+
 
 @pytest.fixture(scope="module")
 def engines(engine, reduced, scene, scene_config):
@@ -40,11 +44,12 @@ def test_every_engine_states_the_interface_and_agrees_on_fitness_and_traces(name
     j = np.asarray(e.fitness(params, signals, Objective()))
     reference = np.asarray(engines["mjx"].fitness(params, signals, Objective()))
     assert j.shape == (3,) and np.all(np.isfinite(j))
-    np.testing.assert_allclose(j, reference, rtol=2e-2)
+    rtol, atol = AGREEMENT[name]
+    np.testing.assert_allclose(j, reference, rtol=rtol)
     tr = e.traces(params, signals, prescribed=True)
     ref_tr = engines["mjx"].traces(params, signals, prescribed=True)
     assert tr.force_N.shape == ref_tr.force_N.shape == (3, len(signals.t))
-    np.testing.assert_allclose(tr.force_N, ref_tr.force_N, atol=5e-3)
+    np.testing.assert_allclose(tr.force_N, ref_tr.force_N, rtol=0, atol=atol)
 
 
 USED = {"name", "scene", "drive", "traces", "fitness"}

@@ -88,11 +88,12 @@ def test_patient_mode_identifies_each_patient_and_compensates_its_needles(patien
     np.testing.assert_array_equal(r["needle_patient"], [0, 0, 1, 1])
     assert not r["patient_stopped"].any() and r["patient_converged"].all()
     assert r["patient_deviation_mm"].mean() < r["direct_mm"].mean() / 3
+    assert r["patient_deviation_mm"].mean() < r["compensated_mm"].mean()  # patient mode beats nominal mode
     assert len(r["patients"]) == COHORT.patients
     for p in r["patients"]:
         k = p["identified"]["k_N_per_mm"]
         assert not p["fallback"] and k["identifiable"] and k["ci95"][0] < k["value"] < k["ci95"][1]
-        assert p["k_N_per_mm"] == k["value"] and abs(k["value"] / p["truth"]["k_N_per_mm"] - 1) < 0.2
+        assert p["k_N_per_mm"] == k["value"] and abs(k["value"] / p["truth"]["k_N_per_mm"] - 1) < 5e-3
         assert p["identify_wall_s"] > 0
         plan = p["plan"]
         assert plan["candidates_mm_s"] == list(COHORT.plan_velocities_mm_s) and plan["safe"]

@@ -83,10 +83,10 @@ def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
         assert got.force_N.dtype == np.float64
         for channel in CHANNELS:
             a, b = getattr(got, channel), getattr(want, channel)
-            assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max(), channel
+            assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), channel  # measured <= 4e-14
         objective = fitness.Objective()
         np.testing.assert_allclose(reduced64.fitness(params, signals, objective),
-                                   mjx64.fitness(params, signals, objective), rtol=1e-9)
+                                   mjx64.fitness(params, signals, objective), rtol=1e-12)  # measured 3e-14
 
 
 def test_forward_derivative_in_k_matches_mjx(engine, reduced, scene_config, recorded):
@@ -118,3 +118,26 @@ def test_servo_runs_are_refused(reduced, scene_config, recorded):
         reduced.fitness(params, signals, fitness.Objective(), prescribed=False)
     with pytest.raises(InputError, match="prescribed-motion"):
         reduced.batch(params, reduced.inputs(signals), fitness.Objective(), False, False)
+
+
+@pytest.mark.parametrize("edit, premise", [
+    (('name="tissue" type="slide" axis="1 0 0"', 'name="tissue" type="slide" axis="0.8 0.6 0"'),
+     "the tissue axis is not world x"),
+    (('constraint="disable"', 'constraint="enable"'), "constraints are enabled"),
+    (('<flag contact="disable"', '<flag eulerdamp="disable" contact="disable"'), "Euler's implicit damping is disabled"),
+])
+def test_the_reduced_engine_refuses_a_scene_it_is_not_exact_for(tmp_path, scene_config, capsys, edit, premise):
+    """Each premise of the reduced step, broken in a copy of the bundled scene, is refused in one line naming it;
+    auto then takes MJX and says why. (A scene that is not Euler is refused by Scene itself.)"""
+    from axial_jax.engines import choice
+    from axial_jax.model.scene import Scene, bundled_path
+
+    text = bundled_path().read_text()
+    assert edit[0] in text
+    path = tmp_path / "scene.xml"
+    path.write_text(text.replace(edit[0], edit[1], 1))
+    other = Scene(path)
+    with pytest.raises(InputError, match=f"not exact for this scene: {premise}"):
+        ReducedEngine(other, scene_config.drive)
+    assert choice.engine("auto", other, scene_config.drive).name == "mjx"
+    assert premise in capsys.readouterr().err

@@ -209,12 +209,12 @@ def test_constant_solves_fall_back_where_a_varying_damping_is_coupled(replay, ge
         MjxEngine(scene, scene_config.drive, constant_solves="yes")
 
 
-def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(scene, scene_config, monkeypatch):
+def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(scene, scene_config, monkeypatch, capsys):
     """A pendulum's inertia changes with its angle; the bundled chain's does not. Where it changes,
     lean=True is refused, lean=None takes the generic step and auto picks MJX over the reduced engine."""
     import mujoco
 
-    from axial_jax.engines import reduced
+    from axial_jax.engines import choice, reduced
     from axial_jax.errors import InputError
 
     pendulum = mujoco.MjModel.from_xml_string(
@@ -228,7 +228,9 @@ def test_lean_step_is_refused_where_the_inertia_changes_with_the_configuration(s
     with pytest.raises(InputError, match="inertia"):
         MjxEngine(scene, scene_config.drive, lean=True)
     assert not MjxEngine(scene, scene_config.drive).lean
-    assert reduced.auto(scene, scene_config.drive).name == "mjx"
+    assert choice.engine("auto", scene, scene_config.drive).name == "mjx"
+    assert "engine auto takes mjx: the reduced engine is not exact for this scene: the scene's inertia" in \
+        capsys.readouterr().err
     with pytest.raises(InputError, match="unroll"):
         MjxEngine(scene, scene_config.drive, unroll=0)
 

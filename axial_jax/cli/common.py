@@ -71,6 +71,17 @@ def add_scene(parser):
                         help="TOML configuration; flags override its values")
 
 
+ENGINE_HELP = {"mjx": "mjx (MuJoCo MJX)", "reduced": "reduced (the exact prescribed-motion engine, verified against MJX)",
+               "native": "native (MuJoCo C on CPU threads)"}
+
+
+def add_engine(parser, what: str, names=("auto", "mjx", "reduced", "native")):
+    """``--engine``: the engine of a command's prescribed-motion batches (``what`` says which)."""
+    parser.add_argument("--engine", choices=names, default="auto",
+                        help=f"rollout engine of {what}: auto (default: reduced where the scene admits it, else "
+                             f"mjx, saying why), " + ", ".join(ENGINE_HELP[n] for n in names if n != "auto"))
+
+
 def add_devices(parser):
     parser.add_argument("--devices", type=positive_int, default=None, metavar="N",
                         help="lay the rollout batch over the first N devices (default: all visible devices)")
@@ -163,18 +174,11 @@ def with_settings(cfg, values: dict, source: str):
 
 
 def engine(args, scene, scene_cfg):
-    """The rollout engine ``--engine`` names (MJX for a command without the flag), over ``--devices``;
-    auto: the exact reduced engine where the scene admits it, else MJX."""
-    from axial_jax.engines import native, reduced, rollout
+    """The rollout engine ``--engine`` names (MJX, the servo engine, for a command without the flag), over
+    ``--devices``."""
+    from axial_jax.engines import choice
 
-    name = getattr(args, "engine", "mjx")
-    devices = getattr(args, "devices", None)
-    if name == "native":
-        if devices is not None:
-            raise InputError("--devices lays out an MJX or reduced batch; the native engine uses CPU threads")
-        return native.NativeEngine(scene, scene_cfg.drive)
-    cls = {"auto": reduced.auto, "reduced": reduced.ReducedEngine, "mjx": rollout.MjxEngine}[name]
-    return cls(scene, scene_cfg.drive, devices=devices)
+    return choice.engine(getattr(args, "engine", "mjx"), scene, scene_cfg.drive, getattr(args, "devices", None))
 
 
 def pairs(items, flag, split_value=None):

@@ -65,11 +65,7 @@ def register(sub):
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
                    help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
-    p.add_argument("--engine", choices=("auto", "mjx", "reduced", "native"), default="auto",
-                   help="rollout engine of the swarm and the diagnostics: auto (default: reduced where the "
-                        "scene admits it, else mjx), mjx (MuJoCo MJX), reduced (the exact prescribed-motion "
-                        "engine, verified against MJX), native (MuJoCo C on CPU threads); the twin reference "
-                        "always runs on MJX")
+    common.add_engine(p, "the swarm and the diagnostics (the twin reference always runs on MJX)")
     common.add_protocol(p)
     formats.add_arguments(p)
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,

@@ -36,6 +36,7 @@ def register(sub):
                    help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
     common.add_protocol(p)
     common.add_scene(p)
+    common.add_engine(p, "the grid's batch", names=("auto", "mjx", "reduced"))
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/landscape",
                    help="result directory (default results/landscape)")

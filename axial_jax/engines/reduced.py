@@ -74,6 +74,48 @@ def _tissue_inertia(model, scene):
     return float(row[scene.dof["tissue"]])
 
 
+def _premises(model, scene):
+    """Why the reduced step would not be MJX's for this scene (None when it is): the step above
+    assumes Euler with implicit damping, no constraints, the tissue joint a slide along world x
+    driven by no actuator, and a hub force linear in the four inputs its model is measured at."""
+    flags, bits = int(model.opt.disableflags), mujoco.mjtDisableBit
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    joint = int(model.dof_jntid[scene.dof["tissue"]])
+    axis = data.xaxis[joint]
+    acted = [int(model.actuator_trnid[i, 0]) for i in range(model.nu)
+             if model.actuator_trntype[i] == mujoco.mjtTrn.mjTRN_JOINT]
+    for failed, why in (
+            (model.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER,
+             f"the integrator is {mujoco.mjtIntegrator(model.opt.integrator).name}, not Euler"),
+            (flags & int(bits.mjDSBL_EULERDAMP), "Euler's implicit damping is disabled"),
+            (not flags & int(bits.mjDSBL_CONSTRAINT), "constraints are enabled"),
+            (model.jnt_type[joint] != mujoco.mjtJoint.mjJNT_SLIDE, "the tissue joint is not a slide"),
+            (not np.allclose(axis, (1.0, 0.0, 0.0), atol=1e-12), "the tissue axis is not world x"),
+            (joint in acted, "an actuator drives the tissue joint")):
+        if failed:
+            return why
+    return None
+
+
+def _linear(model, scene, hub) -> bool:
+    """Whether the hub force at twice each unit input is the measured model's (it is linear)."""
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    adr, needle = scene.sensor["hub_force"], scene.body["outer_needle"]
+    base, slopes = hub
+    for (array, index), slope in zip(((data.qacc, scene.dof["feed"]), (data.qacc, scene.dof["rotation"]),
+                                      (data.xfrc_applied, (needle, 0)), (data.xfrc_applied, (needle, 3))), slopes):
+        data.qacc[:] = 0.0
+        array[index] = 2.0
+        mujoco.mj_rnePostConstraint(model, data)
+        mujoco.mj_sensorAcc(model, data)
+        array[index] = 0.0
+        if not np.isclose(float(data.sensordata[adr]), base + 2.0 * slope, rtol=1e-9, atol=1e-12):
+            return False
+    return True
+
+
 def _prescribed_only(prescribed):
     """Servo runs need the drive's PID and stepper in the loop: MJX's."""
     if not prescribed:
@@ -88,12 +130,17 @@ class ReducedEngine(Batched):
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
         super().__init__(scene, drive, devices)
         model = scene.tuned_model(drive)
-        if not constant_inertia(model):
-            raise InputError("the reduced engine needs a scene whose inertia does not change with its "
-                             "configuration (its hub-force model is measured once)")
+        why = _premises(model, scene)
+        if why is None and not constant_inertia(model):
+            why = "the scene's inertia changes with its configuration"
+        if why:
+            raise InputError(f"the reduced engine is not exact for this scene: {why}")
         self.dtype = jax.dtypes.canonicalize_dtype(np.float64)
         self._mass = _tissue_inertia(model, scene)
         self._hub = _hub_force_model(model, scene)
+        if not _linear(model, scene, self._hub):
+            raise InputError("the reduced engine is not exact for this scene: its hub force is not linear in "
+                             "the needle's accelerations and forces")
         self._q0 = float(model.qpos0[scene.qpos["tissue"]])
         self._spring = float(model.qpos_spring[scene.qpos["tissue"]])
 
@@ -141,12 +188,3 @@ class ReducedEngine(Batched):
     def check_mode(self, prescribed):
         """Servo runs need the drive's dynamics: MJX's."""
         _prescribed_only(prescribed)
-
-
-def auto(scene: Scene, drive: Drive = Drive(), devices=None):
-    """The engine of prescribed-motion fits (``--engine auto``): this exact reduced engine where the
-    scene admits it, MJX where it does not (the same fitness, 10-1000x slower)."""
-    try:
-        return ReducedEngine(scene, drive, devices)
-    except InputError:
-        return MjxEngine(scene, drive, devices)

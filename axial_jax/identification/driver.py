@@ -32,7 +32,7 @@ from axial_jax import units
 from axial_jax.data.recording import noise_std
 from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
-from axial_jax.engines import reduced, rollout
+from axial_jax.engines import choice, rollout
 from axial_jax.errors import InputError
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -434,7 +434,7 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
     (:func:`compile_ahead`, another thread) overlapping the recording: for a twin reference still to be
     simulated, whose length of ``steps`` simulation steps is known before. The result's
     ``compile_ahead_s`` is the overlapped compile; its ``references`` hold the recording."""
-    engine = engine or reduced.auto(scene, scene_config.drive)
+    engine = engine or choice.engine("auto", scene, scene_config.drive)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         ahead = pool.submit(compile_ahead, scene, scene_config, config, engine, steps)
         reference = record()
@@ -476,7 +476,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
              engine=None, progress=True) -> Result:
     """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each.
 
-    ``engine``: the rollouts of the swarm and the diagnostics; None for :func:`axial_jax.engines.reduced.auto`
+    ``engine``: the rollouts of the swarm and the diagnostics; None for :func:`axial_jax.engines.choice.engine` ``"auto"``
     (the exact reduced engine where the scene admits it, MJX otherwise).
     """
     refs = [references] if isinstance(references, Reference) else list(references)
@@ -489,7 +489,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if any(r.has_deformation != refs[0].has_deformation for r in refs):
         raise InputError("the references of one identification must all have, or all lack, a deformation channel")
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
-    engine = engine or reduced.auto(scene, scene_config.drive)
+    engine = engine or choice.engine("auto", scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
     signals_rows = [r.signals(dt) for r in refs]
