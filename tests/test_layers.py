@@ -1,9 +1,10 @@
 """The library's layers: no module imports one of a higher layer, no command another, and no import cycles.
 
-Every import counts, at module level or inside a function: an import deferred to the call that
-needs it is a dependency all the same. One exception, by design: a study's result object saves
-itself (``save``), and that method alone reaches up to the outputs layer, imported when called. The
-table is the README tour's, bottom-up.
+Every import counts, at module level or inside a function, ``save`` methods included: an import
+deferred to the call that needs it is a dependency all the same, and there is no exception. The
+outputs (writing a result whole, drawing it, the report) know no study: they take plain data or
+the result objects they are handed, so a study's result can save itself. The table is the README
+tour's, bottom-up.
 """
 
 import ast
@@ -17,9 +18,9 @@ LAYERS = (
     ("data", ("data",)),
     ("engines", ("engines",)),
     ("optimisers", ("optim",)),
+    ("outputs", ("output",)),
     ("identification", ("identification",)),
     ("studies", ("control", "velocity")),
-    ("outputs", ("output",)),
     ("command line", ("cli",)),
     ("package", ("__main__", "")),
 )
@@ -75,27 +76,14 @@ def _targets(module: str, node) -> list:
     return [name for name in dict.fromkeys(names) if name in MODULES and name != module]
 
 
-SAVES = {("identification", "outputs"), ("studies", "outputs")}
-"""(layer, the higher layer its result objects' ``save`` methods may import)."""
-
-
-def _in_save(tree) -> set:
-    """The import statements inside methods named ``save``."""
-    return {id(node) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef) and fn.name == "save"
-            for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom))}
-
-
 def _imports() -> list:
-    """(importer, imported, file, line) for every import in the package and the benchmarks, less a
-    study's ``save`` importing the outputs layer."""
+    """(importer, imported, file, line) for every import in the package and the benchmarks."""
     edges = []
     for module, path in MODULES.items():
         tree = ast.parse(path.read_text(), str(path))
-        saves = _in_save(tree)
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
-                edges += [(module, target, path, node.lineno) for target in _targets(module, node)
-                          if not (id(node) in saves and (_layer(module)[1], _layer(target)[1]) in SAVES)]
+                edges += [(module, target, path, node.lineno) for target in _targets(module, node)]
     return edges
 
 

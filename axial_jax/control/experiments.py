@@ -44,6 +44,7 @@ from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.scene import Config, Scene
 from axial_jax.optim import pso as pso_lib
+from axial_jax.output.report import MODE_NAMES
 
 
 @dataclass(frozen=True)
@@ -88,8 +89,8 @@ class Depth:
 
 
 MODES = ("direct", "nominal", "patient")
-PREFIX = {"direct": "direct", "nominal": "compensated", "patient": "patient"}
-"""Result-key prefix of each mode (``nominal`` keeps the ``compensated_*`` keys of before patient mode)."""
+PREFIX = {mode: prefix for mode, (prefix, _) in MODE_NAMES.items()}
+"""Result-key prefix of each mode (the output layer's :data:`~axial_jax.output.report.MODE_NAMES`)."""
 
 
 @dataclass(frozen=True)
@@ -313,7 +314,7 @@ def depth(engine, scene, scene_config, controller, experiment: Depth, trial_conf
     return {**out, **r["report"]}
 
 
-ABS_KEY = {"direct": "direct_mm", "nominal": "compensated_mm", "patient": "patient_deviation_mm"}
+ABS_KEY = {mode: key for mode, (_, key) in MODE_NAMES.items()}
 """Result key of each mode's |deviation| per puncture."""
 
 

@@ -6,6 +6,8 @@ many, ticks are plain values (no offset notation), and each title says what was 
 
 import matplotlib.pyplot as plt
 import numpy as np
+
+from axial_jax.output.report import MODE_NAMES
 from matplotlib.patches import Ellipse
 from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
 
@@ -252,15 +254,14 @@ def positioning_modes(r, modes, subtitle=""):
 
     The punctures are independent trials: markers, no joining lines.
     """
-    from axial_jax.control.experiments import ABS_KEY, PREFIX
-
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     width = 0.5 / max(len(modes), 1)
     for i, (mode, marker) in enumerate(zip(modes, MARKERS)):
-        values = np.asarray(r[ABS_KEY[mode]])
+        prefix, key = MODE_NAMES[mode]
+        values = np.asarray(r[key])
         x = np.arange(1, len(values) + 1) + (i - (len(modes) - 1) / 2) * width
         ax.plot(x, values, marker, ls="none", ms=5,
-                label=f"{MODE_LABELS[mode]}: {100 * r[f'{PREFIX[mode]}_coincidence']:.0f} % within (n={len(values)})")
+                label=f"{MODE_LABELS[mode]}: {100 * r[f'{prefix}_coincidence']:.0f} % within (n={len(values)})")
     ax.axhline(r["threshold_mm"], color="k", ls="--", lw=1, label=f"threshold {r['threshold_mm']:g} mm")
     ax.set_xlabel("puncture (trial number" + (", patient-major)" if "patient" in modes else ")"))
     ax.set_ylabel("|axial deviation| (mm)")
@@ -279,12 +280,11 @@ def _legend_below(ax, offset=-0.16):
 
 def depth_modes(r, modes, subtitle=""):
     """Mean |deviation| against depth, error bars ± 1 standard deviation over the punctures, per mode (Fig. 17)."""
-    from axial_jax.control.experiments import ABS_KEY, PREFIX
-
     fig, ax = plt.subplots(figsize=(7.5, 4.2))
     for mode, marker in zip(modes, MARKERS):
-        n = np.shape(r[ABS_KEY[mode]])[1]
-        ax.errorbar(r["depth_mm"], r[f"{PREFIX[mode]}_mean_mm"], yerr=r[f"{PREFIX[mode]}_std_mm"],
+        prefix, key = MODE_NAMES[mode]
+        n = np.shape(r[key])[1]
+        ax.errorbar(r["depth_mm"], r[f"{prefix}_mean_mm"], yerr=r[f"{prefix}_std_mm"],
                     fmt=f"{marker}-", capsize=3, label=f"{MODE_LABELS[mode]} (n={n} per depth)")
     ax.set_xticks(r["depth_mm"])
     ax.set_xlabel("puncture depth (mm)")

@@ -368,6 +368,8 @@ def _tissue_headline(r) -> list:
 
 MODE_NAMES = {"direct": ("direct", "direct_mm"), "nominal": ("compensated", "compensated_mm"),
               "patient": ("patient", "patient_deviation_mm")}
+"""A compensation result's keys of each mode: (prefix of its ``*_coincidence``, ``*_mean_mm``, ... keys, the key of
+its |deviation| per puncture); ``nominal`` keeps the ``compensated_*`` keys of before patient mode."""
 
 
 def _compensate_headline(r) -> list:

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from axial_jax.identification.driver import IdentifyConfig
 from axial_jax.output import atomic, plots
 
 PACKAGES = ("axial_jax", "jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "optax")
@@ -120,7 +119,7 @@ def save_identification(result, out_dir, context: dict = None, truth: dict = Non
     history = {"best_fitness": result.history_fitness,
                **{f"best_{n}": result.history[:, :, i] for i, n in enumerate(result.names)}}
     config = (context or {}).get("config")
-    kind = config.objective.kind if isinstance(config, IdentifyConfig) else None
+    kind = getattr(getattr(config, "objective", None), "kind", None)  # an IdentifyConfig's
     one_fit = result.fits and result.references and int(result.row.max()) == 0
     texts = {"fit.csv": result.fit_csv(0)} if one_fit else {}
     write(out_dir, data, {"history.npz": history}, plots.identification(result, truth, kind), texts)
