@@ -6,45 +6,48 @@ SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scen
 IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`).
 """
 
-import contextlib
-import io
+import importlib
 
-with contextlib.redirect_stdout(io.StringIO()):  # MJX prints that its optional Warp backend is absent
-    from mujoco import mjx  # noqa: F401
-
-from axial_jax.control.compensation import Compensation
-from axial_jax.control.experiments import Depth, Positioning
-from axial_jax.control.trials import TissuePreset, TrialConfig
-from axial_jax.data.recording import Format, read
-from axial_jax.data.reference import Reference, read_csv
-from axial_jax.data.signals import Measurement, Signals, Trace
-from axial_jax.engines.native import NativeEngine
-from axial_jax.engines.reduced import ReducedEngine
-from axial_jax.engines.rollout import Engine, MjxEngine, TraceableEngine
-from axial_jax.engines.twin import simulate
-from axial_jax.errors import InputError
-from axial_jax.identification.driver import (
-    Bounds,
-    IdentifyConfig,
-    Result,
-    compile_ahead,
-    identify,
-    identify_recording,
-)
-from axial_jax.model.drive import Drive, Protocol
-from axial_jax.model.fitness import Objective
-from axial_jax.model.friction import Friction
-from axial_jax.model.interaction import Params, make_params
-from axial_jax.model.parameters import ParameterSet
-from axial_jax.model.scene import Rig, Scene, bundled_path
-from axial_jax.model.tissue import Layer, Tissue
-from axial_jax.optim.pso import PSOConfig
 from axial_jax.version import __version__
 
-__all__ = [
-    "Bounds", "Compensation", "Depth", "Drive", "Engine", "Format", "Friction", "IdentifyConfig", "InputError",
-    "Layer", "Measurement", "MjxEngine", "NativeEngine", "Objective", "ParameterSet", "Params", "PSOConfig",
-    "Positioning", "Protocol", "ReducedEngine", "Reference", "Result", "Rig", "Scene", "Signals", "Tissue",
-    "TissuePreset", "Trace", "TraceableEngine", "TrialConfig", "__version__", "bundled_path", "compile_ahead",
-    "identify", "identify_recording", "make_params", "read", "read_csv", "simulate",
-]
+_API = {
+    "axial_jax.control.compensation": ("Compensation",),
+    "axial_jax.control.experiments": ("Depth", "Positioning"),
+    "axial_jax.control.trials": ("TissuePreset", "TrialConfig"),
+    "axial_jax.data.recording": ("Format", "read"),
+    "axial_jax.data.reference": ("Reference", "read_csv"),
+    "axial_jax.data.signals": ("Measurement", "Signals", "Trace"),
+    "axial_jax.engines.native": ("NativeEngine",),
+    "axial_jax.engines.reduced": ("ReducedEngine",),
+    "axial_jax.engines.rollout": ("Engine", "MjxEngine", "TraceableEngine"),
+    "axial_jax.engines.twin": ("simulate",),
+    "axial_jax.errors": ("InputError",),
+    "axial_jax.identification.driver": ("Bounds", "IdentifyConfig", "Result", "compile_ahead", "identify",
+                                        "identify_recording"),
+    "axial_jax.model.drive": ("Drive", "Protocol"),
+    "axial_jax.model.fitness": ("Objective",),
+    "axial_jax.model.friction": ("Friction",),
+    "axial_jax.model.interaction": ("Params", "make_params"),
+    "axial_jax.model.parameters": ("ParameterSet",),
+    "axial_jax.model.scene": ("Rig", "Scene", "bundled_path"),
+    "axial_jax.model.tissue": ("Layer", "Tissue"),
+    "axial_jax.optim.pso": ("PSOConfig",),
+}
+"""Where each public name lives: imported on first use, so that ``import axial_jax`` (and the command line's
+``--help``, ``--version`` and refusals of bad flags) needs no JAX, MuJoCo or matplotlib."""
+
+_WHERE = {name: module for module, names in _API.items() for name in names}
+
+__all__ = sorted([*_WHERE, "__version__"])
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(_WHERE[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'axial_jax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted({*globals(), *__all__})

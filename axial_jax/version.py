@@ -1,8 +1,3 @@
-"""The installed package's version, read without importing the library (the command line's --version)."""
+"""The package's version: one place (the build reads it here too), importable without the library."""
 
-from importlib import metadata
-
-try:
-    __version__ = metadata.version("axial_jax")
-except metadata.PackageNotFoundError:  # a source tree that was not installed
-    __version__ = "0+unknown"
+__version__ = "0.1.0"

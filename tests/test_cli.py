@@ -211,3 +211,19 @@ def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
         del r["wall_s"], r["created"]
     assert written[0] == written[1] and written[0]["command"] == "velocity"
     assert sorted(p.name for p in (tmp_path / "py").iterdir()) == ["result.json", "velocity_fine.png"]
+
+
+def test_the_command_line_starts_without_jax_mujoco_or_matplotlib():
+    """``--help``, ``--version``, an unknown command and ``import axial_jax`` import none of the heavy libraries;
+    a public name loads its module on first use."""
+    probe = ("import sys\nfrom axial_jax.cli.main import main\n"
+             "import axial_jax\n"
+             "for argv in (['--help'], ['--version']):\n"
+             "    try:\n        main(argv)\n    except SystemExit:\n        pass\n"
+             "assert main(['bogus']) == 2\n"
+             "print(sorted(m for m in ('jax', 'mujoco', 'matplotlib') if m in sys.modules))\n"
+             "axial_jax.Scene\nprint('mujoco' in sys.modules)\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-2:] == ["[]", "True"]
+    assert "invalid choice: 'bogus'" in proc.stderr

@@ -14,11 +14,11 @@ from axial_jax.output import report
 EXPERIMENTS = ("positioning", "depth", "all")
 
 
-def register(sub):
-    p = sub.add_parser("compensate", help="positioning and depth experiments with and without axial compensation",
-                       description="Puncture seeded trials of a tissue preset directly and with axial "
-                       "compensation (Δx = Fj/k with the identified nominal k), on the same trials, and "
-                       "write the deviations (mm), coincidence rates and figures like the paper's Figs. 16-17.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Puncture seeded trials of a tissue preset directly and with axial "
+                     "compensation (Δx = Fj/k with the identified nominal k), on the same trials, and "
+                     "write the deviations (mm), coincidence rates and figures like the paper's Figs. 16-17.")
     p.add_argument("--experiment", choices=EXPERIMENTS, default="all", help="which experiment (default all)")
     p.add_argument("--mode", default="direct,nominal", metavar="MODE,...",
                    help="comma-separated modes on the same punctures: direct, nominal (Δx = Fj/k with the "

@@ -29,11 +29,11 @@ MAX_ITERATIONS = 100_000
 """An iteration cap beyond reason (the paper's is 100)."""
 
 
-def register(sub):
-    p = sub.add_parser("identify", help="identify tissue and rig parameters with the adaptive PSO + Levy swarm",
-                       description="Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm), and any other "
-                       "named parameter (--fit), from a recorded puncture. Without --reference, against a twin "
-                       "reference made with the paper's values (k = 2.165 N/mm, c = 0.754 N·s/mm).")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm), and any other "
+                     "named parameter (--fit), from a recorded puncture. Without --reference, against a twin "
+                     "reference made with the paper's values (k = 2.165 N/mm, c = 0.754 N·s/mm).")
     p.add_argument("--reference", metavar="FILE.csv", default=None,
                    help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg] (other layouts "
                         "and units: the recording format flags); default: a noise-free twin reference")

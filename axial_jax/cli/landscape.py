@@ -14,11 +14,11 @@ from axial_jax.model.fitness import Objective
 from axial_jax.output import plots, results
 
 
-def register(sub):
-    p = sub.add_parser("landscape", help="fitness over a (k, c) grid: which combination the data fix",
-                       description="Evaluate the identification fitness at every point of a grid over the "
-                       "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
-                       "against a twin reference with the paper's values.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Evaluate the identification fitness at every point of a grid over the "
+                     "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
+                     "against a twin reference with the paper's values.")
     p.add_argument("--reference", metavar="FILE.csv", default=None,
                    help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg]; "
                         "default: a twin reference with the paper's values")

@@ -10,7 +10,15 @@ from axial_jax.errors import InputError
 from axial_jax.output import checks as outputs
 from axial_jax.version import __version__
 
-COMMANDS = ("simulate", "identify", "report", "velocity", "landscape", "compensate")
+COMMANDS = {
+    "simulate": "simulate a reference puncture (CSV: t_s,x_mm,force_N,deformation_mm,...)",
+    "identify": "identify tissue and rig parameters with the adaptive PSO + Levy swarm",
+    "report": "a result directory (identify, compensate, velocity) as one HTML file",
+    "velocity": "optimal insertion velocity: sweeps, polynomial fit, CS-PSO, surface",
+    "landscape": "fitness over a (k, c) grid: which combination the data fix",
+    "compensate": "positioning and depth experiments with and without axial compensation",
+}
+"""Each command and its one-line help: ``axial-jax --help`` lists them without importing any (nor JAX)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -18,7 +26,10 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(message)
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(argv=None) -> argparse.ArgumentParser:
+    """The command line's parser: every command's arguments, or with ``argv`` only the named command's (a
+    command module imports the library, and with it JAX)."""
+    named = next((a for a in argv if not a.startswith("-")), None) if argv is not None else None
     p = _Parser(prog="axial-jax", description="The axial-jax command line: needle-tissue identification "
                 "and axial compensation (units: mm, s, N).")
     p.add_argument("--version", action="version", version=f"axial-jax {__version__}")
@@ -26,8 +37,10 @@ def parser() -> argparse.ArgumentParser:
                    help="call jax.distributed.initialize() first, to run one command over several hosts "
                         "(every process runs the same command; the cluster is detected from the environment)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name in COMMANDS:
-        importlib.import_module(f"axial_jax.cli.{name}").register(sub)
+    for name, help in COMMANDS.items():
+        command = sub.add_parser(name, help=help)
+        if argv is None or name == named:
+            importlib.import_module(f"axial_jax.cli.{name}").register(command)
     return p
 
 
@@ -46,7 +59,8 @@ def main(argv=None) -> int:
     # the library's warnings land in each result and its summary: printed once, by the command
     warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
     try:
-        args = parser().parse_args(argv)
+        argv = sys.argv[1:] if argv is None else list(argv)
+        args = parser(argv).parse_args(argv)
         outputs.check(args)
         if args.distributed:
             _distributed()

@@ -3,10 +3,10 @@
 from axial_jax.output import report
 
 
-def register(sub):
-    p = sub.add_parser("report", help="a result directory (identify, compensate, velocity) as one HTML file",
-                       description="Write one self-contained HTML report of a result directory: its figures "
-                       "embedded, the results table with units (mm, s, N), the configuration and versions.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Write one self-contained HTML report of a result directory: its figures "
+                     "embedded, the results table with units (mm, s, N), the configuration and versions.")
     p.add_argument("dir", metavar="DIR", help="result directory holding result.json (and its figures)")
     p.add_argument("--out", metavar="FILE.html", default=None, help="output file (default DIR/report.html)")
     p.set_defaults(func=run)

@@ -7,9 +7,9 @@ from axial_jax.errors import InputError
 from axial_jax.output import atomic
 
 
-def register(sub):
-    p = sub.add_parser("simulate", help="simulate a reference puncture (CSV: t_s,x_mm,force_N,deformation_mm,...)",
-                       description="Simulate one puncture of the twin and write what a rig would record.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Simulate one puncture of the twin and write what a rig would record.")
     p.add_argument("--k", type=float, default=None, metavar="N_PER_MM",
                    help="tissue elastic coefficient k, N/mm (default: the scene's, 2.165)")
     p.add_argument("--c", type=float, default=None, metavar="NS_PER_MM",

@@ -15,13 +15,13 @@ FLAGS = {"depth": "depth_mm", "degree": "degree", "seed": "seed", "groups": "gro
 SECTIONS = {"study", "variability", "cspso", "tissue", "friction", "drive"}
 
 
-def register(sub):
-    p = sub.add_parser("velocity", help="optimal insertion velocity: sweeps, polynomial fit, CS-PSO, surface",
-                       description="The puncture-velocity study: direct punctures at the coarse velocities "
-                       "(2-30 mm/s) and the fine sweep (10-15 mm/s, groups x runs), a polynomial fit f(v) of "
-                       "the axial deviation (mm) against velocity (mm/s) with its R², its minimum by CS-PSO, "
-                       "and the depth-velocity surface over 54-60 mm. With --data, the fit and the minimum "
-                       "of measured data instead.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("The puncture-velocity study: direct punctures at the coarse velocities "
+                     "(2-30 mm/s) and the fine sweep (10-15 mm/s, groups x runs), a polynomial fit f(v) of "
+                     "the axial deviation (mm) against velocity (mm/s) with its R², its minimum by CS-PSO, "
+                     "and the depth-velocity surface over 54-60 mm. With --data, the fit and the minimum "
+                     "of measured data instead.")
     p.add_argument("--depth", type=float, default=None, metavar="MM",
                    help="depth of the coarse and fine sweeps, mm (default 50)")
     p.add_argument("--data", metavar="FILE.csv", default=None,
