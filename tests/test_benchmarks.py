@@ -78,6 +78,23 @@ def test_throughput_small(throughput, tmp_path):
     assert "| 3 |" in (out / "summary.md").read_text()
 
 
+def test_recordings_small(tmp_path):
+    """N synthetic recordings identified as rows of one batch: one job per N, figures consistent with each other."""
+    out = tmp_path / "rec"
+    argv = ["--recordings", "2", "--particles", "4", "--iterations", "2", "--depth-mm", "10", "--dwell-s", "0.2",
+            "--quiet", "--out", str(out)]
+    assert _load("recordings").main(argv) == 0
+    result = json.loads((out / "result.json").read_text())
+    (job,) = result["jobs"]
+    assert job["recordings"] == 2 and job["iterations_run"] == 2 and sum(job["stop_reasons"].values()) == 2
+    assert job["rollout_steps"] == 2 * 4 * 2 * job["steps_per_recording"]
+    run_s = job["identify_s"] - job["compile_s"]
+    assert job["rollout_steps_per_s"] == pytest.approx(job["rollout_steps"] / run_s, rel=1e-9)
+    for key in ("k_N_per_mm_error_percent", "contact_mm_error_mm", "force_bias_N_error_N"):
+        assert 0 <= job["accuracy"][key]["median"] <= job["accuracy"][key]["p90"] < math.inf
+    assert result["engine"] == "reduced" and "| 2 |" in (out / "summary.md").read_text()
+
+
 @pytest.mark.parametrize("script, argv", [
     ("repeat_stats", ["--repeats", "0"]),
     ("repeat_stats", ["--depth-mm", "-1"]),
