@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Issue 27's GPU goals in one run: the compensate job on both presets (all three modes, both experiments) cold and
+# warm against a baseline tree, and many recordings in one batched job (benchmarks/recordings.py).
+# Usage: benchmarks/gpu_studies.sh OUT_DIR [BASE_TREE]   (BASE_TREE: a `git archive` of the baseline commit)
+set -uo pipefail
+out=${1:?usage: gpu_studies.sh OUT_DIR [BASE_TREE]}
+base=${2:-}
+root=$(pwd)
+work=$(mktemp -d)
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+timed() {  # name, tree, then the command line's arguments
+  local name=$1 tree=$2; shift 2
+  echo "=== $name ($tree): $*"
+  (cd "$tree" && PYTHONPATH="$tree:${PYTHONPATH:-}" /usr/bin/time -v python -m axial_jax "$@" --quiet \
+     --out "$work/$name" 2> "$work/$name.time" | tail -3)
+  grep -E "Elapsed|Maximum resident" "$work/$name.time"
+  grep -E "error|Traceback" "$work/$name.time" | head -3
+}
+for tissue in phantom pig_kidney; do
+  for pass in cold warm; do
+    AXIAL_JAX_CACHE="$work/cache_new" timed "new_${tissue}_$pass" "$root" compensate --tissue $tissue \
+      --experiment all --mode direct,nominal,patient
+  done
+done
+if [ -n "$base" ]; then
+  for pass in cold warm; do
+    AXIAL_JAX_CACHE="$work/cache_base" timed "base_phantom_$pass" "$base" compensate --tissue phantom \
+      --experiment all --mode direct,nominal,patient
+  done
+fi
+echo "=== recordings"
+AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python benchmarks/recordings.py --recordings "${RECORDINGS:-10,100,1000}" \
+  --quiet --out "$work/recordings" 2> "$work/recordings.time"
+grep -E "Elapsed|Maximum resident" "$work/recordings.time"
+tar czf "$out/gpu.tgz" -C "$work" --exclude='cache_*' .
