@@ -1,0 +1,220 @@
+"""What a recording itself says: its noise, where the tip met the tissue, where structures ruptured.
+
+Pure NumPy, on the recording alone (no model):
+
+* :func:`noise_std` — the per-sample noise of a channel: the robust, detrended scatter of the
+  pre-contact window where the recording has one, else the median scatter about local quadratic
+  fits over segments long enough to hold correlated (filtered, interpolated) noise; never below
+  the recording's quantisation (step/√12).
+* :func:`contact_mm` — the onset of the sustained force rise: a hinge (constant, then linear plus
+  quadratic) fitted to the rise up to 90 % of the first peak; the tare drops out as the constant.
+* :func:`ruptures` — force drops along the forward insertion that stand well above the noise,
+  the capsule's first, each with the onset of the rise that ends in it.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from axial_jax.data.reference import Reference
+
+MAD_TO_STD = 1.4826
+"""A normal distribution's standard deviation over its median absolute deviation."""
+
+BIN_MM = 0.05
+"""Width of the displacement bins that contact and rupture detection average the force over, mm."""
+
+SMOOTH_MM = 0.2
+"""Running mean of the binned force before drops are measured, mm."""
+
+DROP_MM = 1.0
+"""A drop is the fall of the force within this much travel after a peak, mm."""
+
+DROP_NOISE_FACTOR = 8.0
+"""A rupture's drop stands this many noise standard deviations above the noise."""
+
+MERGE_MM = 1.0
+"""Drops whose peaks lie closer than this, mm, are one rupture."""
+
+RISE_FRACTION = 0.9
+"""The contact's hinge is fitted to the rise up to this fraction of the first peak above the start."""
+
+PRE_CONTACT_MARGIN_MM = 0.5
+"""The pre-contact window ends this far before the detected contact, mm."""
+
+MIN_WINDOW = 32
+"""Samples a pre-contact window needs to estimate the noise from."""
+
+MIN_SEGMENTS = 16
+"""Segments the scatter's median is taken over (without a pre-contact window), at the longest."""
+
+SHORTEST_SEGMENT = 16
+"""Samples of the shortest segment of the local quadratic fits."""
+
+
+@dataclass(frozen=True)
+class Rupture:
+    """A force drop along the insertion (mm·N): the peak's x and depth below the surface, the peak
+    force as recorded (tare included), how far it fell, and the x where the rise to it began."""
+
+    x_mm: float
+    depth_mm: float
+    force_N: float
+    drop_N: float
+    onset_mm: float
+
+    def to_dict(self) -> dict:
+        return {"depth_mm": self.depth_mm, "x_mm": self.x_mm, "force_N": self.force_N, "drop_N": self.drop_N}
+
+
+def quantum(values) -> float:
+    """The recording's quantisation step: its smallest non-zero difference between values (0 for none)."""
+    values = np.unique(np.asarray(values, float))
+    steps = np.diff(values)
+    steps = steps[steps > 1e-12 * max(float(np.max(np.abs(values))), 1e-300)] if steps.size else steps
+    return float(steps.min()) if steps.size else 0.0
+
+
+def noise_std(reference: Reference, channel: str = "force_N") -> float:
+    """The per-sample noise standard deviation of a channel (``force_N`` or ``deformation_mm``).
+
+    The larger of the segments' scatter and, where the recording has a pre-contact window, that
+    window's robust detrended scatter: both underestimate noise correlated over longer than they
+    see (a window of a few digitised points, segments of few), neither overestimates it much.
+    """
+    values = np.asarray(getattr(reference, channel), float)
+    window = _pre_contact(reference)
+    sigma = _segment_scatter(values)
+    if window.sum() >= MIN_WINDOW:
+        t, v = reference.t_s[window], values[window]
+        trend = np.polyval(np.polyfit(t - t[0], v, 1), t - t[0])
+        sigma = max(sigma, _robust_std(v - trend))
+    return max(sigma, quantum(values) / math.sqrt(12.0))
+
+
+def contact_mm(reference: Reference) -> float:
+    """Recorded x at which the sustained force rise begins (the tip meets the tissue)."""
+    x, f = _binned(reference)
+    peak = _first_peak(x, f)
+    base = float(np.median(f[: max(3, len(f) // 50)]))
+    end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (f[peak] - base)))
+    return _onset(x[: end + 1], f[: end + 1], trend=False)
+
+
+def ruptures(reference: Reference, contact: float = None, noise: float = None) -> list:
+    """The force drops of the forward insertion that stand above the noise, by increasing x (the first
+    is the capsule's); peaks closer than :data:`MERGE_MM` are merged. ``contact`` and ``noise``
+    default to :func:`contact_mm` and :func:`noise_std`."""
+    contact = contact_mm(reference) if contact is None else contact
+    noise = noise_std(reference) if noise is None else noise
+    x, f = _binned(reference)
+    smooth = _running_mean(f, max(1, int(round(SMOOTH_MM / BIN_MM))))
+    span = max(1, int(round(DROP_MM / BIN_MM)))
+    ahead = np.array([smooth[i + 1: i + 1 + span].min() if i + 1 < len(smooth) else smooth[i]
+                      for i in range(len(smooth))])
+    falls = (smooth - ahead > DROP_NOISE_FACTOR * noise) & (x >= contact)
+    peaks = []
+    for run in np.split(np.flatnonzero(falls), np.flatnonzero(np.diff(np.flatnonzero(falls)) > 1) + 1):
+        if run.size:
+            peak = int(run[np.argmax(smooth[run])])
+            if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
+                peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
+            peaks.append(peak)
+    out, start = [], int(np.searchsorted(x, contact))
+    for peak in peaks:
+        end = min(len(x), peak + 1 + span)
+        bottom = peak + int(np.argmin(smooth[peak:end]))
+        start = min(start, peak)
+        onset = contact if not out else _onset(x[start: peak + 1], smooth[start: peak + 1], trend=True)
+        out.append(Rupture(float(x[peak]), float(x[peak] - contact), float(smooth[peak]),
+                           float(smooth[peak] - smooth[bottom]), float(onset)))
+        start = bottom
+    return out
+
+
+def _robust_std(residuals) -> float:
+    return float(MAD_TO_STD * np.median(np.abs(residuals - np.median(residuals))))
+
+
+def _pre_contact(reference: Reference) -> np.ndarray:
+    """Samples recorded before the tip came within :data:`PRE_CONTACT_MARGIN_MM` of the contact."""
+    ahead = np.maximum.accumulate(reference.x_mm)
+    return ahead <= contact_mm(reference) - PRE_CONTACT_MARGIN_MM
+
+
+def _segment_scatter(values) -> float:
+    """The median scatter about quadratic fits over consecutive segments, at the segment length
+    (doubling from :data:`SHORTEST_SEGMENT` while :data:`MIN_SEGMENTS` remain) where it is largest:
+    long segments hold correlated noise, the median ignores those that hold a contact or a rupture."""
+    best, width = 0.0, SHORTEST_SEGMENT
+    while len(values) // width >= MIN_SEGMENTS or width == SHORTEST_SEGMENT:
+        count = len(values) // width
+        if count == 0:
+            break
+        segments = values[: count * width].reshape(count, width)
+        design = np.vander(np.linspace(-1.0, 1.0, width), 3)
+        fit = segments @ np.linalg.pinv(design).T @ design.T
+        dof = width - 3
+        best = max(best, float(np.sqrt(np.median(np.sum((segments - fit) ** 2, axis=1)) / dof)))
+        width *= 2
+    return best
+
+
+def _binned(reference: Reference) -> tuple:
+    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (empty bins interpolated)."""
+    x, f = reference.x_mm, reference.force_N
+    forward = x >= np.maximum.accumulate(x)
+    x, f = x[forward], f[forward]
+    edges = np.arange(x.min(), x.max() + BIN_MM, BIN_MM)
+    index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 1)
+    count = np.bincount(index, minlength=len(edges))
+    centres = edges + BIN_MM / 2
+    has = count > 0
+    mean = np.bincount(index, weights=f, minlength=len(edges))[has] / count[has]
+    return centres, np.interp(centres, centres[has], mean)
+
+
+def _first_peak(x, f) -> int:
+    """The bin of the first peak: the highest force before the force first falls by a third of its rise,
+    once it has risen a quarter of the recording's whole rise."""
+    base = float(np.median(f[: max(3, len(f) // 50)]))
+    whole = float(f.max()) - base
+    top, peak = -math.inf, 0
+    for i, value in enumerate(f):
+        if value > top:
+            top, peak = value, i
+        elif top - base > whole / 4 and top - value > (top - base) / 3:
+            break
+    return peak
+
+
+def _onset(x, f, trend: bool) -> float:
+    """The x where a hinge fits best: constant (``trend``: linear) before it, plus a rise after it
+    that is linear and quadratic in the distance from it with non-negative coefficients, by least
+    squares over every bin as the hinge."""
+    if len(x) < 6:
+        return float(x[0])
+    best, where = math.inf, float(x[0])
+    for x0 in x[:-3]:
+        s = np.maximum(x - x0, 0.0)
+        base = [np.ones_like(x)] + ([x - x0] if trend else [])
+        for rise in ([s, s * s], [s * s], [s]):
+            design = np.stack(base + rise, axis=1)
+            coef, *_ = np.linalg.lstsq(design, f, rcond=None)
+            if (coef[len(base):] >= 0).all():
+                break
+        else:
+            continue
+        sse = float(np.sum((design @ coef - f) ** 2))
+        if sse < best:
+            best, where = sse, float(x0)
+    return where
+
+
+def _running_mean(values, width) -> np.ndarray:
+    """Centred running mean over ``width`` values (shorter at the ends)."""
+    if width <= 1:
+        return values
+    kernel = np.ones(width)
+    return np.convolve(values, kernel, "same") / np.convolve(np.ones_like(values), kernel, "same")
