@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from axial_jax.cli import formats
-from axial_jax.data.recording import MAX_FORCE_N, MAX_SIMULATED_S, Format, check_plausible, noise_std, read
+from axial_jax.data.recording import MAX_FORCE_N, MAX_SIMULATED_S, Format, check_plausible, read
 from axial_jax.data.reference import Reference, read_csv
 from axial_jax.errors import InputError
 
@@ -295,15 +295,6 @@ def test_tiny_displacement_suggests_metres_only_when_it_fits():
     with pytest.raises(InputError) as e:
         check_plausible(shifted(ref, x_mm=ref.x_mm * 1e-7))
     assert "--x-unit" not in str(e.value) and "barely moves" in str(e.value)
-
-
-def test_noise_std_recovers_a_known_sigma_under_a_curve_and_outliers():
-    t = np.linspace(0.0, 5.0, 20_000)
-    y = 2.0 * np.sin(t) + t ** 2 + np.random.default_rng(2).normal(0.0, 0.03, t.size)
-    y[::500] += 5.0
-    assert noise_std(y) == pytest.approx(0.03, rel=0.05)
-    assert noise_std(t ** 2) < 1e-9
-    assert noise_std([1.0, 2.0]) == 0.0
 
 
 # --- command-line flags ------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ identifications runs against its own twin reference, drawn from the tissue prese
 """
 
 import dataclasses
+import sys
 from pathlib import Path
 
 from axial_jax import progress
@@ -15,6 +16,7 @@ from axial_jax.control import trials as trials_lib
 from axial_jax.data import recording
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
+from axial_jax.identification import detected
 from axial_jax.identification import driver as identify_lib
 from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
@@ -72,6 +74,11 @@ def register(sub):
                         "always runs on MJX")
     common.add_protocol(p)
     formats.add_arguments(p)
+    p.add_argument("--layers", metavar="auto|N", default=None,
+                   help="with --reference: read the internal layers from the recording: auto, one layer per "
+                        "force drop after the capsule that stands above the noise; N, the N largest drops (N); "
+                        "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
+                        "narrows puncture_force_N's box (N) around the capsule's; TOML [tissue] layers = \"auto\"")
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
                    help="identify against N references drawn from this tissue preset (paper Fig. 14) "
                         "instead of one reference")
@@ -156,9 +163,42 @@ def _reference(args, toml, scene, scene_cfg):
     return ref, {"file": str(Path(args.reference).resolve())}, None, notes
 
 
+def _layers(args, toml):
+    """``--layers`` (or TOML [tissue] layers = "auto" or N, taken out of the tissue table): "auto", N or None."""
+    tissue = toml.get("tissue")
+    given = tissue.get("layers") if isinstance(tissue, dict) else None
+    if isinstance(given, (str, int)) and not isinstance(given, bool):
+        toml["tissue"] = {k: v for k, v in tissue.items() if k != "layers"}
+        layers = detected.layers_request(given, "[tissue] layers")
+    else:
+        layers = None
+    if args.layers is not None:
+        layers = detected.layers_request(args.layers, "--layers")
+    if layers is not None and args.reference is None:
+        raise InputError("--layers reads the layers from a recording (--reference); the twin reference's layers "
+                         "are those its [tissue] lists ([[tissue.layers]])")
+    return layers
+
+
+def _start(reference, scene_cfg, config, held, layers, quiet):
+    """The scene configuration and identification configuration a recording starts from, its detected
+    events printed (stderr) and returned for result.json."""
+    setup = detected.from_recording(reference, scene_cfg, config.fit, dict(config.bounds.items()), held, layers)
+    config = dataclasses.replace(config, fit=setup.fit, bounds=identify_lib.Bounds(**setup.bounds))
+    found = {"contact_detected_mm": setup.contact_mm}
+    if layers is not None:
+        found["layers_detected"] = [r.to_dict() for r in setup.layers]
+        drops = ", ".join(f"{r.depth_mm:.2f} mm ({r.force_N:.3g} N, drop {r.drop_N:.3g} N)" for r in setup.layers)
+        if not quiet:
+            print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
+                  f"the surface: {drops or 'none'}", file=sys.stderr)
+    return setup.config, config, found
+
+
 def run(args):
     toml = common.load_toml(args.config)
     common.check_sections(toml, common.SECTIONS | {"fit", "set"})
+    layers = _layers(args, toml)
     config = configure(args, toml)
     scene, scene_base = common.scene_and_config(args, toml)
     rows = args.trials if args.tissue is not None else 1
@@ -181,8 +221,10 @@ def run(args):
         steps = drive.steps(prot, scene.gap_mm, scene.dt)
         result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
                                                  progress=not args.quiet)
+        found_events = {}
     else:
-        result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+        scene_cfg, config, found_events = _start(record(), scene_cfg, config, held, layers, args.quiet)
+        result = identify_lib.identify(found[0][0], scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     reference, source, truth, notes = found[0]
     result.warnings[:0] = notes
     context = {
@@ -192,6 +234,7 @@ def run(args):
         "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
         "scene": {"path": str(scene.path), "config": scene_cfg},
         "config": config,
+        **found_events,
     }
     polished = ""
     if args.polish:

@@ -121,14 +121,14 @@ def ruptures(reference: Reference, contact: float = None, noise: float = None) -
             if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
                 peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
             peaks.append(peak)
-    out, start = [], int(np.searchsorted(x, contact))
+    out, start, width = [], int(np.searchsorted(x, contact)), max(1, int(round(SMOOTH_MM / BIN_MM)))
     for peak in peaks:
         end = min(len(x), peak + 1 + span)
         bottom = peak + int(np.argmin(smooth[peak:end]))
+        top = float(f[max(0, peak - width): peak + width + 1].max())  # the smoothing rounds a sharp peak off
         start = min(start, peak)
         onset = contact if not out else _onset(x[start: peak + 1], smooth[start: peak + 1], trend=True)
-        out.append(Rupture(float(x[peak]), float(x[peak] - contact), float(smooth[peak]),
-                           float(smooth[peak] - smooth[bottom]), float(onset)))
+        out.append(Rupture(float(x[peak]), float(x[peak] - contact), top, top - float(smooth[bottom]), float(onset)))
         start = bottom
     return out
 
@@ -144,7 +144,7 @@ def _pre_contact(reference: Reference) -> np.ndarray:
 
 
 def _segment_scatter(values) -> float:
-    """The median scatter about quadratic fits over consecutive segments, at the segment length
+    """The median robust scatter about quadratic fits over consecutive segments, at the segment length
     (doubling from :data:`SHORTEST_SEGMENT` while :data:`MIN_SEGMENTS` remain) where it is largest:
     long segments hold correlated noise, the median ignores those that hold a contact or a rupture."""
     best, width = 0.0, SHORTEST_SEGMENT
@@ -154,9 +154,9 @@ def _segment_scatter(values) -> float:
             break
         segments = values[: count * width].reshape(count, width)
         design = np.vander(np.linspace(-1.0, 1.0, width), 3)
-        fit = segments @ np.linalg.pinv(design).T @ design.T
-        dof = width - 3
-        best = max(best, float(np.sqrt(np.median(np.sum((segments - fit) ** 2, axis=1)) / dof)))
+        residuals = segments - segments @ np.linalg.pinv(design).T @ design.T
+        spread = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)), axis=1)
+        best = max(best, float(MAD_TO_STD * np.median(spread) * np.sqrt(width / (width - 3))))
         width *= 2
     return best
 

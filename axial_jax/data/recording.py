@@ -18,6 +18,7 @@ from typing import Mapping, Optional, Union
 import numpy as np
 
 from axial_jax import units
+from axial_jax.data.events import noise_std
 from axial_jax.data.reference import Reference
 from axial_jax.errors import InputError
 
@@ -178,7 +179,7 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
     if peak > MAX_FORCE_N:
         raise InputError(f"recording force reaches {peak:.6g} N, beyond {MAX_FORCE_N:g} N for this rig: "
                          f"the force column must be in N (not mN or raw counts), check it and --force-sign")
-    start, noise = float(np.median(force[:START_SAMPLES])), noise_std(force)
+    start, noise = float(np.median(force[:START_SAMPLES])), noise_std(reference)
     floor = RISE_NOISE_FACTOR * noise
     if force.max() <= 0 or force.max() - start <= floor:
         why = ("it is negative throughout" if force.max() <= 0 else
@@ -196,19 +197,6 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
         raise InputError(f"recording displacement spans {moved:.6g} mm, less than {MIN_SPAN_MM:g} mm"
                          + (": give --x-unit m if it is in metres" if fits else ": the needle barely moves"))
     return notes
-
-
-def noise_std(values) -> float:
-    """Per-sample noise standard deviation, robust to the signal's shape and to outliers.
-
-    The MAD of the second differences, scaled to a normal standard deviation (x 1.4826), over
-    sqrt(6) (a second difference adds the noise of three samples with weights 1, -2, 1);
-    0 when there are fewer than three samples.
-    """
-    d2 = np.diff(np.asarray(values, dtype=float), 2)
-    if d2.size == 0:
-        return 0.0
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
 def _open(path):

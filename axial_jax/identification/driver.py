@@ -29,7 +29,7 @@ import numpy as np
 
 from axial_jax import progress as progress_lib
 from axial_jax import units
-from axial_jax.data.recording import noise_std
+from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
 from axial_jax.engines import reduced, rollout
@@ -231,7 +231,7 @@ class Result:
                 out["fit"] = {k: v for k, v in self.fits[0].items() if not k.endswith(("fit_N", "fit_mm"))}
             if self.uncertainty:
                 unc = self.uncertainty[0]
-                out.update(condition_number=unc["condition_number"], noise_std=unc["noise_std"])
+                out.update(condition_number=unc["condition_number"], noise_std=recorded_noise(self.references[0]))
         out.update(
             fitness_mean=float(np.mean(self.fitness)),
             converged_fraction=float(np.mean(self.converged)),
@@ -299,8 +299,8 @@ def _digits(lo, hi, least=4, most=8) -> int:
 def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
     """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
 
-    Each channel's per-sample noise σ is estimated from the recording (robust second
-    differences, :func:`axial_jax.data.recording.noise_std`); a step averaging n samples then
+    Each channel's per-sample noise σ is the recording's own (:func:`axial_jax.data.events.noise_std`);
+    a step averaging n samples then
     deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE). ``signals``
     is the recording on the simulation grid (:meth:`Reference.signals`), whose step weights are
     n × the sample interval.
@@ -308,19 +308,25 @@ def noise_floor(reference: Reference, objective: Objective, signals: Signals) ->
     n = np.rint(signals.weight / reference.sample_interval_s)
     has = n > 0
     floor = np.zeros_like(n)
-    channels = ((objective.use_force, reference.force_N, objective.force_scale_N),
-                (objective.use_deformation and reference.has_deformation, reference.deformation_mm,
+    channels = ((objective.use_force, "force_N", objective.force_scale_N),
+                (objective.use_deformation and reference.has_deformation, "deformation_mm",
                  objective.deformation_scale_mm))
-    for on, values, scale in channels:
+    for on, channel, scale in channels:
         if not on:
             continue
-        sigma = noise_std(values) / scale
+        sigma = events.noise_std(reference, channel) / scale
         if objective.kind == "ise":
             floor[has] += sigma**2 / n[has]
         else:
             floor[has] += sigma * math.sqrt(2 / math.pi) / np.sqrt(n[has])
     time_weight = signals.t if objective.kind == "itae" else 1.0
     return float(np.sum(time_weight * floor * signals.weight))
+
+
+def recorded_noise(reference: Reference) -> dict:
+    """The recording's own per-sample noise of each channel it has (``noise_std`` in result.json)."""
+    channels = ("force_N", "deformation_mm") if reference.has_deformation else ("force_N",)
+    return {channel: events.noise_std(reference, channel) for channel in channels}
 
 
 def check_reference(reference: Reference, scene: Scene, pset: params_lib.ParameterSet = None):
@@ -647,7 +653,7 @@ def misfit_notes(result: Result) -> list:
     """One line when the fitted twin misses a recording by more than its noise explains."""
     missed = []
     for ref, fit in zip(result.references, result.fits):
-        sigma, rms = noise_std(ref.force_N), fit["force_rms_N"]
+        sigma, rms = events.noise_std(ref), fit["force_rms_N"]
         if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(ref.force_N)):
             missed.append((rms, sigma))
     if not missed:
@@ -708,7 +714,7 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
     unc = polished.uncertainty[0]
     table = identifiability(polished)
-    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": unc["noise_std"]}
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference)}
     for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
         if name in pset.free:
             out[name] = table[name]["value"]

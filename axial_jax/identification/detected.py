@@ -1,0 +1,127 @@
+"""A recording's own contact and ruptures as an identification's starting values and boxes.
+
+On a recording (not the twin's own reference) the scene's gap says nothing about where the tip
+met the tissue, and a tissue's layers are not known beforehand. :func:`from_recording` reads both
+from the recording (:mod:`axial_jax.data.events`): ``contact_mm`` (when the user neither set it
+nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
+recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
+capsule becomes one internal layer with narrow boxes around its depth and force, freed, and the
+puncture force's box narrows around the capsule's peak.
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from axial_jax.data import events
+from axial_jax.data.reference import Reference
+from axial_jax.errors import InputError
+from axial_jax.model import parameters as params_lib
+from axial_jax.model.scene import Config
+from axial_jax.model.tissue import Layer
+
+CONTACT_BOX_MM = 2.0
+"""Half-width of contact_mm's box around the detected contact, mm."""
+
+PUNCTURE_FACTOR = 1.25
+"""The puncture force is searched within this factor of the capsule's peak above the tare."""
+
+LAYER_BEFORE_MM = 2.0
+"""A layer's depth box reaches this far before the onset of its rise (the tissue yields ahead of the tip), mm."""
+
+LAYER_AFTER_MM = 1.0
+"""… and this far after it (never past its rupture), mm."""
+
+LAYER_FORCE_MARGIN = 0.2
+"""A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
+
+LAYER_NAMES = ("depth_mm", "force_N")
+"""What each detected layer frees (``layerI_<name>``); each layer's own stiffness joins here."""
+
+
+@dataclass(frozen=True)
+class Setup:
+    """The configuration, free names and boxes an identification of the recording starts from."""
+
+    config: Config
+    fit: tuple
+    bounds: dict
+    contact_mm: float
+    layers: tuple  # the Rupture of each detected layer, by depth
+
+
+def layers_request(value, source: str):
+    """``"auto"``, a positive int N, or None; anything else is an :class:`InputError` naming ``source``."""
+    if value is None or value == "auto":
+        return value
+    if isinstance(value, str) and value.strip().isdigit():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(f"{source} must be 'auto' or a positive number of layers, got {value!r}")
+    return value
+
+
+def from_recording(reference: Reference, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
+    """The identification's start on ``reference``: contact (unless ``held`` or boxed) and, with
+    ``layers``, one internal layer per detected rupture after the capsule."""
+    contact = events.contact_mm(reference)
+    fit, bounds = tuple(fit), dict(bounds)
+    x = reference.x_mm
+    if "contact_mm" not in held and "contact_mm" not in bounds:
+        config = params_lib.with_values(config, {"contact_mm": contact})
+        if "contact_mm" in fit:
+            bounds["contact_mm"] = (max(float(x.min()), contact - CONTACT_BOX_MM),
+                                    min(float(x.max()), contact + CONTACT_BOX_MM))
+    if layers is None:
+        return Setup(config, fit, bounds, contact, ())
+    if config.tissue.layers:
+        raise InputError(f"--layers detects the tissue's layers, but its [tissue] already lists "
+                         f"{len(config.tissue.layers)}: give one or the other")
+    found = events.ruptures(reference, contact)
+    if not found:
+        raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
+    capsule, internal = found[0], found[1:]
+    if layers != "auto":
+        if layers > len(internal):
+            raise InputError(f"--layers {layers}: the recording shows {len(internal)} rupture(s) after the "
+                             f"capsule (force drops above its noise)")
+        internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
+    tare = _tare(reference, contact)
+    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
+    config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
+    return Setup(config, fit, bounds, contact, tuple(internal))
+
+
+def _tare(reference, contact):
+    """The force before contact (the sensor's tare), or the first sample's without a pre-contact window."""
+    before = reference.force_N[reference.x_mm <= contact]
+    return float(np.median(before)) if before.size else float(reference.force_N[0])
+
+
+def _puncture(config, fit, bounds, held, peak):
+    """The puncture force at the capsule's peak above the tare, boxed within :data:`PUNCTURE_FACTOR`."""
+    name = "puncture_force_N"
+    if name in held or name in bounds or peak <= 0:
+        return config, fit, bounds
+    config = params_lib.with_values(config, {name: peak})
+    if name in fit:
+        bounds[name] = (peak / PUNCTURE_FACTOR, peak * PUNCTURE_FACTOR)
+    return config, fit, bounds
+
+
+def _layers(config, fit, bounds, capsule, internal, contact, tare):
+    """One layer per rupture, its depth and force freed in narrow boxes."""
+    cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
+    for i, rupture in enumerate(internal, start=1):
+        onset, depth = rupture.onset_mm - contact, rupture.depth_mm
+        lo, hi = max(previous, onset - LAYER_BEFORE_MM), min(depth, onset + LAYER_AFTER_MM)
+        if not lo < hi:
+            lo, hi = previous, depth
+        force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
+                     rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
+        layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)),
+                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box))))
+        bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_force_N"] = (lo, hi), force_box
+        fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)
+        previous = depth
+    return replace(config, tissue=replace(config.tissue, layers=tuple(layers))), fit, bounds
