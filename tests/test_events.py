@@ -1,6 +1,7 @@
 """What a recording says by itself: its noise, its contact and its ruptures, against generators with known truth
 (benchmarks/generator.py: a model that is not ours)."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -82,3 +83,53 @@ def test_no_false_ruptures_without_internal_layers():
         ref, truth = generated(seed, 0, coloured_noise_N=0.04)
         found = events.ruptures(ref)
         assert len(found) == 1 and abs(found[0].x_mm - truth["capsule"]["x_mm"]) < 0.5
+
+
+@pytest.fixture(scope="module")
+def insertion_csv(tmp_path_factory):
+    """A short generated insertion with two internal layers, as a rig file, and its truth."""
+    ins = generator.draw(3, 2, velocity_mm_s=8.0)
+    ref, truth = generator.record(ins, 3)
+    path = tmp_path_factory.mktemp("gen") / "insertion.csv"
+    path.write_text(ref.to_csv())
+    return path, truth
+
+
+def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
+    from axial_jax.cli import main as cli
+
+    path, truth = insertion_csv
+    out = tmp_path / "run"
+    argv = ["identify", "--reference", str(path), "--layers", "auto", "--fit", "k_N_per_mm,contact_mm",
+            "--particles", "4", "--iterations", "2", "--engine", "reduced", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert "2 layer(s) found" in capsys.readouterr().err
+    result = json.loads((out / "result.json").read_text())
+    found = result["layers_detected"]
+    assert [abs(f["x_mm"] - t["x_mm"]) < 0.5 for f, t in zip(found, truth["layers"])] == [True, True]
+    assert set(found[0]) == {"depth_mm", "x_mm", "force_N", "drop_N"}
+    assert abs(result["contact_detected_mm"] - truth["contact_mm"]) < 0.7
+    free = result["parameter_set"]["free"]
+    assert {"layer1_depth_mm", "layer1_force_N", "layer2_depth_mm", "layer2_force_N"} <= set(free)
+    lo, hi = result["parameter_set"]["bounds"]["contact_mm"]
+    assert lo < truth["contact_mm"] < hi and hi - lo <= 4.0
+    assert result["noise_std"]["force_N"] == pytest.approx(truth["noise_std_N"], rel=0.5)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--layers", "0"], "'auto' or a positive number"),
+    (["--layers", "many"], "'auto' or a positive number"),
+    (["--layers", "5"], "rupture(s) after the capsule"),
+    (["--no-reference"], "--layers reads the layers from a recording"),
+])
+def test_bad_layers_are_one_line_errors(insertion_csv, tmp_path, capsys, flags, message):
+    from axial_jax.cli import main as cli
+
+    path, _ = insertion_csv
+    reference = [] if flags == ["--no-reference"] else ["--reference", str(path)]
+    flags = ["--layers", "auto"] if not reference else flags
+    out = tmp_path / "out"
+    assert cli.main(["identify", *reference, *flags, "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("axial-jax: error:") and message in err, err
+    assert not out.exists()
