@@ -1,0 +1,135 @@
+"""What a recording says by itself: its noise, its contact and its ruptures, against generators with known truth
+(benchmarks/generator.py: a model that is not ours)."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from axial_jax.data import events
+from axial_jax.data.reference import Reference
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+import generator  # noqa: E402
+
+SEEDS = range(6)
+
+
+def generated(seed, layers=3, **fields):
+    return generator.record(generator.draw(seed, layers, **fields), seed)
+
+
+def from_contact(ref, contact):
+    """The recording from the contact on: no pre-contact window."""
+    keep = ref.x_mm >= contact
+    return Reference(ref.t_s[keep] - ref.t_s[keep][0], ref.x_mm[keep], ref.force_N[keep])
+
+
+NOISES = {"white": dict(coloured_noise_N=0.0, white_noise_N=0.02),
+          "coloured": dict(white_noise_N=0.002, band_hz=20.0),
+          "digitised": dict(digitise_mm=0.2),
+          "quantised": dict(quantum_N=0.02, coloured_noise_N=0.003, white_noise_N=0.002)}
+
+
+@pytest.mark.parametrize("kind", NOISES)
+@pytest.mark.parametrize("window", [True, False], ids=["pre-contact", "no-pre-contact"])
+def test_noise_within_a_factor_1_5_of_the_truth(kind, window):
+    fields = dict(NOISES[kind], digitise_mm=0.1) if kind == "digitised" and not window else NOISES[kind]
+    for seed in SEEDS:
+        ref, truth = generated(seed, **fields)
+        if not window:
+            ref = from_contact(ref, truth["contact_mm"])
+        ratio = events.noise_std(ref) / truth["noise_std_N"]
+        assert 1 / 1.5 <= ratio <= 1.5, (seed, ratio)
+
+
+def test_noise_of_a_known_sigma_under_a_curve_and_outliers_and_the_quantisation_floor():
+    t = np.linspace(0.0, 5.0, 20_000)
+    smooth = 2.0 * np.sin(t) + t ** 2
+    y = smooth + np.random.default_rng(2).normal(0.0, 0.03, t.size)
+    y[::500] += 5.0
+    assert events.noise_std(Reference(t, t, y)) == pytest.approx(0.03, rel=0.15)
+    assert events.noise_std(Reference(t, t, smooth)) < 1e-3
+    quantised = np.round(smooth / 0.002) * 0.002
+    assert events.quantum(quantised) == pytest.approx(0.002)
+    assert events.noise_std(Reference(t, t, quantised)) >= 0.002 / np.sqrt(12) * 0.999
+
+
+@pytest.mark.parametrize("layers", [2, 3])
+def test_contact_within_a_fraction_of_a_mm_with_tare(layers):
+    errors = []
+    for seed in SEEDS:
+        ref, truth = generated(seed, layers)
+        errors.append(events.contact_mm(ref) - truth["contact_mm"])
+    assert np.max(np.abs(errors)) < 0.7 and np.median(np.abs(errors)) < 0.25, errors
+
+
+@pytest.mark.parametrize("layers", [2, 3])
+def test_ruptures_within_half_a_mm(layers):
+    for seed in SEEDS:
+        ref, truth = generated(seed, layers, digitise_mm=0.1 if seed % 2 else None)
+        found = events.ruptures(ref)
+        known = [truth["capsule"]] + truth["layers"]
+        assert len(found) == len(known), (seed, [r.to_dict() for r in found])
+        for got, want in zip(found, known):
+            assert abs(got.x_mm - want["x_mm"]) < 0.5, (seed, got, want)
+            assert got.drop_N == pytest.approx(want["drop_N"], abs=0.15 + 0.15 * want["drop_N"])
+
+
+def test_no_false_ruptures_without_internal_layers():
+    for seed in SEEDS:
+        ref, truth = generated(seed, 0, coloured_noise_N=0.04)
+        found = events.ruptures(ref)
+        assert len(found) == 1 and abs(found[0].x_mm - truth["capsule"]["x_mm"]) < 0.5
+
+
+@pytest.fixture(scope="module")
+def insertion_csv(tmp_path_factory):
+    """A short generated insertion with two internal layers, as a rig file, and its truth."""
+    ins = generator.draw(3, 2, velocity_mm_s=8.0)
+    ref, truth = generator.record(ins, 3)
+    path = tmp_path_factory.mktemp("gen") / "insertion.csv"
+    path.write_text(ref.to_csv())
+    return path, truth
+
+
+def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
+    from axial_jax.cli import main as cli
+
+    path, truth = insertion_csv
+    out = tmp_path / "run"
+    argv = ["identify", "--reference", str(path), "--layers", "auto", "--fit", "k_N_per_mm,contact_mm",
+            "--particles", "4", "--iterations", "2", "--engine", "reduced", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert "2 layer(s) found" in capsys.readouterr().err
+    result = json.loads((out / "result.json").read_text())
+    found = result["layers_detected"]
+    assert [abs(f["x_mm"] - t["x_mm"]) < 0.5 for f, t in zip(found, truth["layers"])] == [True, True]
+    assert set(found[0]) == {"depth_mm", "x_mm", "force_N", "drop_N"}
+    assert abs(result["contact_detected_mm"] - truth["contact_mm"]) < 0.7
+    free = result["parameter_set"]["free"]
+    assert {"layer1_depth_mm", "layer1_force_N", "layer2_depth_mm", "layer2_force_N"} <= set(free)
+    lo, hi = result["parameter_set"]["bounds"]["contact_mm"]
+    assert lo < truth["contact_mm"] < hi and hi - lo <= 4.0
+    assert result["noise_std"]["force_N"] == pytest.approx(truth["noise_std_N"], rel=0.5)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--layers", "0"], "'auto' or a positive number"),
+    (["--layers", "many"], "'auto' or a positive number"),
+    (["--layers", "5"], "rupture(s) after the capsule"),
+    (["--no-reference"], "--layers reads the layers from a recording"),
+])
+def test_bad_layers_are_one_line_errors(insertion_csv, tmp_path, capsys, flags, message):
+    from axial_jax.cli import main as cli
+
+    path, _ = insertion_csv
+    reference = [] if flags == ["--no-reference"] else ["--reference", str(path)]
+    flags = ["--layers", "auto"] if not reference else flags
+    out = tmp_path / "out"
+    assert cli.main(["identify", *reference, *flags, "--quiet", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("axial-jax: error:") and message in err, err
+    assert not out.exists()
