@@ -86,3 +86,13 @@ def test_tissue_joins_each_estimate_to_its_own_truth_and_names_the_preset():
     ax = plots.tissue(r).axes[0]
     assert "pig_kidney" in ax.get_title() and "repeats" not in ax.get_title()
     assert sum(len(line.get_xdata()) == 2 for line in ax.get_lines()) == 2  # truth -> estimate, per trial
+
+
+def test_a_positive_parameters_region_is_drawn_in_log_space_and_stays_positive():
+    interval = {"center": (2.165, 0.2), "std": (0.004, 0.3), "correlation": 0.3, "log": (True, True)}
+    ax = plots.scatter([2.165], [0.2], interval=interval).axes[0]
+    (region,) = [p for p in ax.patches if isinstance(p, plots.Polygon)]
+    y = region.get_xy()[:, 1]
+    assert y.min() > 0 and y.max() > 0.2 + 0.3  # a linear region would reach 0.2 − 2.45 × 0.3 < 0
+    assert np.isclose(np.log(y.max()) - np.log(0.2), np.sqrt(plots.CHI2_2D_95) * 0.3 / 0.2, rtol=1e-3)
+    assert "ln θ" in region.get_label() and ax.get_ylim()[0] < y.min()

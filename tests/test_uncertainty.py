@@ -110,3 +110,23 @@ def test_condition_number_warns_only_when_the_data_fix_a_combination():
     assert poor.condition_number[0] > uncertainty.CONDITION_WARNING
     assert "condition number" in uncertainty.warning(poor)
     assert abs(poor.correlation[0]) > 0.999
+
+
+def test_a_poorly_determined_positive_parameter_gets_a_log_interval_that_stays_positive():
+    a = _design()
+    a = a * np.array([1.0, 0.02])  # the second parameter barely moves the response: its σ exceeds its value
+    rng = np.random.default_rng(4)
+    est_true = np.array([2.0, 0.5])
+    y = (a @ est_true + rng.normal(0, 0.3, a.shape[0]))[None]
+    est, r, jac = _fit(a, y)
+    est[0, 1] = 0.5  # a positive estimate, as the box of a magnitude keeps it
+    linear = uncertainty.gauss_newton(r, jac, estimate=est)
+    log = uncertainty.gauss_newton(r, jac, estimate=est, log=[False, True])
+    sd = np.sqrt(np.diagonal(linear.covariance[0]))
+    assert sd[1] > est[0, 1] and linear.ci95[0, 1, 0] < 0  # the linear interval crosses zero
+    lo, hi = log.ci95[0, 1]
+    z = scipy.special.stdtrit(a.shape[0] - 2, 0.975)
+    assert 0 < lo < est[0, 1] < hi
+    np.testing.assert_allclose([np.log(lo), np.log(hi)], np.log(0.5) + np.array([-1, 1]) * z * sd[1] / 0.5)
+    np.testing.assert_allclose(log.ci95[0, 0], linear.ci95[0, 0])  # the other stays linear
+    np.testing.assert_allclose(log.covariance, linear.covariance)

@@ -342,3 +342,13 @@ def _inside(lo, hi):
 def config_at(config: Config, pset: ParameterSet, theta) -> Config:
     """The configuration with the free parameters at ``theta`` (S,): the fitted twin."""
     return with_values(config, {n: float(v) for n, v in zip(pset.free, theta)})
+
+
+def recording_name(name: str, row: int) -> str:
+    """The name of recording ``row``'s (0-based) own copy of a parameter in a joint fit: ``contact_mm[1]``."""
+    return f"{name}[{row + 1}]"
+
+
+def base_name(name: str) -> str:
+    """The parameter a (possibly per-recording, :func:`recording_name`) name is a copy of."""
+    return name.split("[", 1)[0]

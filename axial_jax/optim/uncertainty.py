@@ -13,7 +13,9 @@ With one group this is the textbook estimate (and mujoco.sysid's ``calculate_int
 own noise, so each group g gets its own ``σ_g² = r_gᵀr_g/(n_g − p)`` and the
 covariance of the least-squares estimate is the sandwich
 ``(JᵀJ)⁻¹ (Σ_g σ_g² J_gᵀJ_g) (JᵀJ)⁻¹``, which reduces to the former for one group.
-95 % intervals are ``θ ± t_(n−p)(0.975)·√Cov_ii``. The condition number is that of
+95 % intervals are ``θ ± t_(n−p)(0.975)·√Cov_ii`` for an offset, and for a parameter positive by
+physics (every one but :data:`~axial_jax.model.parameters.OFFSETS`) ``θ·exp(±t·σ_lnθ)`` with
+``σ_lnθ = √Cov_ii/θ`` (the same covariance in ln θ): an interval that never crosses zero. The condition number is that of
 ``JᵀJ`` in relative parameters (∂r/∂ln k, ∂r/∂ln c), so it does not depend on units.
 The formula holds at the least-squares optimum (the polish's), with independent
 noise per sample; memory is O(rows × steps) for the recorded residuals.
@@ -49,7 +51,7 @@ class Uncertainty(NamedTuple):
     correlation_matrix: np.ndarray  # (R, p, p)
 
 
-def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
+def gauss_newton(r, jac, groups=None, estimate=None, level=0.95, log=None) -> Uncertainty:
     """Covariance, intervals, correlation and condition number from residuals at the optimum.
 
     Args:
@@ -58,6 +60,8 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
       groups: (n,) integer sensor label of each residual (one group when None).
       estimate: (R, p) the optimum (the intervals' centre; zeros when None).
       level: confidence level of the intervals.
+      log: (p,) bool, the parameters positive by physics: their intervals are taken in ln θ
+        (:func:`interval`); all linear when None.
     """
     r, jac = np.asarray(r, float), np.asarray(jac, float)
     n, p = jac.shape[1:]
@@ -75,8 +79,8 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
         meat += var[:, None, None] * np.einsum("rni,rnj->rij", jac[:, sel], jac[:, sel])
     cov = inv @ meat @ inv
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-    half = special.stdtrit(n - p, 0.5 + level / 2) * sd  # the Student-t quantile (scipy.stats costs a second to import)
-    ci = np.stack([estimate - half, estimate + half], axis=-1)
+    z = special.stdtrit(n - p, 0.5 + level / 2)  # the Student-t quantile (scipy.stats costs a second to import)
+    ci = interval(estimate, sd, z, np.zeros(p, bool) if log is None else np.asarray(log, bool))
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
         corr_matrix = cov / (sd[:, :, None] * sd[:, None, :])
@@ -87,6 +91,23 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95) -> Uncertainty:
         cond = np.where(eig[:, 0] > 0, eig[:, -1] / eig[:, 0], np.inf)
     return Uncertainty(estimate, cov, ci, corr, cond, noise, n - p,
                        corr_matrix)
+
+
+def interval(estimate, sd, z, log):
+    """(…, p, 2) intervals ``θ ± z·σ``, or ``θ·exp(±z·σ/θ)`` where ``log`` (…, p) and θ > 0: the interval of
+    ln θ, whose standard deviation is σ/θ to first order, mapped back, so it stays positive."""
+    estimate, sd = np.asarray(estimate, float), np.asarray(sd, float)
+    positive = np.broadcast_to(log, estimate.shape) & (estimate > 0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        spread = np.exp(z * sd / np.where(positive, estimate, 1.0))
+    lo = np.where(positive, estimate / spread, estimate - z * sd)
+    hi = np.where(positive, estimate * spread, estimate + z * sd)
+    return np.stack([lo, hi], axis=-1)
+
+
+def positive(pset: params_lib.ParameterSet) -> np.ndarray:
+    """(S,) which free parameters are positive by physics (all but the offsets): intervals in ln θ."""
+    return np.array([params_lib.base_name(n) not in params_lib.OFFSETS for n in pset.free], bool)
 
 
 def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, estimate):
@@ -140,16 +161,24 @@ def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta)
     """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,)."""
     signals = reference.signals(engine.scene.dt)
     r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
-    u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None])
-    names = [n for n, on in (("force_N", objective.use_force), ("deformation_mm", objective.use_deformation)) if on]
+    return summary(r, jac, groups, theta, pset, objective)
+
+
+def summary(r, jac, groups, theta, pset: params_lib.ParameterSet, objective) -> dict:
+    """:func:`at`'s entries from residuals (1, n) and their Jacobian (1, n, S) at ``theta`` (S,) of ``pset``."""
+    u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None], log=positive(pset))
     scales = {"force_N": objective.force_scale_N, "deformation_mm": objective.deformation_scale_mm}
+    rows = {}  # group 2·i + sensor: recording i's force (0) or deformation (1)
+    for label, sd in zip(np.unique(groups), u.noise[0]):
+        channel = ("force_N", "deformation_mm")[int(label) % 2]
+        rows.setdefault(int(label) // 2, {})[channel] = float(sd * scales[channel])
     std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
     norms = np.linalg.norm(jac[0], axis=0)
     dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
     std[dead], ci95[dead] = np.inf, (-np.inf, np.inf)
     return {"std": std, "ci95": ci95,
             "correlation": u.correlation_matrix[0], "condition_number": float(u.condition_number[0]),
-            "noise_std": {n: float(sd * scales[n]) for n, sd in zip(names, u.noise[0])}, "uncertainty": u}
+            "noise_std": rows[min(rows)], "noise_std_rows": [rows[i] for i in sorted(rows)], "uncertainty": u}
 
 
 def warning(u: Uncertainty, row=0):

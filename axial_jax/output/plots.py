@@ -6,8 +6,10 @@ many, ticks are plain values (no offset notation), and each title says what was 
 
 import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.patches import Ellipse
+from matplotlib.patches import Ellipse, Polygon
 from matplotlib.ticker import FuncFormatter, MaxNLocator, NullFormatter
+
+from axial_jax.model import parameters as params_lib
 
 CHI2_2D_95 = 5.991
 """χ² quantile of 2 degrees of freedom at 95 %: the joint confidence region of two parameters."""
@@ -99,22 +101,36 @@ def trajectories(names, history, truth=None):
 
 
 def _ellipse(ax, interval, names):
-    """The 95 % joint confidence region of two parameters: {"center", "std" (2,), "correlation"}.
+    """The 95 % joint confidence region of two parameters: {"center", "std" (2,), "correlation", "log" (2,)}.
 
-    Its label gives the half-extents, so a region too small to see is still read.
+    A parameter positive by physics ("log" true) has its region in ln θ (σ_lnθ = σ/θ), mapped back, so it
+    never crosses zero; its label gives the extents, so a region too small to see is still read.
+    Returns the region's (low, high) along x and along y.
     """
-    sx, sy = interval["std"]
+    center = np.asarray(interval["center"], float)
+    log = np.asarray(interval.get("log", (False, False)), bool) & (center > 0)
+    sx, sy = np.asarray(interval["std"], float) / np.where(log, center, 1.0)
     r = float(interval["correlation"])
     cov = np.array([[sx * sx, r * sx * sy], [r * sx * sy, sy * sy]])
-    values, vectors = np.linalg.eigh(cov)
-    minor, major = 2 * np.sqrt(CHI2_2D_95 * np.maximum(values, 0.0))  # eigh: ascending
-    angle = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1])) % 180
-    half = np.sqrt(CHI2_2D_95 * np.diag(cov))  # half-extents along x and y
+    middle = np.where(log, np.log(np.where(log, center, 1.0)), center)
+    half = np.sqrt(CHI2_2D_95 * np.diag(cov))  # half-extents along x and y, in the region's coordinates
+    extents = [tuple(np.exp(m + s * h) if g else m + s * h for s in (-1, 1)) for m, h, g in zip(middle, half, log)]
     (x, ux), (y, uy) = (_label(n).rstrip(")").split(" (") if "(" in _label(n) else (n, "") for n in names)
-    label = f"95 % confidence region (Gauss–Newton):\n{x} ±{half[0]:.2g} {ux}, {y} ±{half[1]:.2g} {uy}"
-    ax.add_patch(Ellipse(interval["center"], major, minor, angle=angle, fill=False, color="C2", lw=1.5,
-                         label=label))
-    return half
+    text = [f"{n} ±{h:.2g} {u}" if not g else f"{n} [{lo:.3g}, {hi:.3g}] {u}"
+            for n, u, h, g, (lo, hi) in ((x, ux, half[0], log[0], extents[0]), (y, uy, half[1], log[1], extents[1]))]
+    label = f"95 % confidence region (Gauss–Newton{', ln θ' if log.any() else ''}):\n{text[0]}, {text[1]}"
+    values, vectors = np.linalg.eigh(cov)
+    if not log.any():
+        minor, major = 2 * np.sqrt(CHI2_2D_95 * np.maximum(values, 0.0))  # eigh: ascending
+        angle = np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1])) % 180
+        ax.add_patch(Ellipse(center, major, minor, angle=angle, fill=False, color="C2", lw=1.5, label=label))
+        return extents
+    turn = np.linspace(0, 2 * np.pi, 181)
+    circle = np.stack([np.cos(turn), np.sin(turn)])
+    points = middle[:, None] + vectors @ (np.sqrt(CHI2_2D_95 * np.maximum(values, 0.0))[:, None] * circle)
+    points = np.where(log[:, None], np.exp(points), points)
+    ax.add_patch(Polygon(points.T, closed=True, fill=False, color="C2", lw=1.5, label=label))
+    return extents
 
 
 def _span(ax, x, y, half_min):
@@ -129,8 +145,9 @@ def scatter(k, c, truth=None, names=("k_N_per_mm", "c_Ns_per_mm"), title="Identi
             label="estimates", interval=None):
     """The swarms' estimates of two parameters, their mean, the truth and the 95 % region (Fig. 7c).
 
-    ``interval`` ({"center": (x, y), "std": (sx, sy), "correlation": r}, Gauss–Newton at the
-    estimate) adds the joint 95 % confidence ellipse where it is finite.
+    ``interval`` ({"center": (x, y), "std": (sx, sy), "correlation": r, "log": (bool, bool)}, Gauss–Newton
+    at the estimate) adds the joint 95 % confidence region where it is finite, in ln θ for a positive
+    parameter ("log").
     """
     k, c = np.atleast_1d(np.asarray(k, float)), np.atleast_1d(np.asarray(c, float))
     fig, ax = plt.subplots(figsize=(5.4, 4.8))
@@ -146,10 +163,9 @@ def scatter(k, c, truth=None, names=("k_N_per_mm", "c_Ns_per_mm"), title="Identi
     finite = interval is not None and np.all(np.isfinite([*interval["center"], *interval["std"],
                                                           interval["correlation"]]))
     if finite:  # an undetermined parameter has no finite interval to draw
-        hx, hy = _ellipse(ax, interval, names)
-        cx, cy = interval["center"]
-        xs += [cx - hx, cx + hx]
-        ys += [cy - hy, cy + hy]
+        x_ends, y_ends = _ellipse(ax, interval, names)
+        xs += list(x_ends)
+        ys += list(y_ends)
     # a lone point (or a tight cluster) still gets an axis of readable width: ±0.1 % of its value
     _span(ax, xs, ys, (1e-3 * max(abs(np.mean(k)), 1e-9), 1e-3 * max(abs(np.mean(c)), 1e-9)))
     ax.set_xlabel(_label(names[0]))
@@ -235,7 +251,9 @@ def identification(result, truth=None, objective=None) -> dict:
     if len(result.names) >= 2:
         unc = result.uncertainty[0] if result.uncertainty and one else None
         interval = None if unc is None else {"center": result.row_best(0)[:2], "std": unc["std"][:2],
-                                             "correlation": unc["correlation"][0][1]}
+                                             "correlation": unc["correlation"][0][1],
+                                             "log": [params_lib.base_name(n) not in params_lib.OFFSETS
+                                                     for n in result.names[:2]]}
         figures["scatter.png"] = scatter(result.estimates[:, 0], result.estimates[:, 1], truth,
                                          names=result.names[:2], interval=interval)
     if result.fits and result.references and one:
