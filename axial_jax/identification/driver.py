@@ -9,10 +9,15 @@ paper's k and c) are searched in the unit cube of their boxes.
 
 ``references`` is one recording or a list (one row each, e.g. a tissue's trials); every
 row gets ``repeats`` independent swarms, and all rows × repeats × particles are one batch
-of rollouts per iteration. A swarm stops at its fit target (the config's; raised to a
+of rollouts per iteration. With ``joint`` the list is several recordings of one tissue,
+fitted together (:mod:`axial_jax.identification.joint`): the tissue's parameters shared, the
+free offsets and ``per_recording`` names each recording's own. A swarm stops at its fit target (the config's; raised to a
 factor of the recording's noise floor, :func:`noise_floor`, when ``noise_floor_factor``
 is set), when its best fitness stalls, or at the iteration cap; each swarm's
-``stop_reason`` says which. :func:`polish_after_swarm` refines every repeat by gradients
+``stop_reason`` says which. With ``restart_factor`` a swarm that stalls above that factor of
+its noise floor is started afresh (new positions, the remaining iterations; its best so far
+kept), so the stall rule never ends a search whose fit is far from the noise.
+:func:`polish_after_swarm` refines every repeat by gradients
 (:mod:`axial_jax.optim.polish`) and gives the intervals at the polished estimate.
 """
 
@@ -34,6 +39,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
 from axial_jax.engines import reduced, rollout
 from axial_jax.errors import InputError
+from axial_jax.identification import joint as joint_lib
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
 from axial_jax.model.scene import Config, Scene
@@ -53,6 +59,9 @@ IDENTIFIABLE_BOX = 0.05
 
 CORRELATED = 0.95
 """|correlation| above which two parameters are reported as traded against each other."""
+
+AGREE = 0.05
+"""A swarm agrees with its row's best when its fitness is within this fraction of the best's."""
 
 MISFIT = 2.0
 """A fitted force deviating by more than this many times the recording's own noise (RMS against σ, and
@@ -107,6 +116,12 @@ class IdentifyConfig:
         None: the config's fit target only.
       diagnostics: each reference's fit (R², RMS, the fitted signals) and the Gauss–Newton intervals of
         every free parameter at its estimate (one recorded rollout with a tangent per parameter).
+      joint: the references are recordings of one tissue, fitted together by ``repeats`` swarms: the
+        free parameters shared but for the offsets (contact_mm, force_bias_N) and ``per_recording``,
+        which each recording has its own.
+      per_recording: further free parameters each recording of a joint fit has its own.
+      restart_factor: a swarm stopped by the stall rule with its fitness above this factor of its
+        noise floor starts afresh while at least the stall window of iterations is left; None: never.
     """
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(stall_iterations=15))
@@ -117,6 +132,9 @@ class IdentifyConfig:
     seed: int = 0
     noise_floor_factor: float | None = None
     diagnostics: bool = True
+    joint: bool = False
+    per_recording: tuple = ()
+    restart_factor: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -128,9 +146,14 @@ class IdentifyConfig:
         object.__setattr__(self, "fit", tuple(self.fit))
         if isinstance(self.bounds, dict):
             object.__setattr__(self, "bounds", Bounds(**self.bounds))
-        f = self.noise_floor_factor
-        if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
-            raise InputError(f"noise_floor_factor must be a number >= 1 (or none), got {f!r}")
+        if isinstance(self.per_recording, str):
+            object.__setattr__(self, "per_recording",
+                               tuple(n.strip() for n in self.per_recording.split(",") if n.strip()))
+        object.__setattr__(self, "per_recording", tuple(self.per_recording))
+        for name in ("noise_floor_factor", "restart_factor"):
+            f = getattr(self, name)
+            if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
+                raise InputError(f"{name} must be a number >= 1 (or none), got {f!r}")
 
 
 @dataclass
@@ -160,6 +183,10 @@ class Result:
     uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
     fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
     references: list = None  # the recordings, one per row
+    layout: joint_lib.Layout = None  # a joint fit's: which parameters each recording has its own
+    restarts: np.ndarray = None  # (n,) how often each swarm was started afresh
+    recording_names: list = None  # a name per recording (the CLI's: each file's stem)
+    information: dict = None  # a joint fit's n_free, n_samples, AIC and BIC over every recording
 
     @property
     def names(self) -> tuple:
@@ -207,6 +234,13 @@ class Result:
         """(S,) the estimate of a reference's best swarm (lowest fitness): robust to a repeat stuck elsewhere."""
         return self.estimates[_best(self, row)]
 
+    def agreement(self, row=0) -> dict:
+        """How many of a reference's swarms found the best's fitness, within :data:`AGREE` of it."""
+        f = self.fitness[self.row == row]
+        best = float(np.min(f))
+        agreed = int(np.sum(f <= best + AGREE * abs(best)))
+        return {"swarms": int(len(f)), "agreed": agreed, "fitness_tolerance": AGREE}
+
     def stop_counts(self) -> dict:
         return {r: self.stop_reason.count(r) for r in pso_lib.STOP_REASONS[1:] if r in self.stop_reason}
 
@@ -224,16 +258,21 @@ class Result:
             out[name.replace("_N", "_std_N")] = float(np.std(v))
         rows = int(self.row.max()) + 1
         if rows == 1:
-            out["parameters"] = identifiability(self, 0)
+            table = identifiability(self, 0)
             for i, name in enumerate(names):
-                out["parameters"][name]["repeat_std"] = float(np.std(self.estimates[:, i]))
-            if self.fits:
-                out["fit"] = {k: v for k, v in self.fits[0].items() if not k.endswith(("fit_N", "fit_mm"))}
+                table[name]["repeat_std"] = float(np.std(self.estimates[:, i]))
+            out["parameters"] = {n: e for n, e in table.items() if n == params_lib.base_name(n)}
+            if self.fits and not self.layout:
+                out["fit"] = _fit_entries(self.fits[0])
+            if self.layout:
+                out["fit"], out["recordings"] = dict(self.information or {}), self._recordings(table)
             if self.uncertainty:
                 unc = self.uncertainty[0]
                 out.update(condition_number=unc["condition_number"], noise_std=unc["noise_std"])
+            out["agreement"] = self.agreement(0)
         out.update(
             fitness_mean=float(np.mean(self.fitness)),
+            restarts=[int(k) for k in self.restarts] if self.restarts is not None else None,
             converged_fraction=float(np.mean(self.converged)),
             stop_reasons=self.stop_counts(),
             noise_floor=self.noise_floor[0] if rows == 1 else self.noise_floor,
@@ -258,14 +297,29 @@ class Result:
                     out[name.split("_")[0] + "_error_percent"] = errors[name]
         return out
 
+    def names_of_recordings(self) -> list:
+        """A name per recording: the CLI's (each file's stem), else its number from 1."""
+        return list(self.recording_names or [str(r + 1) for r in range(len(self.references))])
+
+    def _recordings(self, table) -> list:
+        """A joint fit's per-recording entries: name, own parameters (value, interval) and fit."""
+        return [{"file": name, "parameters": {n: table[params_lib.recording_name(n, r)] for n in self.layout.own},
+                 "fit": _fit_entries(fit)}
+                for r, (name, fit) in enumerate(zip(self.names_of_recordings(), self.fits))]
+
     def fit_csv(self, row: int = 0) -> str:
-        """The best swarm's fitted signals beside the recorded ones, on the recording's samples."""
-        ref, fit = self.references[row], self.fits[row]
-        columns = {"t_s": ref.t_s, "x_mm": ref.x_mm, "force_N": ref.force_N, "force_fit_N": fit["force_fit_N"]}
-        if ref.has_deformation:
-            columns.update(deformation_mm=ref.deformation_mm, deformation_fit_mm=fit["deformation_fit_mm"])
-        lines = [",".join(columns)]
-        lines += [",".join(f"{v:.9g}" for v in row_values) for row_values in zip(*columns.values())]
+        """The best swarm's fitted signals beside the recorded ones, on the recording's samples; a joint fit's
+        every recording, each row led by its name (column ``recording``)."""
+        rows = range(len(self.references)) if self.layout else [row]
+        lines = []
+        for r in rows:
+            ref, fit = self.references[r], self.fits[r]
+            columns = {"t_s": ref.t_s, "x_mm": ref.x_mm, "force_N": ref.force_N, "force_fit_N": fit["force_fit_N"]}
+            if ref.has_deformation:
+                columns.update(deformation_mm=ref.deformation_mm, deformation_fit_mm=fit["deformation_fit_mm"])
+            lead = [self.names_of_recordings()[r]] if self.layout else []
+            lines = lines or [",".join((["recording"] if self.layout else []) + list(columns))]
+            lines += [",".join(lead + [f"{v:.9g}" for v in values]) for values in zip(*columns.values())]
         return "\n".join(lines) + "\n"
 
     def save(self, out_dir, context: dict = None, truth: dict = None):
@@ -285,7 +339,21 @@ class Result:
             ci = f" [{e['ci95'][0]:.{digits}g}, {e['ci95'][1]:.{digits}g}]" if e.get("ci95") else ""
             parts.append(f"{name} = {e['value']:.{digits}g}{ci}")
         stops = ", ".join(f"{k} {v}" for k, v in self.stop_counts().items())
-        return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
+        agree = self.agreement(0)
+        restarts = int(self.restarts.sum()) if self.restarts is not None else 0
+        swarms = (f"{len(self.fitness)} swarm(s): {stops}" + (f", {restarts} restart(s)" if restarts else "")
+                  + (f"; {agree['agreed']} of {agree['swarms']} agree with the best (J within "
+                     f"{100 * AGREE:.0f} %)" if agree["swarms"] > 1 else ""))
+        fits = ""
+        if self.layout and self.fits:
+            fits = "; force R² " + ", ".join(f"{n} {f['force_r2']:.4f}" for n, f in
+                                              zip(self.names_of_recordings(), self.fits))
+        return f"{'; '.join(parts)} (95 % intervals){fits}; {swarms}; {self.wall_s:.1f} s"
+
+
+def _fit_entries(fit: dict) -> dict:
+    """A fit's numbers for result.json (its R², RMS, information criteria), not its fitted signals."""
+    return {k: v for k, v in fit.items() if not k.endswith(("fit_N", "fit_mm"))}
 
 
 def _digits(lo, hi, least=4, most=8) -> int:
@@ -387,12 +455,13 @@ _stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_re
                        static_argnums=1)
 
 
-def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base):
-    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time."""
+def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base, lay=None):
+    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time;
+    ``lay``: a joint fit's layout (the swarms search the joint vector)."""
     xs = engine.inputs(signals)
     box = pset.box(xs[0].dtype)
     one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
-    fitness_fn = one if rows == 1 else RowFitness(one, rows)
+    fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if rows == 1 else RowFitness(one, rows)
     compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
     return (lambda s: compiled(s, xs, base, box)), compile_s
 
@@ -492,69 +561,74 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     engine = engine or reduced.auto(scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
+    lay = joint_lib.layout(pset, config.per_recording, rows) if config.joint and rows > 1 else None
+    if lay and not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"a joint fit of several recordings needs a traceable engine (mjx or reduced), "
+                         f"not {engine.name}")
+    search = joint_lib.joint_set(pset, lay) if lay else pset
     signals_rows = [r.signals(dt) for r in refs]
     signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
     base = params_lib.base_params(scene_config, scene.gap_mm)
     floors = np.array([noise_floor(r, objective, s) for r, s in zip(refs, signals_rows)])
-    target = np.full(rows, config.pso.fit_target)
+    runs = np.array([floors.sum()]) if lay else floors  # a joint fit's fitness is the sum of its recordings'
+    target = np.full(len(runs), config.pso.fit_target)
     if config.noise_floor_factor is not None:
-        target = np.maximum(target, config.noise_floor_factor * floors)
-    n = rows * repeats
-    states = _start(config.seed, n, pset.size, config.pso, np.repeat(target, repeats).astype(np.float32))
+        target = np.maximum(target, config.noise_floor_factor * runs)
+    n = len(runs) * repeats
+    states = _start(config.seed, n, search.size, config.pso, np.repeat(target, repeats).astype(np.float32))
 
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
-    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles")
+    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
+              + (f" × {rows} recordings" if lay else ""))
     start = time.perf_counter()
     if isinstance(engine, rollout.TraceableEngine):
-        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base)
+        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base, lay)
         note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
     else:
         step, compile_s, note = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0, ""
     bar.running(note)
-    history = []
+    search_run = _Search(config, np.repeat(runs, repeats), search.size)
     while not np.asarray(_done(states, config.pso)).all():
-        states = step(states)
-        history.append((np.asarray(states.gbest_f), np.asarray(states.gbest_x)))
-        bar.update(1, f"best J {float(history[-1][0].min()):.4g}")
+        states = search_run.restart(step(states))
+        bar.update(1, f"best J {float(search_run.history[-1][0].min()):.4g}")
     reasons = np.asarray(_stop_reason(states, config.pso))
     stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
-    bar.close(f"stopped at {len(history)}/{config.pso.max_iterations}: "
-              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop))
+    bar.close(f"stopped at {len(search_run.history)}/{config.pso.max_iterations}: "
+              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop)
+              + (f"; {int(search_run.restarts.sum())} restart(s)" if search_run.restarts.any() else ""))
 
+    history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
-    best_x = pset.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
-    capped = stop.count("max_iterations")
+    best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
+    capped = sum(1 for r, k in zip(stop, search_run.restarts) if r == "max_iterations" and not k)
     if capped:
         notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "
                      f"reaching the fit target or stalling: raise --iterations or check the model")
     result = Result(
-        parameters=pset,
+        parameters=search,
         estimates=best_x[-1],
         fitness=best_f[-1],
         iterations=np.asarray(states.iterations),
         stop_reason=stop,
         target=np.repeat(target, repeats),
-        row=np.repeat(np.arange(rows), repeats),
+        row=np.repeat(np.arange(len(runs)), repeats),
         history_fitness=best_f,
         history=best_x,
-        noise_floor=floors,
+        noise_floor=runs,
         force_only=force_only,
         rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history)),
         wall_s=time.perf_counter() - start,
         compile_s=compile_s,
         warnings=notes,
         references=refs,
+        layout=lay,
+        restarts=search_run.restarts,
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
         with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
             stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
-            result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
-                           for r, ref in enumerate(refs)]
-            stage.update(1, "fit done")
-            result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
-                                  for r, ref in enumerate(refs)]
-            stage.update(1)
+            _diagnose(result, engine, pset, base, objective, stage)
             stage.close("done")
         notes.extend(identifiability_notes(result))
         notes.extend(misfit_notes(result))
@@ -563,6 +637,69 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
+
+
+def _diagnose(result: Result, engine, pset, base, objective, stage):
+    """Each recording's fit, its information criteria, and the Gauss–Newton intervals at the best estimate
+    (a joint fit's over every recording at once)."""
+    refs, lay = result.references, result.layout
+    if lay:
+        theta = result.row_best(0)
+        per = lay.split(theta)
+        result.fits = [fit_quality(engine, ref, pset, base, objective, per[r]) for r, ref in enumerate(refs)]
+        result.information = information(refs, result.fits, objective, result.parameters.size)
+        stage.update(1, "fit done")
+        result.uncertainty = [joint_lib.intervals(engine, refs, pset, lay, base, objective, theta)]
+    else:
+        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                       for r, ref in enumerate(refs)]
+        for ref, fit in zip(refs, result.fits):
+            fit.update(information([ref], [fit], objective, pset.size))
+        stage.update(1, "fit done")
+        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                              for r, ref in enumerate(refs)]
+    stage.update(1)
+
+
+class _Search:
+    """The host side of the swarm loop: each iteration's best (a restarted swarm's best so far kept) and the
+    restarts of swarms that stalled far above their noise floor (``config.restart_factor``)."""
+
+    def __init__(self, config: IdentifyConfig, floors, dims):
+        self.config, self.floors = config, np.asarray(floors, float)
+        self.kept_f = np.full(len(self.floors), np.inf)
+        self.kept_x = np.zeros((len(self.floors), dims))
+        self.restarts = np.zeros(len(self.floors), int)
+        self.history = []
+
+    def restart(self, states):
+        """Record ``states``' bests, then start afresh the swarms the restart rule picks."""
+        f, x = np.asarray(states.gbest_f, float), np.asarray(states.gbest_x, float)
+        better = self.kept_f < f
+        self.history.append((np.where(better, self.kept_f, f), np.where(better[:, None], self.kept_x, x)))
+        pso, factor = self.config.pso, self.config.restart_factor
+        if factor is None or not pso.stall_iterations:
+            return states
+        left = pso.max_iterations - np.asarray(states.iteration)
+        pick = np.asarray(states.extra.stalled) & (f > factor * self.floors) & (left >= pso.stall_iterations)
+        if not pick.any():
+            return states
+        self.kept_f, self.kept_x = self.history[-1][0].copy(), self.history[-1][1].copy()
+        self.restarts += pick
+        return _reseed(states, jnp.asarray(pick), self.config.seed, int(self.restarts.sum()), pso)
+
+
+@functools.partial(jax.jit, static_argnums=4)
+def _reseed(states, pick, seed, count, pso_config):
+    """``states`` with the swarms ``pick`` (n,) fresh over the unit cube (keys from ``seed`` and the restart
+    ``count``), each keeping its tell counter and fit target: one shape, so the step is not recompiled."""
+    n, dims = states.x.shape[0], states.x.shape[-1]
+    keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), count), n)
+    zeros, ones = jnp.zeros(dims, states.x.dtype), jnp.ones(dims, states.x.dtype)
+    fresh = jax.vmap(lambda key: pso_lib.init(key, zeros, ones, pso_config))(keys)
+    fresh = fresh._replace(iteration=states.iteration, iterations=states.iteration,
+                           extra=fresh.extra._replace(target=states.extra.target))
+    return jax.tree.map(lambda a, b: jnp.where(pick.reshape((-1,) + (1,) * (a.ndim - 1)), a, b), fresh, states)
 
 
 def _best(result: Result, row: int) -> int:
@@ -603,6 +740,29 @@ def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> d
     return fit
 
 
+def information(references, fits, objective: Objective, n_free: int) -> dict:
+    """Akaike's and Schwarz's criteria of a fit to ``references`` (their ``fits``) with ``n_free`` parameters.
+
+    Each channel the objective uses is Gaussian with the recording's own noise σ
+    (:func:`axial_jax.data.recording.noise_std`): ``−2 ln L = Σ [ln(2πσ²) + e²/σ²]`` over the n
+    samples used, AIC = 2p − 2 ln L, BIC = p ln n − 2 ln L (lower is better; None when a σ is 0).
+    """
+    n, minus_two_log_l = 0, 0.0
+    for ref, fit in zip(references, fits):
+        channels = [(ref.force_N, fit["force_fit_N"])] if objective.use_force else []
+        if objective.use_deformation and ref.has_deformation:
+            channels.append((ref.deformation_mm, fit["deformation_fit_mm"]))
+        for recorded, fitted in channels:
+            sigma = noise_std(recorded)
+            n += len(recorded)
+            minus_two_log_l += (len(recorded) * math.log(2 * math.pi * sigma**2)
+                                + float(np.sum(np.square(recorded - fitted))) / sigma**2) if sigma > 0 else math.nan
+    ok = math.isfinite(minus_two_log_l)
+    return {"n_free": int(n_free), "n_samples": n,
+            "aic": 2 * n_free + minus_two_log_l if ok else None,
+            "bic": n_free * math.log(n) + minus_two_log_l if ok else None}
+
+
 def identifiability(result: Result, row: int = 0) -> dict:
     """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval, and
     whether the recording determines it (and why not)."""
@@ -620,7 +780,7 @@ def identifiability(result: Result, row: int = 0) -> dict:
                              why="the recording does not depend on it (zero sensitivity)")
             continue
         half = (hi - lo) / 2
-        if name in params_lib.OFFSETS:
+        if params_lib.base_name(name) in params_lib.OFFSETS:
             ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
                 f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
         else:
