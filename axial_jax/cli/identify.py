@@ -6,6 +6,7 @@ identifications runs against its own twin reference, drawn from the tissue prese
 """
 
 import dataclasses
+import glob
 from pathlib import Path
 
 from axial_jax import progress
@@ -16,6 +17,7 @@ from axial_jax.data import recording
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
+from axial_jax.identification import validation
 from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -28,15 +30,29 @@ PSO_FLAGS = {"particles": "n_particles", "iterations": "max_iterations", "fit_ta
 MAX_ITERATIONS = 100_000
 """An iteration cap beyond reason (the paper's is 100)."""
 
+RECORDING_SWARMS = 4
+"""Independent swarms of an identification from recordings, by default: the best is reported, and how many agree."""
+
+RESTART_FACTOR = 3.0
+"""With recordings, a swarm that stalls above this factor of the noise floor starts afresh (by default)."""
+
 
 def register(sub):
     p = sub.add_parser("identify", help="identify tissue and rig parameters with the adaptive PSO + Levy swarm",
                        description="Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm), and any other "
                        "named parameter (--fit), from a recorded puncture. Without --reference, against a twin "
                        "reference made with the paper's values (k = 2.165 N/mm, c = 0.754 N·s/mm).")
-    p.add_argument("--reference", metavar="FILE.csv", default=None,
+    p.add_argument("--reference", metavar="FILE.csv", action="append", default=None,
                    help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg] (other layouts "
-                        "and units: the recording format flags); default: a noise-free twin reference")
+                        "and units: the recording format flags); default: a noise-free twin reference. Repeatable, "
+                        "or a glob pattern ('runs/*.csv'): several recordings of one tissue are fitted jointly, "
+                        "the tissue shared, contact_mm and force_bias_N (and --per-recording) per recording")
+    p.add_argument("--per-recording", metavar="NAME,...", default=None,
+                   help="with several --reference: further free parameters (--fit) that each recording has its "
+                        "own, in their names' units (the offsets contact_mm, force_bias_N always are)")
+    p.add_argument("--validate", metavar="FILE.csv", action="append", default=None,
+                   help="predict this recording of the same tissue with the identified tissue (only its "
+                        "contact_mm and force_bias_N re-fitted) and report its force R² and RMS (N); repeatable")
     p.add_argument("--fit", metavar="NAME,...", default=None,
                    help="parameters to identify (default k_N_per_mm,c_Ns_per_mm): any of "
                         + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, layerI_depth_mm, layerI_force_N")
@@ -46,7 +62,8 @@ def register(sub):
     p.add_argument("--bounds", metavar="NAME=LO:HI", action="append", default=None,
                    help="search box of a free parameter, in its name's units; repeatable or comma-separated")
     p.add_argument("--repeats", type=common.positive_int, default=None,
-                   help="independent identifications, run as one batch (default 1; paper 150)")
+                   help="independent swarms, run as one batch; the best is reported (default 1 on the twin "
+                        f"reference, {RECORDING_SWARMS} with --reference; paper 150)")
     p.add_argument("--particles", type=common.positive_int, default=None, help="swarm size m (default 100)")
     p.add_argument("--iterations", type=common.positive_int, default=None,
                    help=f"iteration cap Iter (default 100, at most {MAX_ITERATIONS})")
@@ -60,6 +77,9 @@ def register(sub):
     p.add_argument("--noise-floor-factor", type=float, default=None, metavar="F",
                    help="also stop a swarm once J <= F × the recording's noise floor (the J its sensor "
                         "noise alone gives at the truth); default off")
+    p.add_argument("--restart-factor", type=float, default=None, metavar="F",
+                   help="start afresh a swarm that stalls with J > F × the noise floor while iterations are "
+                        f"left (default {RESTART_FACTOR:g} with --reference, off on the twin reference; 0: never)")
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
@@ -118,8 +138,8 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
     base = identify_lib.IdentifyConfig()
     pso_cfg = common.build(pso.PSOConfig, base.pso, toml.get("pso", {}), "pso")
     flags = common.overrides(args, PSO_FLAGS)
-    if getattr(args, "reference", None) is not None and "fit_target" not in flags and \
-            "fit_target" not in toml.get("pso", {}):
+    recorded = getattr(args, "reference", None) is not None
+    if recorded and "fit_target" not in flags and "fit_target" not in toml.get("pso", {}):
         flags["fit_target"] = 0.0
     if "stall_iterations" in flags:
         if flags["stall_iterations"] < 0:
@@ -131,29 +151,64 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
     objective = common.build(Objective, base.objective, toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
     fit, _, boxes = settings(args, toml)
-    top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
-    top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed",
-                                       "noise_floor_factor": "noise_floor_factor"}))
+    top = {"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR} if recorded else {}
+    top.update({k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"})
+    top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed", "noise_floor_factor": "noise_floor_factor",
+                                       "restart_factor": "restart_factor", "per_recording": "per_recording"}))
+    if top.get("restart_factor") == 0:
+        top["restart_factor"] = None
+    if recorded and len(reference_files(args.reference)) > 1:
+        top["joint"] = True
+    elif top.get("per_recording"):
+        raise InputError("--per-recording needs several recordings (--reference given more than once, or a glob)")
     return common.build(identify_lib.IdentifyConfig, dataclasses.replace(
         base, pso=pso_cfg, objective=objective, fit=fit, bounds=identify_lib.Bounds(**boxes)), top, "top level")
 
 
-def _reference(args, toml, scene, scene_cfg):
-    """The recording (``--reference`` in its format) or a twin reference, its source, the truth and warnings."""
+def reference_files(items) -> list:
+    """The recordings ``--reference`` names, each glob pattern expanded (sorted); one that matches nothing is an
+    error."""
+    files = []
+    for item in items:
+        if glob.has_magic(item):
+            found = sorted(glob.glob(item))
+            if not found:
+                raise InputError(f"--reference {item!r} matches no file")
+            files.extend(found)
+        else:
+            files.append(item)
+    if len(set(files)) != len(files):
+        raise InputError("--reference names a recording twice")
+    return files
+
+
+def _recording(path, args, scene):
+    """One recording in the format flags' layout, its source and the plausibility warnings."""
+    ref = recording.read(path, formats.from_args(args))
+    return ref, {"file": str(Path(path).resolve())}, recording.check_plausible(ref, scene.feed_range_mm)
+
+
+def _references(args, toml, scene, scene_cfg):
+    """The recordings (``--reference``, each in its format) or a twin reference: their [(reference, source)],
+    the truth and the warnings."""
     if args.reference is None:
         if formats.given(args):
             raise InputError("the recording format flags (--columns, --x-unit, ...) need --reference")
         ref, source, truth = common.reference(args, toml, scene, scene_cfg)
-        return ref, source, truth, []
+        return [(ref, source)], truth, []
     for flag in ("depth", "rotation"):
         if getattr(args, flag) is not None:
             raise InputError(f"--{flag} describes the twin's puncture; with --reference the recording gives it")
     if "protocol" in toml or "truth" in toml:
         raise InputError("[protocol] and [truth] describe the twin reference; with --reference the recording "
                          "gives them")
-    ref = recording.read(args.reference, formats.from_args(args))
-    notes = recording.check_plausible(ref, scene.feed_range_mm)
-    return ref, {"file": str(Path(args.reference).resolve())}, None, notes
+    found, notes = [], []
+    for path in reference_files(args.reference):
+        ref, source, more = _recording(path, args, scene)
+        found.append((ref, source))
+        notes.extend(f"{Path(path).name}: {n}" if len(args.reference) > 1 or glob.has_magic(args.reference[0])
+                     else n for n in more)
+    return found, None, notes
 
 
 def run(args):
@@ -169,11 +224,15 @@ def run(args):
     engine = common.engine(args, scene, scene_cfg)
     if args.tissue is not None:
         return _run_tissue(args, toml, config, scene, scene_cfg, engine)
+    if args.polish and args.reference is not None and len(reference_files(args.reference)) > 1:
+        raise InputError("--polish refines one recording's swarms; a joint fit of several recordings has none yet")
+    validations = [_recording(path, args, scene) for path in args.validate or []]  # read before any work
     found = []
 
     def record():
-        found.append(_reference(args, toml, scene, scene_base))
-        return found[0][0]
+        found.append(_references(args, toml, scene, scene_base))
+        refs = [ref for ref, _ in found[0][0]]
+        return refs[0] if len(refs) == 1 else refs
 
     if args.reference is None:  # a twin reference: the swarm compiles while it is simulated
         prot = common.protocol(args, toml)
@@ -183,13 +242,16 @@ def run(args):
                                                  progress=not args.quiet)
     else:
         result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
-    reference, source, truth, notes = found[0]
+    sources, truth, notes = found[0]
     result.warnings[:0] = notes
+    described = [dict(source, samples=len(ref.t_s), columns=list(ref.columns)) for ref, source in sources]
+    if len(sources) > 1:
+        result.recording_files = [source["file"] for _, source in sources]
     context = {
         "command": "identify",
         "device": sharding.device_name(),
         "engine": engine.name,
-        "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
+        "reference": described[0] if len(described) == 1 else described,
         "scene": {"path": str(scene.path), "config": scene_cfg},
         "config": config,
     }
@@ -200,7 +262,7 @@ def run(args):
             bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
                       "and the intervals")
             section, result = identify_lib.polish_after_swarm(
-                result, engine=engine, reference=reference, scene_config=scene_cfg, objective=config.objective,
+                result, engine=engine, reference=sources[0][0], scene_config=scene_cfg, objective=config.objective,
                 polish_config=polish_cfg, truth=truth)
             done = section["polish"]
             bar.update(1)
@@ -208,10 +270,30 @@ def run(args):
         context.update(section)
         result.warnings.extend(n for n in [section.get("uncertainty_warning")] if n)
         polished = f" + polish {done['wall_s']:.1f} s"
+    predicted = _validate(args, result, validations, scene, scene_cfg, config, engine)
+    if predicted:
+        context["validation"] = predicted
     result.save(args.out, context, truth)
-    print(f"{result.summary()}{polished} -> {args.out}/result.json")
+    said = "".join(f"; predicts {Path(v['file']).stem}: force R² {v['force_r2']:.4f}, RMS {v['force_rms_N']:.3g} N"
+                   for v in predicted)
+    print(f"{result.summary()}{polished}{said} -> {args.out}/result.json")
     common.warn(result.warnings)
     return 0
+
+
+def _validate(args, result, validations, scene, scene_cfg, config, engine) -> list:
+    """``--validate``: each recording predicted by the identified tissue, its offsets re-fitted."""
+    if not validations:
+        return []
+    out = []
+    with progress.Progress("validate", len(validations), "recording", enabled=not args.quiet) as bar:
+        for ref, source, notes in validations:
+            bar.phase(f"fitting the offsets of {Path(source['file']).name} with the identified tissue")
+            entry = validation.validate(result, ref, scene, scene_cfg, config, engine, source["file"])
+            entry["warnings"] = notes + entry["warnings"]
+            out.append(entry)
+            bar.update(1)
+    return out
 
 
 def _run_tissue(args, toml, config, scene, scene_cfg, engine):

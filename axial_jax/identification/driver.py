@@ -27,6 +27,7 @@ import math
 import time
 import warnings
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -185,7 +186,7 @@ class Result:
     references: list = None  # the recordings, one per row
     layout: joint_lib.Layout = None  # a joint fit's: which parameters each recording has its own
     restarts: np.ndarray = None  # (n,) how often each swarm was started afresh
-    recording_names: list = None  # a name per recording (the CLI's: each file's stem)
+    recording_files: list = None  # each recording's file, where it came from one (the CLI's)
     information: dict = None  # a joint fit's n_free, n_samples, AIC and BIC over every recording
 
     @property
@@ -261,7 +262,8 @@ class Result:
             table = identifiability(self, 0)
             for i, name in enumerate(names):
                 table[name]["repeat_std"] = float(np.std(self.estimates[:, i]))
-            out["parameters"] = {n: e for n, e in table.items() if n == params_lib.base_name(n)}
+            own = self.layout.own if self.layout else ()  # a joint fit's are in its recordings
+            out["parameters"] = {n: e for n, e in table.items() if n == params_lib.base_name(n) and n not in own}
             if self.fits and not self.layout:
                 out["fit"] = _fit_entries(self.fits[0])
             if self.layout:
@@ -298,14 +300,17 @@ class Result:
         return out
 
     def names_of_recordings(self) -> list:
-        """A name per recording: the CLI's (each file's stem), else its number from 1."""
-        return list(self.recording_names or [str(r + 1) for r in range(len(self.references))])
+        """A name per recording: its file's stem, else its number from 1."""
+        if self.recording_files:
+            return [Path(f).stem for f in self.recording_files]
+        return [str(r + 1) for r in range(len(self.references))]
 
     def _recordings(self, table) -> list:
         """A joint fit's per-recording entries: name, own parameters (value, interval) and fit."""
-        return [{"file": name, "parameters": {n: table[params_lib.recording_name(n, r)] for n in self.layout.own},
+        files = self.recording_files or [None] * len(self.fits)
+        return [{"recording": name, "file": file, "parameters": {n: table[params_lib.recording_name(n, r)] for n in self.layout.own},
                  "fit": _fit_entries(fit)}
-                for r, (name, fit) in enumerate(zip(self.names_of_recordings(), self.fits))]
+                for r, (name, file, fit) in enumerate(zip(self.names_of_recordings(), files, self.fits))]
 
     def fit_csv(self, row: int = 0) -> str:
         """The best swarm's fitted signals beside the recorded ones, on the recording's samples; a joint fit's

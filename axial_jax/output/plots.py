@@ -199,23 +199,28 @@ def tissue(r):
     return fig
 
 
-def fit(reference, fitted):
-    """Recorded and fitted force against needle displacement, the residual below."""
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    x = reference.x_mm
-    top.plot(x, reference.force_N, lw=0.8, color="0.4", label=f"recorded ({len(x)} samples)")
-    top.plot(x, fitted["force_fit_N"], lw=1.2, color="C1",
-             label=f"fitted twin (R² {fitted['force_r2']:.4f}, RMS {fitted['force_rms_N']:.3g} N)")
-    top.set_ylabel("axial force (N)")
-    top.legend(loc="best", fontsize=8)
-    top.set_title("Recorded and fitted force")
-    bottom.plot(x, reference.force_N - fitted["force_fit_N"], lw=0.6, color="C0")
-    bottom.axhline(0, color="k", lw=0.8)
-    bottom.set_ylabel("residual (N)")
-    bottom.set_xlabel("needle displacement x (mm)")
-    for ax in (top, bottom):
-        _plain(ax)
-        ax.grid(True, alpha=0.3)
+def fit(reference, fitted, names=None):
+    """Recorded and fitted force against needle displacement, the residual below; given lists of
+    references and fits (a joint fit's), one column of panels per recording, titled by ``names``."""
+    refs, fits = (list(reference), list(fitted)) if isinstance(reference, (list, tuple)) else ([reference], [fitted])
+    fig, axes = plt.subplots(2, len(refs), figsize=(7 if len(refs) == 1 else 4.6 * len(refs), 5.5), sharex="col",
+                             gridspec_kw={"height_ratios": [3, 1]}, squeeze=False)
+    for i, (ref, one) in enumerate(zip(refs, fits)):
+        top, bottom = axes[:, i]
+        x = ref.x_mm
+        top.plot(x, ref.force_N, lw=0.8, color="0.4", label=f"recorded ({len(x)} samples)")
+        top.plot(x, one["force_fit_N"], lw=1.2, color="C1",
+                 label=f"fitted twin (R² {one['force_r2']:.4f}, RMS {one['force_rms_N']:.3g} N)")
+        top.legend(loc="best", fontsize=8)
+        top.set_title("Recorded and fitted force" if names is None else f"Recording {names[i]}")
+        bottom.plot(x, ref.force_N - one["force_fit_N"], lw=0.6, color="C0")
+        bottom.axhline(0, color="k", lw=0.8)
+        bottom.set_xlabel("needle displacement x (mm)")
+        for ax in (top, bottom):
+            _plain(ax)
+            ax.grid(True, alpha=0.3)
+    axes[0, 0].set_ylabel("axial force (N)")
+    axes[1, 0].set_ylabel("residual (N)")
     return fig
 
 
@@ -244,7 +249,7 @@ def landscape(land, truth=None, estimate=None, title="Fitness landscape"):
 def identification(result, truth=None, objective=None) -> dict:
     """An identification's figures by file name (:class:`~axial_jax.identification.driver.Result`): Fig. 7's
     convergence, trajectories and scatter (with one reference's Gauss–Newton interval) and, for one
-    reference, its fit; ``objective`` names J's unit."""
+    reference or a joint fit of several, the fit (a panel per recording); ``objective`` names J's unit."""
     one = int(result.row.max()) == 0
     figures = {"convergence.png": convergence(result.history_fitness, result.target, objective),
                "trajectories.png": trajectories(result.names, result.history, truth)}
@@ -256,7 +261,9 @@ def identification(result, truth=None, objective=None) -> dict:
                                                      for n in result.names[:2]]}
         figures["scatter.png"] = scatter(result.estimates[:, 0], result.estimates[:, 1], truth,
                                          names=result.names[:2], interval=interval)
-    if result.fits and result.references and one:
+    if result.fits and result.references and result.layout:
+        figures["fit.png"] = fit(result.references, result.fits, result.names_of_recordings())
+    elif result.fits and result.references and one:
         figures["fit.png"] = fit(result.references[0], result.fits[0])
     return figures
 
