@@ -1,0 +1,144 @@
+"""Several recordings of one tissue fitted jointly, a held-out recording predicted, restarts of stalled
+swarms, and the information criteria (issue 25, items 5, 6, 8).
+
+The recordings are the MJX twin's, of one tissue with known truth, each with its own contact,
+tare and velocity; each lasts the same time (the dwell makes up the difference), so the twin,
+the joint step and the diagnostics compile once for all of them.
+"""
+
+import dataclasses
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from axial_jax.cli import main as cli
+from axial_jax.data.reference import Reference
+from axial_jax.data.recording import noise_std
+from axial_jax.engines import twin
+from axial_jax.identification import driver as identification
+from axial_jax.identification import validation
+from axial_jax.model import parameters
+from axial_jax.model.drive import Protocol
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import pso
+
+TISSUE = dict(k_N_per_mm=2.3, c_Ns_per_mm=0.65)
+RIGS = [dict(contact_mm=9.2, force_bias_N=0.04, velocity_mm_s=10.0),
+        dict(contact_mm=11.1, force_bias_N=-0.03, velocity_mm_s=12.3),
+        dict(contact_mm=10.4, force_bias_N=0.0, velocity_mm_s=15.0),
+        dict(contact_mm=10.0, force_bias_N=0.02, velocity_mm_s=12.3)]  # the last is held out
+FIT = ("k_N_per_mm", "c_Ns_per_mm", "contact_mm", "force_bias_N")
+JOINT = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=50, fit_target=0.0,
+                                                        stall_iterations=15),
+                                      fit=FIT, bounds=dict(contact_mm=(4.0, 16.0)), repeats=2, seed=0, joint=True)
+
+
+def _recording(scene, scene_config, rig, seed):
+    travel_s = (scene.gap_mm + 10.0) / rig["velocity_mm_s"]
+    protocol = Protocol(depth_mm=10.0, velocity_mm_s=rig["velocity_mm_s"], rotation=False, dwell_s=3.2005 - travel_s)
+    truth = dict(TISSUE, contact_mm=rig["contact_mm"], force_bias_N=rig["force_bias_N"])
+    return twin.simulate(scene, parameters.with_values(scene_config, truth), protocol, 0.02, 0.01, seed=seed)
+
+
+@pytest.fixture(scope="module")
+def recordings(scene, scene_config):
+    return [_recording(scene, scene_config, rig, seed) for seed, rig in enumerate(RIGS)]
+
+
+@pytest.fixture(scope="module")
+def joint(scene, scene_config, reduced, recordings):
+    with pytest.warns(UserWarning):  # the 50-iteration cap's
+        return identification.identify(recordings[:3], scene, scene_config, JOINT, engine=reduced, progress=False)
+
+
+def test_three_recordings_of_one_tissue_are_fitted_jointly(joint, recordings):
+    assert joint.names == ("k_N_per_mm", "c_Ns_per_mm", "contact_mm[1]", "force_bias_N[1]", "contact_mm[2]",
+                           "force_bias_N[2]", "contact_mm[3]", "force_bias_N[3]")
+    out = joint.to_dict()
+    assert abs(out["parameters"]["k_N_per_mm"]["value"] / TISSUE["k_N_per_mm"] - 1) < 0.03
+    assert "contact_mm" not in out["parameters"]  # each recording's own
+    for rig, entry in zip(RIGS, out["recordings"]):
+        assert entry["fit"]["force_r2"] >= 0.95
+        assert abs(entry["parameters"]["contact_mm"]["value"] - rig["contact_mm"]) < 0.3
+        assert abs(entry["parameters"]["force_bias_N"]["value"] - rig["force_bias_N"]) < 0.015
+        lo, hi = entry["parameters"]["contact_mm"]["ci95"]
+        assert lo < entry["parameters"]["contact_mm"]["value"] < hi
+    assert out["fit"]["n_free"] == 8 and out["fit"]["n_samples"] == sum(2 * len(r.t_s) for r in recordings[:3])
+    assert out["fit"]["aic"] < out["fit"]["bic"]  # ln n > 2
+    assert out["agreement"]["swarms"] == 2 and 1 <= out["agreement"]["agreed"] <= 2
+    lines = joint.fit_csv().splitlines()
+    assert lines[0].startswith("recording,t_s,x_mm,force_N,force_fit_N")
+    assert [line.split(",")[0] for line in lines[1:]] == [str(r) for r in (1, 2, 3) for _ in range(len(recordings[0].t_s))]
+
+
+def test_the_identified_tissue_predicts_a_held_out_recording(joint, recordings, scene, scene_config, reduced):
+    held = validation.validate(joint, recordings[3], scene, scene_config, JOINT, reduced, "held_out")
+    assert held["force_r2"] >= 0.95 and held["force_rms_N"] < 2 * 0.02
+    assert abs(held["parameters"]["contact_mm"] - RIGS[3]["contact_mm"]) < 0.3
+    assert held["tissue"] == {n: pytest.approx(v) for n, v in zip(FIT[:2], joint.row_best(0)[:2])}
+    softer = joint.estimates.copy()
+    softer[:, 0] = 1.7  # a tissue identified wrong predicts the held-out recording worse
+    worse = validation.validate(dataclasses.replace(joint, estimates=softer), recordings[3], scene, scene_config,
+                                JOINT, reduced, "held_out")
+    assert worse["tissue"]["k_N_per_mm"] == pytest.approx(1.7) and worse["force_rms_N"] > 1.05 * held["force_rms_N"]
+
+
+def test_a_swarm_stalled_far_above_the_noise_floor_is_restarted(scene, scene_config, reduced, recordings):
+    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=5, max_iterations=36, fit_target=0.0,
+                                                             stall_iterations=4),
+                                           fit=FIT, bounds=dict(contact_mm=(4.0, 16.0)), repeats=2, seed=2,
+                                           diagnostics=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the iteration cap's
+        plain = identification.identify(recordings[0], scene, scene_config, config, engine=reduced, progress=False)
+        restarted = identification.identify(recordings[0], scene, scene_config,
+                                            dataclasses.replace(config, restart_factor=1.5), engine=reduced,
+                                            progress=False)
+    assert plain.restarts.sum() == 0 and restarted.restarts.sum() > 0
+    assert restarted.compile_s == 0.0  # the same step: a restart compiles nothing
+    assert np.all(np.diff(restarted.history_fitness, axis=0) <= 0)  # a restart keeps its best so far
+    assert restarted.fitness.min() <= plain.fitness.min()
+    assert len(restarted.history_fitness) > len(plain.history_fitness)  # the stall rule did not end it
+
+
+def test_information_criteria_are_the_gaussian_likelihood_of_the_residual():
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 2, 4000)
+    clean = np.sin(3 * t)
+    ref = Reference(t, t, clean + rng.normal(0, 0.02, t.size))
+    fit = {"force_fit_N": clean}
+    out = identification.information([ref], [fit], Objective(use_deformation=False), 3)
+    sigma = noise_std(ref.force_N)
+    assert sigma == pytest.approx(0.02, rel=0.1)
+    minus_two_log_l = t.size * math.log(2 * math.pi * sigma**2) + np.sum((ref.force_N - clean) ** 2) / sigma**2
+    assert out == {"n_free": 3, "n_samples": t.size, "aic": pytest.approx(6 + minus_two_log_l),
+                   "bic": pytest.approx(3 * math.log(t.size) + minus_two_log_l)}
+    worse = identification.information([ref], [{"force_fit_N": 0.9 * clean}], Objective(use_deformation=False), 3)
+    more = identification.information([ref], [fit], Objective(use_deformation=False), 5)
+    assert worse["aic"] > out["aic"] and more["aic"] - out["aic"] == pytest.approx(4)
+
+
+def test_a_reference_pattern_that_matches_nothing_is_one_line(tmp_path, capsys):
+    code = cli.main(["identify", "--reference", str(tmp_path / "none*.csv"), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "matches no file" in err and not (tmp_path / "o").exists()
+
+
+def test_several_references_from_the_command_line(tmp_path, capsys, recordings):
+    for i, ref in enumerate(recordings[:3]):
+        (tmp_path / f"run{i + 1}.csv").write_text(ref.to_csv())
+    (tmp_path / "held.csv").write_text(recordings[3].to_csv())
+    out = tmp_path / "out"
+    code = cli.main(["identify", "--reference", str(tmp_path / "run*.csv"), "--fit", ",".join(FIT),
+                     "--bounds", "contact_mm=4:16", "--particles", "30", "--iterations", "50", "--repeats", "2",
+                     "--stall", "15", "--validate", str(tmp_path / "held.csv"), "--quiet", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0 and "run1" in printed and "predicts held: force R²" in printed
+    result = json.loads((out / "result.json").read_text())
+    assert [r["recording"] for r in result["recordings"]] == ["run1", "run2", "run3"]
+    assert result["recordings"][1]["file"] == str((tmp_path / "run2.csv").resolve())
+    assert result["validation"][0]["force_r2"] >= 0.95 and result["config"]["joint"] is True
+    assert (out / "fit.csv").read_text().startswith("recording,") and (out / "fit.png").stat().st_size > 1000
