@@ -8,7 +8,7 @@ IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identifi
 
 import importlib
 
-from axial_jax.version import __version__
+from axial_jax.version import __version__  # noqa: F401 (public)
 
 _API = {
     "axial_jax.control.compensation": ("Compensation",),

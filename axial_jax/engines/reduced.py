@@ -31,7 +31,7 @@ import numpy as np
 
 from axial_jax.data.signals import Measurement
 from axial_jax.engines import sharding
-from axial_jax.engines.rollout import Batched, MjxEngine, constant_inertia, interact
+from axial_jax.engines.rollout import Batched, constant_inertia, interact
 from axial_jax.errors import InputError
 from axial_jax.model import fitness as fitness_lib
 from axial_jax.model import interaction
