@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from axial_jax.cli import main as cli
+from axial_jax.data.events import noise_std
 from axial_jax.data.reference import Reference
-from axial_jax.data.recording import noise_std
 from axial_jax.engines import twin
 from axial_jax.identification import driver as identification
 from axial_jax.identification import validation
@@ -111,7 +111,7 @@ def test_information_criteria_are_the_gaussian_likelihood_of_the_residual():
     ref = Reference(t, t, clean + rng.normal(0, 0.02, t.size))
     fit = {"force_fit_N": clean}
     out = identification.information([ref], [fit], Objective(use_deformation=False), 3)
-    sigma = noise_std(ref.force_N)
+    sigma = noise_std(ref)
     assert sigma == pytest.approx(0.02, rel=0.1)
     minus_two_log_l = t.size * math.log(2 * math.pi * sigma**2) + np.sum((ref.force_N - clean) ** 2) / sigma**2
     assert out == {"n_free": 3, "n_samples": t.size, "aic": pytest.approx(6 + minus_two_log_l),
