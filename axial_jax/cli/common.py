@@ -7,7 +7,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from axial_jax import progress
+from axial_jax import inputs, progress
 from axial_jax.data.reference import read_csv
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
@@ -16,6 +16,9 @@ from axial_jax.model.scene import Scene
 
 SECTIONS = frozenset({"pso", "objective", "bounds", "protocol", "tissue", "friction", "drive", "truth"})
 """The TOML sections of the identification-style commands."""
+
+MAX_CONFIG_BYTES = inputs.MIB
+"""Largest TOML configuration read (a real one holds a few hundred bytes)."""
 
 
 def check_sections(toml: dict, known=SECTIONS):
@@ -31,8 +34,7 @@ def load_toml(path) -> dict:
         return {}
     path = Path(path)
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
+        return tomllib.loads(inputs.read_bytes(path, "config file", MAX_CONFIG_BYTES).decode("utf-8"))
     except FileNotFoundError:
         raise InputError(f"config file not found: {path}") from None
     except UnicodeDecodeError:

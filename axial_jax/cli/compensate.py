@@ -1,6 +1,7 @@
 """``axial-jax compensate``: the positioning and depth experiments, direct against compensated
 with the nominal k and, per patient, with the k identified from the patient's first needles."""
 
+import math
 from pathlib import Path
 
 from axial_jax.cli import common
@@ -85,12 +86,16 @@ def nominal(args) -> dict:
     if args.c is not None:
         raise InputError("--c cannot be combined with --identified (the result file gives c)")
     path = Path(args.identified)
-    data = report.read_json(path, f"identified result not found: {path}", f"identified result {path}")
+    data = report.read_json(path, f"identified result not found: {path}", "identified result")
+    if not isinstance(data, dict):
+        raise InputError(f"identified result {path} must hold a JSON object, not {type(data).__name__}")
     values = {}
     for key in ("k_N_per_mm", "c_Ns_per_mm"):
-        value = data.get(key) if isinstance(data, dict) else None
+        value = data.get(key)
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise InputError(f"identified result {path} has no number {key!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"identified result {path}: {key} must be a positive number, got {value!r}")
         values[key] = float(value)
     return dict(values, source=str(path.resolve()))
 

@@ -17,8 +17,8 @@ from typing import Mapping, Optional, Union
 
 import numpy as np
 
-from axial_jax import units
-from axial_jax.data.reference import Reference
+from axial_jax import inputs, units
+from axial_jax.data.reference import MAX_BYTES, Reference
 from axial_jax.errors import InputError
 
 NAMES = ("t_s", "x_mm", "force_N", "deformation_mm", "theta_deg", "target_mm")
@@ -213,7 +213,7 @@ def noise_std(values) -> float:
 
 def _open(path):
     try:
-        return open(path, encoding="utf-8-sig")
+        return inputs.open_file(path, "recording", MAX_BYTES, "r", encoding="utf-8-sig")
     except FileNotFoundError:
         raise InputError(f"reference file not found: {path}") from None
     except OSError as e:

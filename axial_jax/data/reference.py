@@ -14,12 +14,15 @@ from typing import Optional
 
 import numpy as np
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.data.signals import Signals
 from axial_jax.errors import InputError
 
 REQUIRED = ("t_s", "x_mm", "force_N")
 OPTIONAL = ("deformation_mm", "theta_deg", "target_mm")
+
+MAX_BYTES = 1024 * inputs.MIB
+"""Largest recording read: 20 million rows of five columns (2 million read in about 20 s)."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +114,7 @@ def read_csv(path) -> Reference:
     """Read and validate a reference CSV; any problem is an :class:`InputError`."""
     path = Path(path)
     try:
-        with open(path, newline="") as f:
+        with inputs.open_file(path, "reference", MAX_BYTES, "r", newline="") as f:
             rows = list(csv.reader(f))
     except FileNotFoundError:
         raise InputError(f"reference file not found: {path}") from None

@@ -58,6 +58,8 @@ def writing(path, mode="w"):
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path} is a directory; give a file name")
+    if path.exists() and not path.is_file():  # a rename would replace the device, FIFO or socket itself
+        raise InputError(f"{path} is not a regular file; give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:

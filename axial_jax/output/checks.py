@@ -1,19 +1,29 @@
 """Output paths checked before any computation, so a run that could not write its result fails first.
 
 Each problem is an :class:`InputError` naming the flag: a file where a directory is wanted or
-the other way round, a path under a file, a directory that is not a result, a location that
-cannot be written (probed by creating and removing a file) or created. A check creates nothing.
+the other way round, a device, FIFO or socket, a path under a file, a directory that is not a
+result or holds files no result writes, an input of the same run, a file of a result, a location
+that cannot be written (probed by creating and removing a file) or created. A check creates nothing.
 """
 
+import fnmatch
 import os
 import tempfile
 from pathlib import Path
 
 from axial_jax.errors import InputError
+from axial_jax.inputs import kind
 from axial_jax.output.atomic import KEEP
 
 FILE_OUTPUTS = ("simulate", "report")
 """Commands whose ``--out`` is a file; every other command's is a result directory."""
+
+INPUTS = ("reference", "config", "scene", "identified", "data", "dir")
+"""Parsed arguments that name input files or directories (a list where the flag repeats)."""
+
+OWN = ("result.json", "report.html", "fit.csv", "*.png", "*.npz")
+"""Names of the files a result directory holds (its report among them); any other file there is the user's,
+and a new run, which replaces the directory whole, would delete it: refused."""
 
 
 def check(args):
@@ -26,6 +36,22 @@ def check(args):
     if out is None:
         return
     (file if args.command in FILE_OUTPUTS else directory)(out, "--out")
+    _not_an_input(out, args, args.command not in FILE_OUTPUTS)
+
+
+def _not_an_input(out, args, whole_directory):
+    """Refuse an output that would replace (or, a result directory, hold) an input of the same run."""
+    target = os.path.realpath(out)
+    for name in INPUTS:
+        given = getattr(args, name, None)
+        for path in given if isinstance(given, list) else [given]:
+            if path is None or not os.path.exists(path) or (name == "dir" and not whole_directory):
+                continue
+            source = os.path.realpath(path)
+            if source == target or (whole_directory and source.startswith(target.rstrip(os.sep) + os.sep)):
+                flag = "DIR" if name == "dir" else f"--{name}"
+                raise InputError(f"--out {out} would replace {flag} {path}, an input of this run; "
+                                 "give another --out")
 
 
 def file(path, flag):
@@ -33,6 +59,10 @@ def file(path, flag):
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{flag} {path} is a directory; give a file name")
+    if path.exists() and not path.is_file():
+        raise InputError(f"{flag} {path} is {kind(path.stat().st_mode)}, not a regular file; give a file name")
+    if os.path.lexists(path.parent / "result.json") and path.name != "report.html" and _own(path.name):
+        raise InputError(f"{flag} {path} is a file of the result in {path.parent}; give another name")
     _writable(path, _existing_parent(path, flag), flag)
 
 
@@ -40,7 +70,8 @@ def directory(path, flag):
     """A result directory that can be written: new, empty or holding an earlier result."""
     path = Path(path)
     if path.exists() and not path.is_dir():
-        raise InputError(f"{flag} {path} is a file; give a directory")
+        what = "a file" if path.is_file() else f"{kind(path.stat().st_mode)}, not a directory"
+        raise InputError(f"{flag} {path} is {what}; give a directory")
     replaceable(path, flag)
     where = _existing_parent(path, flag)
     if path.is_dir() and (os.path.ismount(path) or _probe(where)):  # the result is then staged inside
@@ -49,10 +80,25 @@ def directory(path, flag):
 
 
 def replaceable(path, flag):
-    """Refuse a directory a result would wipe: one holding files but no ``result.json`` (``--out ~``)."""
+    """Refuse a directory a result would wipe: one holding files but no ``result.json`` (``--out ~``), or a
+    result holding files no result writes (a recording, a configuration: :data:`OWN`)."""
     path = Path(path)
-    if path.is_dir() and not os.path.lexists(path / "result.json") and set(os.listdir(path)) - KEEP:
-        raise InputError(f"{flag} {path} holds files but no result.json; give a new, empty or result directory")
+    if not path.is_dir():
+        return
+    names = set(os.listdir(path)) - KEEP
+    if not os.path.lexists(path / "result.json"):
+        if names:
+            raise InputError(f"{flag} {path} holds files but no result.json; give a new, empty or result directory")
+        return
+    foreign = sorted(n for n in names if not _own(n))
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise InputError(f"{flag} {path} holds files no result writes ({shown}), which a new run would delete; "
+                         "move them or give another directory")
+
+
+def _own(name) -> bool:
+    return any(fnmatch.fnmatchcase(name, pattern) for pattern in OWN)
 
 
 def _existing_parent(path, flag) -> Path:

@@ -13,12 +13,14 @@ directory gives the same bytes.
 """
 
 import base64
+import fnmatch
 import html
 import json
 import math
 import numbers
 from pathlib import Path
 
+from axial_jax import inputs
 from axial_jax.errors import InputError
 from axial_jax.output import atomic
 
@@ -64,6 +66,30 @@ FIGURES = {
     "velocity_fine.png": "Fine sweep, fit and optimum (Fig. 11)",
     "velocity_surface.png": "Depth-velocity surface (Fig. 12)", "landscape.png": "Fitness landscape",
 }
+
+MAX_RESULT_BYTES = 256 * inputs.MIB
+"""Largest result file read (a paper-scale run's result.json holds a few MiB)."""
+
+MAX_DEPTH = 64
+"""Deepest nesting of objects and lists a result file may hold (a result's own is under 10)."""
+
+_TYPES = {"an object": dict, "a list": list, "text": str, "a number": numbers.Real, "true or false": bool}
+
+FIELDS = {
+    "command": "text", "created": "text", "device": "text", "versions": "an object", "warnings": "a list",
+    "warnings.*": "text", "modes": "a list", "modes.*": "text", "stop_reason": "a list", "stop_reason.*": "text",
+    "parameters": "an object", "parameters.*.identifiable": "true or false", "fit": "an object",
+    "errors_percent": "an object", "stop_reasons": "an object", "polish": "an object", "repeats": "a list",
+    "k_summary_N_per_mm": "an object", "c_summary_Ns_per_mm": "an object", "k_error_percent": "a list",
+    "c_error_percent": "a list", "paper": "an object", "searches_velocity_mm_s": "a list",
+    "surface": "an object", "surface.optimal_velocity_mm_s": "a list", "surface.depth_mm": "a list",
+    "positioning": "an object", "positioning.*_coincidence": "a number", "positioning.patients": "a list",
+    "positioning.direct_mm": "a list", "positioning.compensated_mm": "a list",
+    "positioning.patient_deviation_mm": "a list", "depth": "an object", "depth.depth_mm": "a list",
+    "depth.*_mean_mm": "a list", "depth.patients": "a list",
+}
+"""What the fields a headline reads must be, by dotted path (``*``: any text, dots too); a list's elements are
+``LIST.*``. JSON null (a NaN) is allowed everywhere: a headline shows it as missing."""
 
 SHORT_LIST = 12
 """Lists of plain values up to this length fit in one cell."""
@@ -374,7 +400,8 @@ def _compensate_headline(r) -> list:
     rows, modes = [], [m for m in r.get("modes") or [] if m in MODE_NAMES]
     p = r.get("positioning")
     if isinstance(p, dict):
-        rates = " → ".join(f"{m} {100 * p.get(f'{MODE_NAMES[m][0]}_coincidence', float('nan')):.0f} %" for m in modes)
+        share = lambda m: p.get(f"{MODE_NAMES[m][0]}_coincidence")  # a number or null (checked at load)
+        rates = " → ".join(f"{m} {100 * share(m):.0f} %" if share(m) is not None else f"{m} — %" for m in modes)
         rows.append((f"positioning at {_number(p.get('depth_mm'))} mm: coincidence (|deviation| < "
                      f"{_number(p.get('threshold_mm'))} mm)", rates, "", "", ""))
         for m in modes:
@@ -416,7 +443,8 @@ def _velocity_headline(r) -> list:
              f"paper {_number(paper.get('r2'))}")]
     surface = r.get("surface")
     if isinstance(surface, dict) and surface.get("optimal_velocity_mm_s"):
-        v, depth = surface["optimal_velocity_mm_s"], surface.get("depth_mm") or [0]
+        v = [x for x in surface["optimal_velocity_mm_s"] if isinstance(x, numbers.Real)] or [math.nan]
+        depth = surface.get("depth_mm") or [0]
         rows.append((f"optimal velocity over {_number(depth[0])}–{_number(depth[-1])} mm", "",
                      _interval([min(v), max(v)]), "mm/s", "range over the depths"))
     rows.append(("wall time", _number(r.get("wall_s"), 3), "", "s", ""))
@@ -454,16 +482,36 @@ def _answer(rows) -> str:
             "<th>unit</th><th>note</th></tr>" + "".join(f"<tr>{cells(r)}</tr>" for r in rows) + "</table>")
 
 
-def read_json(path, missing: str, label: str = None):
-    """The value a JSON file holds; a missing file is the InputError ``missing``, an unreadable one an
-    InputError naming it ``label`` (default: its path)."""
+def read_json(path, missing: str, what: str = "result file"):
+    """The value a JSON file holds; a missing file is the InputError ``missing``, an unreadable one (not a
+    regular file, over :data:`MAX_RESULT_BYTES`, nested over :data:`MAX_DEPTH`) an InputError naming it
+    ``what`` and its path."""
     path = Path(path)
+    label = f"{what} {path}"
     try:
-        return json.loads(path.read_text())
+        value = json.loads(inputs.read_bytes(path, what, MAX_RESULT_BYTES).decode("utf-8"))
     except FileNotFoundError:
         raise InputError(missing) from None
+    except RecursionError:
+        raise InputError(f"cannot read {label}: nested more than {MAX_DEPTH} deep") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(f"cannot read {label or path}: {e}") from None
+        raise InputError(f"cannot read {label}: {e}") from None
+    if _depth(value) > MAX_DEPTH:
+        raise InputError(f"cannot read {label}: nested more than {MAX_DEPTH} deep")
+    return value
+
+
+def _depth(value) -> int:
+    """How deep objects and lists nest in a JSON value (a scalar: 0), found without recursion."""
+    deepest, level = 0, [(value, 1)]
+    while level:
+        item, depth = level.pop()
+        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        if children is not None:
+            deepest = max(deepest, depth)
+            if depth <= MAX_DEPTH:
+                level.extend((child, depth + 1) for child in children)
+    return deepest
 
 
 def load(result_dir) -> dict:
@@ -475,7 +523,22 @@ def load(result_dir) -> dict:
     result = read_json(path, f"{directory} has no result.json (is it a result directory?)")
     if not isinstance(result, dict):
         raise InputError(f"{path} must hold a JSON object")
+    _check_fields(result, path)
     return result
+
+
+def _check_fields(result: dict, path):
+    """Refuse a result whose headline fields (:data:`FIELDS`) have other types: one line naming the first."""
+    level = [(key, value) for key, value in result.items()]
+    while level:
+        key, value = level.pop(0)
+        want = next((kind for pattern, kind in FIELDS.items() if fnmatch.fnmatchcase(key, pattern)), None)
+        is_bool = isinstance(value, bool)
+        if want and value is not None and (not isinstance(value, _TYPES[want]) or is_bool != (want == "true or false")):
+            raise InputError(f"{path}: {key} must be {want}, not {json.dumps(value)[:40]}")
+        if key.count(".") < 2 and isinstance(value, (dict, list)):
+            items = value.items() if isinstance(value, dict) else enumerate(value)
+            level.extend((f"{key}.{child}", v) for child, v in items if want == "a list" or isinstance(value, dict))
 
 
 def render(result_dir) -> str:

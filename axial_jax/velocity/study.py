@@ -34,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from axial_jax import inputs
 from axial_jax import progress as progress_lib
 from axial_jax.data.signals import Signals
 from axial_jax.engines import sharding
@@ -276,6 +277,10 @@ def run(engine, scene: Scene, scene_config: Config, study: Study) -> Result:
     return Result(coarse, fine, fit, best, np.asarray(study.surface_depths_mm), surface)
 
 
+MAX_DATA_BYTES = 64 * inputs.MIB
+"""Largest measured-data file read (a million runs)."""
+
+
 def read_csv(path):
     """Measured ``velocity_mm_s,deviation_mm`` rows (header required, repeated velocities allowed).
 
@@ -283,7 +288,7 @@ def read_csv(path):
     """
     path = Path(path)
     try:
-        with open(path, newline="") as f:
+        with inputs.open_file(path, "data file", MAX_DATA_BYTES, "r", newline="") as f:
             rows = [row for row in csv.reader(f) if any(cell.strip() for cell in row)]
     except FileNotFoundError:
         raise InputError(f"data file not found: {path}") from None

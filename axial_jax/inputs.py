@@ -1,0 +1,50 @@
+"""Input files opened safely: regular files only, opened without blocking, within a size bound.
+
+A FIFO with no writer would block ``open`` forever and ``/dev/zero`` never ends, so a path that
+is not a regular file is refused in one line (:class:`~axial_jax.errors.InputError`), as is a
+file larger than the bound its reader sets. Other ``OSError`` (not found, no permission) pass
+through to the reader, which names them in its own words.
+"""
+
+import os
+import stat
+
+from axial_jax.errors import InputError
+
+MIB = 1 << 20
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+
+
+def kind(mode: int) -> str:
+    """What a ``st_mode`` is, in words: 'a directory', 'a FIFO', ..., 'a regular file'."""
+    return next((name for test, name in _KINDS if test(mode)), "a regular file" if stat.S_ISREG(mode) else
+                "not a regular file")
+
+
+def open_file(path, what: str, limit_bytes: int, mode: str = "rb", **kwargs):
+    """``path`` opened for reading when it is a regular file of at most ``limit_bytes``; ``what`` names it in
+    the error ('config file', 'recording'). ``kwargs`` go to :func:`open` (encoding, newline)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)  # a FIFO opens at once, writer or not
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise InputError(f"{what} {path} is {kind(info.st_mode)}, not a regular file")
+        if info.st_size > limit_bytes:
+            raise InputError(f"{what} {path} holds {info.st_size / MIB:.1f} MiB, more than the "
+                             f"{limit_bytes / MIB:g} MiB a {what} may hold")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, mode, **kwargs)
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_bytes(path, what: str, limit_bytes: int) -> bytes:
+    """The bytes of a regular file of at most ``limit_bytes`` (also when it grows while read)."""
+    with open_file(path, what, limit_bytes) as f:
+        data = f.read(limit_bytes + 1)
+    if len(data) > limit_bytes:
+        raise InputError(f"{what} {path} holds more than the {limit_bytes / MIB:g} MiB a {what} may hold")
+    return data
