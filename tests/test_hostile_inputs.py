@@ -138,9 +138,9 @@ def test_an_implausible_flag_is_refused(argv, message, area, capsys):
 
 
 @pytest.mark.parametrize("toml, message", [
-    ("[drive]\nmicrosteps = true\n", "microsteps must be a positive integer, got True"),
-    ("[drive]\npitch_mm = true\n", "pitch_mm must be a number, got True"),
-    ("[protocol]\nvelocity_mm_s = true\n", "velocity_mm_s must be a number, got True"),
+    ("[drive]\nmicrosteps = true\n", "[drive] microsteps must be an integer, got true"),
+    ("[drive]\npitch_mm = true\n", "[drive] pitch_mm must be a number, got true"),
+    ("[protocol]\nvelocity_mm_s = true\n", "[protocol] velocity_mm_s must be a number, got true"),
     ("[protocol]\nrotation = 1\n", "rotation must be true or false"),
 ])
 def test_a_bool_for_a_number_and_back_is_refused(toml, message, area, capsys):

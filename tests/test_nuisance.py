@@ -205,7 +205,7 @@ def test_real_format_end_to_end(tmp_path, scene, scene_config, engine):
     (["--set", "bogus=1"], "unknown parameter 'bogus'"),
     (["--bounds", "k_N_per_mm=3:2"], "0 < low < high"),
     (["--bounds", "k_N_per_mm=0:2"], "0 < low < high"),
-    (["--set", "k_N_per_mm=2.0", "--bounds", "k_N_per_mm=2.5:3"], "outside its box"),
+    (["--set", "k_N_per_mm=2.0", "--bounds", "k_N_per_mm=2.5:3"], "both held (--set or [set]) and fitted"),
     (["--bounds", "k_N_per_mm"], "NAME=VALUE"),
     (["--set", "k_N_per_mm=abc"], "not a number"),
     (["--fit", "contact_mm", "--bounds", "contact_mm=50:60"], "outside"),

@@ -2,9 +2,12 @@
 
 import argparse
 import dataclasses
+import json
 import math
 import sys
 import tomllib
+import types
+import typing
 from pathlib import Path
 
 from axial_jax import inputs, progress
@@ -47,14 +50,41 @@ def load_toml(path) -> dict:
         raise InputError(f"cannot read config file {path}: {e}") from None
 
 
+KINDS = {bool: ("true or false", lambda v: isinstance(v, bool)),
+         int: ("an integer", lambda v: isinstance(v, int) and not isinstance(v, bool)),
+         float: ("a number", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)),
+         str: ("text", lambda v: isinstance(v, str)),
+         tuple: ("a list", lambda v: isinstance(v, (list, tuple))),
+         dict: ("a table", lambda v: isinstance(v, dict))}
+"""What a value of each field type must be, in words, and the test: one rule for every table."""
+
+
+def expected(hint, value):
+    """What ``value`` should be, in words, when it does not fit a field typed ``hint``; None when it fits."""
+    union = typing.get_origin(hint) in (typing.Union, types.UnionType)
+    options = [t for t in (typing.get_args(hint) if union else (hint,)) if t is not type(None)]
+    if value is None and union:
+        return None
+    fits = lambda t: KINDS[t][1](value) if t in KINDS else not isinstance(t, type) or isinstance(value, t)
+    if any(fits(typing.get_origin(t) or t) for t in options):
+        return None
+    words = lambda t: KINDS[t][0] if t in KINDS else "its own section"
+    return " or ".join(words(typing.get_origin(t) or t) for t in options)
+
+
 def build(cls, base, values: dict, section: str):
-    """``base`` (an instance of dataclass ``cls``) with ``values`` replaced; unknown keys are errors."""
+    """``base`` (an instance of dataclass ``cls``) with ``values`` replaced; unknown keys and values of
+    another type than the field's (:data:`KINDS`: ``"false"`` for a bool, ``"2"`` for a number) are errors."""
     if not isinstance(values, dict):
         raise InputError(f"config [{section}] must be a table")
     names = {f.name: f for f in dataclasses.fields(cls)}
-    for key in values:
+    hints = typing.get_type_hints(cls)
+    for key, value in values.items():
         if key not in names:
             raise InputError(f"unknown config key {key!r} in [{section}] (known: {', '.join(names)})")
+        want = expected(hints.get(key, object), value)
+        if want:
+            raise InputError(f"config [{section}] {key} must be {want}, got {json.dumps(value, default=str)}")
     try:
         return dataclasses.replace(base, **values)
     except TypeError as e:
@@ -121,7 +151,7 @@ def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, defo
     """
     if args.reference is not None:
         return read_csv(args.reference), {"file": str(Path(args.reference).resolve())}, None
-    truth = dict(parameters.PAPER_TRUTH, **toml.get("truth", {}))
+    truth = dict(parameters.PAPER_TRUTH, **settings_table(toml, "truth"))
     truth_cfg = with_settings(scene_cfg, truth, "truth")
     prot = protocol(args, toml)
     ref = twin_puncture(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine, args.quiet)
@@ -151,6 +181,30 @@ def build_config_tissue(cfg, values: dict, section: str):
     from axial_jax.model.tissue import Tissue
 
     return dataclasses.replace(cfg, tissue=build(Tissue, cfg.tissue, values, section))
+
+
+def settings_table(toml: dict, section: str) -> dict:
+    """A TOML table of named parameter values ([set], [truth]): numbers, and ``tip_law`` as text."""
+    values = toml.get(section, {})
+    if not isinstance(values, dict):
+        raise InputError(f"config [{section}] must be a table")
+    for name, value in values.items():
+        want = expected(str if name == "tip_law" else float, value)
+        if want:
+            raise InputError(f"config [{section}] {name} must be {want}, got {json.dumps(value, default=str)}")
+    return dict(values)
+
+
+def toml_bounds(toml: dict) -> dict:
+    """The TOML [bounds] table: {name: (low, high)}, each a list of two numbers as the flag's LO:HI are."""
+    boxes = toml.get("bounds", {})
+    if not isinstance(boxes, dict):
+        raise InputError("config [bounds] must be a table")
+    for name, box in boxes.items():
+        if not (isinstance(box, list) and len(box) == 2 and not any(expected(float, v) for v in box)):
+            raise InputError(f"config [bounds] {name} must be a list [low, high] of two numbers, got "
+                             f"{json.dumps(box, default=str)}")
+    return {name: tuple(box) for name, box in boxes.items()}
 
 
 def with_settings(cfg, values: dict, source: str):

@@ -6,6 +6,7 @@ identifications runs against its own twin reference, drawn from the tissue prese
 """
 
 import dataclasses
+import json
 from pathlib import Path
 
 from axial_jax import progress
@@ -101,16 +102,25 @@ def _box(name, text):
 
 
 def settings(args, toml):
-    """(fit names, {name: value} to hold (tip_law among them), {name: box}) from TOML, then flags."""
+    """(fit names, {name: value} to hold (tip_law among them), {name: box}) from TOML, then flags.
+
+    A name both held and fitted is refused: the hold would be dropped in silence."""
     fit_section = toml.get("fit", {})
     fit = fit_section.get("names") if isinstance(fit_section, dict) else fit_section
+    if fit is not None and not (isinstance(fit, list) and all(isinstance(n, str) for n in fit)):
+        raise InputError(f"config [fit] names must be a list of parameter names, got {json.dumps(fit, default=str)}")
     if getattr(args, "fit", None) is not None:
         fit = [n.strip() for n in args.fit.split(",") if n.strip()]
-    held = dict(toml.get("set", {}))
+    fit = tuple(fit) if fit is not None else params_lib.DEFAULT_FIT
+    held = common.settings_table(toml, "set")
     held.update(common.pairs(getattr(args, "set", None), "--set"))
-    boxes = dict(toml.get("bounds", {}))
+    boxes = common.toml_bounds(toml)
     boxes.update(common.pairs(getattr(args, "bounds", None), "--bounds", _box))
-    return tuple(fit) if fit is not None else params_lib.DEFAULT_FIT, held, boxes
+    both = [name for name in fit if name in held]
+    if both:
+        raise InputError(f"{both[0]} is both held (--set or [set]) and fitted (--fit or [fit]): "
+                         "give it to one of them")
+    return fit, held, boxes
 
 
 def configure(args, toml) -> identify_lib.IdentifyConfig:

@@ -71,8 +71,8 @@ def run(args):
     common.check_sections(toml)
     objective = common.build(Objective, Objective(), toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
-    boxes = toml.get("bounds", {})
-    if not isinstance(boxes, dict) or set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
+    boxes = common.toml_bounds(toml)
+    if set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
         raise InputError("config [bounds] of landscape takes k_N_per_mm and c_Ns_per_mm only")
     bounds = Bounds(**boxes)
     if args.reference is not None:
