@@ -207,7 +207,7 @@ def test_real_format_end_to_end(tmp_path, scene, scene_config, engine):
     (["--bounds", "k_N_per_mm=0:2"], "0 < low < high"),
     (["--set", "k_N_per_mm=2.0", "--bounds", "k_N_per_mm=2.5:3"], "both held (--set or [set]) and fitted"),
     (["--bounds", "k_N_per_mm"], "NAME=VALUE"),
-    (["--set", "k_N_per_mm=abc"], "not a number"),
+    (["--fit", "k_N_per_mm", "--set", "c_Ns_per_mm=abc"], "not a number"),
     (["--fit", "contact_mm", "--bounds", "contact_mm=50:60"], "outside"),
     (["--columns", "force_N=fz"], "fz"),
     (["--depth", "30"], "--depth"),
