@@ -6,8 +6,12 @@ SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scen
 IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`).
 """
 
-import contextlib
-import io
+from axial_jax import interrupt
+
+interrupt.install_for_command_line()  # first: SIGINT while the imports below run is one line, exit 130
+
+import contextlib  # noqa: E402
+import io  # noqa: E402
 
 with contextlib.redirect_stdout(io.StringIO()):  # MJX prints that its optional Warp backend is absent
     from mujoco import mjx  # noqa: F401

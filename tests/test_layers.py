@@ -12,7 +12,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 LAYERS = (
-    ("foundation", ("errors", "units", "inputs", "progress", "cache", "version")),
+    ("foundation", ("errors", "units", "inputs", "interrupt", "progress", "cache", "version")),
     ("model", ("model",)),
     ("data", ("data",)),
     ("engines", ("engines",)),

@@ -169,6 +169,7 @@ def _reference(args, toml, scene, scene_cfg):
 def run(args):
     toml = common.load_toml(args.config)
     common.check_sections(toml, common.SECTIONS | {"fit", "set"})
+    common.settings_table(toml, "truth")  # checked now: the twin reference is simulated while the swarm compiles
     config = configure(args, toml)
     scene, scene_base = common.scene_and_config(args, toml)
     rows = args.trials if args.tissue is not None else 1

@@ -5,6 +5,7 @@ import importlib
 import sys
 import warnings
 
+from axial_jax import interrupt
 from axial_jax.cache import compile_cache
 from axial_jax.errors import InputError
 from axial_jax.output import checks as outputs
@@ -45,13 +46,21 @@ def _distributed():
 def main(argv=None) -> int:
     # the library's warnings land in each result and its summary: printed once, by the command
     warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
+    with interrupt.during_run():
+        return _run(argv)
+
+
+def _run(argv) -> int:
+    """The command's exit status: 0, 2 for bad input, 130 for SIGINT (also one an exception handler dropped)."""
     try:
         args = parser().parse_args(argv)
         outputs.check(args)
         if args.distributed:
             _distributed()
         compile_cache()
-        return args.func(args) or 0
+        status = args.func(args) or 0
+        interrupt.check()
+        return status
     except InputError as e:
         print(f"axial-jax: error: {e}", file=sys.stderr)
         return 2
@@ -60,8 +69,8 @@ def main(argv=None) -> int:
         print(f"axial-jax: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("axial-jax: interrupted", file=sys.stderr)
-        return 130
+        print(interrupt.LINE.decode().strip(), file=sys.stderr)
+        return interrupt.STATUS
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ import tempfile
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
+from axial_jax import interrupt
 from axial_jax.errors import InputError
 
 RUNS, CURRENT = ".runs", ".current"
@@ -66,6 +67,7 @@ def writing(path, mode="w"):
         with os.fdopen(fd, mode) as f:
             yield f
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it owner-only
+        interrupt.check()  # an interrupted run replaces nothing
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
@@ -148,6 +150,7 @@ def _plain(path):
         try:
             yield stage
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes it owner-only
+            interrupt.check()
             _swap(stage, path)
         finally:
             shutil.rmtree(stage, ignore_errors=True)  # the old run, or the failed new one
@@ -176,6 +179,7 @@ def _linked(path):
         try:
             yield stage
             os.chmod(stage, 0o777 & ~_umask())
+            interrupt.check()
             old = _switch(path, stage)
         except BaseException:
             if _current(path) != stage:  # failed before the switch

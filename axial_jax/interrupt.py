@@ -1,0 +1,70 @@
+"""SIGINT for the command line: one line ``axial-jax: interrupted``, exit status 130, never lost.
+
+Outside a run (while the command line imports JAX and MuJoCo, or exits) the handler ends the
+process at once: nothing is being written. During a run (:func:`during_run`) the first SIGINT
+raises ``KeyboardInterrupt``, so the run unwinds and removes what it staged; a second one ends
+the process at once. Python drops an exception raised inside a ``__del__`` or a callback, so
+the interrupt is also remembered: a result's final rename checks it first (:func:`check`), and
+the command line returns 130 for a run that went on. Python runs the handler between bytecodes,
+so inside a long compiled call it takes effect when that call returns.
+"""
+
+import _signal as signal  # the C module, loaded at start-up: ``signal`` first imports enum (25 ms)
+import os
+import sys
+
+LINE = b"axial-jax: interrupted\n"
+STATUS = 130
+
+_state = {"running": False, "requested": False}
+
+
+def _exit():
+    os.write(2, LINE)
+    os._exit(STATUS)
+
+
+def _handler(signum, frame):
+    if _state["running"] and not _state["requested"]:
+        _state["requested"] = True
+        raise KeyboardInterrupt
+    _exit()
+
+
+def _install():
+    """The handler; the one before it, or None where this is not the main thread (only it may set one)."""
+    try:
+        return signal.signal(signal.SIGINT, _handler)
+    except ValueError:
+        return None
+
+
+def install_for_command_line():
+    """The handler, before the heavy imports, when this process is the ``axial-jax`` command line (its script,
+    or ``python -m axial_jax`` while the package imports); a program that imports the library keeps its own."""
+    if os.path.basename(sys.argv[0]) in ("axial-jax", "-m"):
+        _install()
+
+
+class during_run:
+    """Within: SIGINT raises ``KeyboardInterrupt`` once (then ends the process); the handler before is restored."""
+
+    def __enter__(self):
+        self.before = _install()
+        _state.update(running=self.before is not None, requested=False)
+
+    def __exit__(self, *exc):
+        _state["running"] = False
+        if self.before is not None:
+            signal.signal(signal.SIGINT, self.before)
+
+
+def requested() -> bool:
+    """Whether a SIGINT came during the current (or last) run."""
+    return _state["requested"]
+
+
+def check():
+    """Raise ``KeyboardInterrupt`` if a SIGINT came during the run (one an exception handler may have dropped)."""
+    if _state["running"] and _state["requested"]:
+        raise KeyboardInterrupt
