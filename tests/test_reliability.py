@@ -328,3 +328,40 @@ def test_an_interrupt_an_exception_handler_dropped_still_stops_the_run(area, cap
     assert main(["report", str(area / "res")]) == 130
     assert capsys.readouterr().err == "axial-jax: interrupted\n"
     assert _tree(area) == before and not interrupt._state["running"]
+
+
+# --- the velocity fit says when its curve has no interior minimum ---------------------------------------
+
+def _velocity_data(path, deviation):
+    v = np.repeat(np.linspace(10.0, 15.0, 11), 3)
+    path.write_text("velocity_mm_s,deviation_mm\n" + "".join(f"{a:.2f},{b:.6f}\n" for a, b in zip(v, deviation(v))))
+    return path
+
+
+def test_flat_velocity_data_have_no_minimum_and_no_r2_of_one(area, capsys):
+    from axial_jax.optim import polyfit
+
+    assert np.isnan(polyfit.fit([10, 11, 12, 13, 14], [1.5] * 5, 3).r2)  # undefined, not 1
+    path = _velocity_data(area / "flat.csv", lambda v: np.full_like(v, 1.5))
+    _refused(["velocity", "--data", path, "--out", area / "out"], area, capsys, "a flat curve has no minimum")
+
+
+def test_a_curve_lowest_at_an_edge_or_beyond_has_no_interior_minimum():
+    from axial_jax.optim import polyfit
+    from axial_jax.velocity.study import no_interior_minimum
+
+    v = np.linspace(10.0, 15.0, 11)
+    for curve, edge in ((3.0 - 0.1 * v, "15"), (0.02 * (v - 8.0) ** 2, "10"), (0.02 * (v - 16.0) ** 2, "15")):
+        assert f"lowest at the edge {edge} mm/s" in no_interior_minimum(polyfit.fit(v, curve, 3))[0]
+    assert no_interior_minimum(polyfit.fit(v, 0.02 * (v - 12.4) ** 2, 3)) == []
+
+
+def test_a_falling_velocity_curve_gives_no_optimal_velocity(area, capsys):
+    out = area / "out"
+    assert main(["velocity", "--data", str(_velocity_data(area / "falling.csv", lambda v: 3.0 - 0.1 * v)),
+                 "--searches", "2", "--out", str(out)]) == 0
+    printed, err = capsys.readouterr()
+    assert "optimal velocity" not in printed and "at the edge 15.000 mm/s" in printed, printed
+    assert "(not supported: the optimum lies outside the data)" in printed
+    assert err.count("axial-jax: warning:") == 1 and "no interior minimum" in err, err
+    assert "no interior minimum" in json.loads((out / "result.json").read_text())["warnings"][0]

@@ -93,4 +93,5 @@ def run(args):
                                          progress=not args.quiet)
     result.save(args.out)
     print(f"{result.summary()} -> {args.out}/result.json")
+    common.warn(result.warnings)
     return 0

@@ -2,11 +2,12 @@
 
 Repeated abscissae are allowed: the curve is fitted through the mean of each
 group of equal x (the paper's "5 runs per group, the average value is taken"),
-and R² is that of the group means. The fit is done on x mapped to [−1, 1]
+and R² is that of the group means (undefined, NaN, when they do not vary). The fit is done on x mapped to [−1, 1]
 (well conditioned at any degree); the coefficients are reported in plain x,
 highest power first (``numpy.polyval`` order).
 """
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -64,7 +65,7 @@ def fit(x, y, degree: int) -> Fit:
     p = Polynomial.fit(ux, mean, degree, domain=[lo, hi], window=[-1, 1])
     residual = mean - p(ux)
     total = np.sum(np.square(mean - mean.mean()))
-    r2 = 1.0 - float(np.sum(np.square(residual))) / total if total > 0 else 1.0
+    r2 = 1.0 - float(np.sum(np.square(residual))) / total if total > 0 else math.nan
     plain = p.convert().coef
     plain = np.pad(plain, (0, degree + 1 - len(plain)))
     return Fit(int(degree), tuple(float(c) for c in plain[::-1]), r2, (lo, hi),

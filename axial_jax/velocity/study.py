@@ -213,14 +213,32 @@ class Optimum(NamedTuple):
     grid_velocity_mm_s: float  # argmin of f on a 10,001-point grid (a check)
 
 
+GRID = 10001
+"""Points of the grid over the data's range on which a fitted f(v) is checked."""
+
+
 def optimum(fit: polyfit.Fit, config: cspso_lib.CSPSOConfig, key, searches: int) -> Optimum:
     """The velocity minimising ``fit`` over its data's range, by ``searches`` CS–PSO runs."""
     lo, hi = fit.domain
     states = cspso_lib.minimize(fit.curve(), key, jnp.array([lo]), jnp.array([hi]), config, n_repeats=searches)
     best = np.asarray(states.gbest_x[:, 0], float)
-    grid = np.linspace(lo, hi, 10001)
+    grid = np.linspace(lo, hi, GRID)
     v = float(best.mean())
     return Optimum(v, float(fit(v)), float(best.std()), best, float(grid[np.argmin(fit(grid))]))
+
+
+def no_interior_minimum(fit: polyfit.Fit, where: str = "") -> list:
+    """Why a fitted f(v) has no minimum inside its data's range, if it has none: flat data (R² undefined) or a
+    curve lowest at an edge of the range (falling or rising throughout, or its minimum beyond the data)."""
+    lo, hi = fit.domain
+    if not math.isfinite(fit.r2):
+        return [f"the deviation{where} does not vary over {lo:g}-{hi:g} mm/s: a flat curve has no minimum"]
+    grid = np.linspace(lo, hi, GRID)
+    i = int(np.argmin(fit(grid)))
+    if 0 < i < GRID - 1:
+        return []
+    return [f"the fitted deviation{where} is lowest at the edge {grid[i]:g} mm/s of the data's {lo:g}-{hi:g} mm/s: "
+            "no interior minimum, the optimum lies outside the data (extend the velocities)"]
 
 
 class Sweep(NamedTuple):
@@ -322,8 +340,10 @@ def read_csv(path):
 
 
 def analyse(velocity_mm_s, deviation_mm, degree, config: cspso_lib.CSPSOConfig, seed=0, searches=10):
-    """Measured data's group means, fitted f(v) and optimum: (Sweep, Fit, Optimum)."""
+    """Measured data's group means, fitted f(v) and optimum: (Sweep, Fit, Optimum); flat data are refused."""
     ux, mean, count = polyfit.group_means(velocity_mm_s, deviation_mm)
+    if len(ux) and np.ptp(mean) == 0:
+        raise InputError(f"the measured deviation is {mean[0]:g} mm at every velocity: a flat curve has no minimum")
     fit = polyfit.fit(ux, mean, degree)
     v = np.asarray(velocity_mm_s, float)
     d = np.asarray(deviation_mm, float)
@@ -367,7 +387,7 @@ class StudyResult:
                        "r2": f.r2, "velocity_range_mm_s": f.domain},
                "optimal_velocity_mm_s": o.velocity_mm_s, "optimal_deviation_mm": o.deviation_mm,
                "optimal_velocity_std_mm_s": o.velocity_std_mm_s, "searches_velocity_mm_s": o.searches_mm_s,
-               "grid_optimal_velocity_mm_s": o.grid_velocity_mm_s, "surface": None}
+               "grid_optimal_velocity_mm_s": o.grid_velocity_mm_s, "surface": None, "warnings": self.warnings}
         r = self.surface
         if r is not None and r.surface:
             out["surface"] = {"depth_mm": r.surface_depths_mm, "velocity_mm_s": r.surface[0][0].velocity_mm_s,
@@ -386,12 +406,24 @@ class StudyResult:
 
         results.write(out_dir, self.to_dict(), figures=plots.velocity(self))
 
+    @property
+    def warnings(self) -> list:
+        """Fits without an interior minimum (:func:`no_interior_minimum`): the study's, then the surface's."""
+        r = self.surface
+        fits = [(self.fit, "")] + ([(f, f" at {d:g} mm") for d, (_, f, _) in zip(r.surface_depths_mm, r.surface)]
+                                   if r is not None else [])
+        return [note for f, where in fits for note in no_interior_minimum(f, where)]
+
     def summary(self) -> str:
-        """One line: the optimal velocity with its spread over the searches, the fit and the time."""
+        """One line: the optimal velocity with its spread over the searches, the fit and the time; or, with no
+        interior minimum, the edge where the deviation is lowest, marked not supported."""
         o, f = self.optimum, self.fit
-        return (f"optimal velocity {o.velocity_mm_s:.3f} mm/s (std {o.velocity_std_mm_s:.3f} over "
-                f"{len(o.searches_mm_s)} searches), deviation {o.deviation_mm:.4f} mm, fit degree {f.degree} "
-                f"R² {f.r2:.4f}, {self.wall_s:.1f} s")
+        lo, hi = f.domain
+        found = (f"optimal velocity {o.velocity_mm_s:.3f} mm/s (std {o.velocity_std_mm_s:.3f} over "
+                 f"{len(o.searches_mm_s)} searches)" if not no_interior_minimum(f) else
+                 f"no interior minimum: deviation lowest at the edge {o.grid_velocity_mm_s:.3f} mm/s of "
+                 f"{lo:g}-{hi:g} mm/s (not supported: the optimum lies outside the data)")
+        return f"{found}, deviation {o.deviation_mm:.4f} mm, fit degree {f.degree} R² {f.r2:.4f}, {self.wall_s:.1f} s"
 
 
 def study_twin(engine, scene: Scene, scene_config: Config, study: Study, progress=False) -> StudyResult:
