@@ -96,8 +96,8 @@ def test_a_result_directory_holding_the_users_files_is_refused_and_they_stay(com
 def test_an_older_results_own_files_and_a_report_are_no_users_files(area, capsys):
     for name in ("report.html", "fit.png", "landscape.npz", "fit.csv"):
         (area / "res" / name).write_text("old")
-    argv = ["identify", "--reference", area / "rec.csv", "--engine", "reduced", "--particles", "4",
-            "--iterations", "1", "--quiet", "--out", area / "res"]
+    argv = ["identify", "--reference", area / "rec.csv", "--engine", "reduced", "--particles", "2",
+            "--iterations", "2", "--quiet", "--out", area / "res"]  # the swarm of the particles test below
     assert main([str(a) for a in argv]) == 0, capsys.readouterr().err
     assert not (area / "res" / "report.html").exists() and (area / "res" / "fit.png").stat().st_size > 100
 
@@ -138,6 +138,7 @@ def _rescue(fifo):
     (["identify", "--config", "{input}"], "config file {input} is a FIFO"),
     (["velocity", "--data", "{input}"], "data file {input} is a FIFO"),
     (["compensate", "--identified", "{input}"], "identified result {input} is a FIFO"),
+    (["simulate", "--scene", "{input}"], "scene file {input} is a FIFO"),
 ])
 def test_a_fifo_with_no_writer_as_an_input_is_refused_at_once(argv, what, area, capsys):
     fifo = area / "in.fifo"
@@ -365,3 +366,44 @@ def test_a_falling_velocity_curve_gives_no_optimal_velocity(area, capsys):
     assert "(not supported: the optimum lies outside the data)" in printed
     assert err.count("axial-jax: warning:") == 1 and "no interior minimum" in err, err
     assert "no interior minimum" in json.loads((out / "result.json").read_text())["warnings"][0]
+
+
+# --- trust: every channel the fit used, and the swarm's own evidence --------------------------------------
+
+def _fitted(deformation_offset_mm):
+    """A recording with known noise (force 0.01 N, deformation 0.002 mm) and a fit that reproduces the force
+    and misses the deformation by a known offset."""
+    from types import SimpleNamespace
+
+    from axial_jax.data.reference import Reference
+
+    rng = np.random.default_rng(0)
+    t = np.arange(0.0, 4.0, 0.001)
+    force, deformation = 1.5 * np.minimum(t / 1.6, 1.0), np.minimum(t / 2.4, 1.0)
+    ref = Reference(t, np.minimum(t * 12.3, 30.0), force + rng.normal(0, 0.01, t.size),
+                    deformation + rng.normal(0, 0.002, t.size))
+    rms = lambda a, b: float(np.sqrt(np.mean(np.square(a - b))))
+    fit = {"force_rms_N": rms(ref.force_N, force),
+           "deformation_rms_mm": rms(ref.deformation_mm, deformation + deformation_offset_mm)}
+    return SimpleNamespace(references=[ref], fits=[fit])
+
+
+def test_a_deformation_the_twin_misses_is_a_misfit_when_the_fit_used_it():
+    from axial_jax.identification.driver import misfit_notes
+    from axial_jax.model.fitness import Objective
+
+    assert misfit_notes(_fitted(0.0)) == []  # both channels within their noise
+    missed = misfit_notes(_fitted(0.1), Objective())
+    assert len(missed) == 1 and "its deformation misses by 0.1 mm RMS where the sensor noise is 0.002" in missed[0]
+    assert "its force" not in missed[0]
+    assert misfit_notes(_fitted(0.1), Objective(use_deformation=False)) == []  # a channel the fit did not use
+
+
+def test_too_few_particles_for_the_free_parameters_is_not_supported(area, capsys):
+    out = area / "out"
+    assert main(["identify", "--reference", str(area / "rec.csv"), "--engine", "reduced", "--particles", "2",
+                 "--iterations", "2", "--quiet", "--out", str(out)]) == 0
+    printed, err = capsys.readouterr()
+    assert "(not supported: 2 particle(s) for 2 free parameters" in printed, printed
+    assert "a swarm of 2 particle(s) cannot span 2 free parameters (it needs at least 3)" in err, err
+    assert "2 particle(s) for 2 free parameters" in json.loads((out / "result.json").read_text())["unsupported"]

@@ -160,6 +160,7 @@ class Result:
     uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
     fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
     references: list = None  # the recordings, one per row
+    unsupported: list = field(default_factory=list)  # why the data cannot support the estimate (the summary says)
 
     @property
     def names(self) -> tuple:
@@ -243,7 +244,8 @@ class Result:
                       "converged": r == "fit_target", "stop_reason": r, "fit_target": float(t), "reference": int(w)}
                      for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
                                                  self.target, self.row)],
-            force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
+            force_only=self.force_only, unsupported=self.unsupported, warnings=self.warnings, wall_s=self.wall_s,
+            compile_s=self.compile_s,
             diagnostics_s=self.diagnostics_s, compile_ahead_s=self.compile_ahead_s,
             rollout_steps=self.rollout_steps,
             rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
@@ -285,7 +287,9 @@ class Result:
             ci = f" [{e['ci95'][0]:.{digits}g}, {e['ci95'][1]:.{digits}g}]" if e.get("ci95") else ""
             parts.append(f"{name} = {e['value']:.{digits}g}{ci}")
         stops = ", ".join(f"{k} {v}" for k, v in self.stop_counts().items())
-        return f"{'; '.join(parts)} (95 % intervals); {len(self.fitness)} swarm(s): {stops}; {self.wall_s:.1f} s"
+        trust = f" (not supported: {'; '.join(self.unsupported)})" if self.unsupported else ""
+        return (f"{'; '.join(parts)} (95 % intervals){trust}; {len(self.fitness)} swarm(s): {stops}; "
+                f"{self.wall_s:.1f} s")
 
 
 def _digits(lo, hi, least=4, most=8) -> int:
@@ -489,6 +493,12 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if any(r.has_deformation != refs[0].has_deformation for r in refs):
         raise InputError("the references of one identification must all have, or all lack, a deformation channel")
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
+    unsupported = []
+    if config.pso.n_particles <= pset.size:
+        unsupported.append(f"{config.pso.n_particles} particle(s) for {pset.size} free parameters")
+        notes.append(f"a swarm of {config.pso.n_particles} particle(s) cannot span {pset.size} free parameters (it "
+                     f"needs at least {pset.size + 1}): its estimate is where its particles happened to go; give "
+                     f"--particles {max(10 * pset.size, 20)} or more")
     engine = engine or reduced.auto(scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
@@ -544,6 +554,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         compile_s=compile_s,
         warnings=notes,
         references=refs,
+        unsupported=unsupported,
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
@@ -557,7 +568,10 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
             stage.update(1)
             stage.close("done")
         notes.extend(identifiability_notes(result))
-        notes.extend(misfit_notes(result))
+        missed = misfit_notes(result, objective)
+        notes.extend(missed)
+        if missed:
+            unsupported.append("the fitted twin misses the recording beyond its noise")
         notes.extend(early_stop_notes(result))
         result.diagnostics_s = time.perf_counter() - started
     for note in notes:
@@ -643,19 +657,33 @@ def identifiability(result: Result, row: int = 0) -> dict:
     return out
 
 
-def misfit_notes(result: Result) -> list:
-    """One line when the fitted twin misses a recording by more than its noise explains."""
+CHANNELS = (("force", "force_N", "force_rms_N", "N"), ("deformation", "deformation_mm", "deformation_rms_mm", "mm"))
+"""(channel, recording column, fit RMS key, unit) of the signals a fit can use."""
+
+
+def misfit_notes(result: Result, objective: Objective = None) -> list:
+    """One line when the fitted twin misses a recording, on a channel the fit used (``objective``; None: every
+    recorded one), by more than its noise explains."""
+    used = {"force": objective is None or objective.use_force,
+            "deformation": objective is None or objective.use_deformation}
     missed = []
     for ref, fit in zip(result.references, result.fits):
-        sigma, rms = noise_std(ref.force_N), fit["force_rms_N"]
-        if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(ref.force_N)):
-            missed.append((rms, sigma))
+        misses = []
+        for channel, column, key, unit in CHANNELS:
+            if not used[channel] or key not in fit:
+                continue
+            recorded = getattr(ref, column)
+            sigma, rms = noise_std(recorded), fit[key]
+            if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(recorded)):
+                misses.append(f"its {channel} misses by {rms:.3g} {unit} RMS where the sensor noise is "
+                              f"{sigma:.3g} {unit}")
+        if misses:
+            missed.append(misses)
     if not missed:
         return []
-    rms, sigma = missed[0]
-    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): its force misses by "
-            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; free more parameters (friction_scale, "
-            f"contact_mm, force_bias_N, cutting_force_N, layers) or check the model"]
+    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
+            "free more parameters (friction_scale, contact_mm, force_bias_N, cutting_force_N, layers) or check "
+            "the model"]
 
 
 def identifiability_notes(result: Result) -> list:

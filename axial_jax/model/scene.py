@@ -16,7 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.errors import InputError
 from axial_jax.model.drive import Drive
 from axial_jax.model.friction import Friction
@@ -86,8 +86,10 @@ class Scene:
 
     def __init__(self, path=None):
         self.path = Path(path) if path is not None else bundled_path()
-        if not self.path.is_file():
+        if not self.path.exists():
             raise InputError(f"scene file not found: {self.path}")
+        if not self.path.is_file():  # MuJoCo would block on a FIFO, read /dev/zero without end
+            raise InputError(f"scene file {self.path} is {inputs.kind(self.path.stat().st_mode)}, not a regular file")
         try:
             self.model = mujoco.MjModel.from_xml_path(os.fspath(self.path))
         except ValueError as e:
