@@ -194,6 +194,8 @@ def test_an_oversized_input_is_refused_before_it_is_read(argv, name, size, messa
     ("identify", 'seed = "1"\n', '[top level] seed must be an integer, got "1"'),
     ("simulate", '[tissue]\ntip_law = 2\n', "[tissue] tip_law must be text, got 2"),
     ("velocity", "[study]\ncoarse_mm_s = 5\n", "[study] coarse_mm_s must be a list, got 5"),
+    ("velocity", "[study]\nsurface_depths_mm = [true]\n", "[study] surface_depths_mm must be a list of numbers"),
+    ("velocity", '[study]\nfine_range_mm_s = [10, "15"]\n', "[study] fine_range_mm_s must be a list of numbers"),
     ("compensate", '[friction]\ncoulomb_N_per_mm = "0.1"\n', '[friction] coulomb_N_per_mm must be a number'),
 ])
 def test_a_toml_value_of_the_wrong_type_is_one_line(command, toml, message, area, capsys):

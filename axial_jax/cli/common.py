@@ -72,6 +72,22 @@ def expected(hint, value):
     return " or ".join(words(typing.get_origin(t) or t) for t in options)
 
 
+LISTS = {bool: "true or false", float: "numbers", str: "text"}
+"""The element kinds a list field is checked for, by the kind of its default's first element."""
+
+
+def _elements(default, value):
+    """What a list's elements should be, in words, when they are not all of the kind of the default's (numbers
+    for numbers, ``true`` is none); None when they are, or the default gives no kind."""
+    if not (isinstance(default, tuple) and default and isinstance(value, (list, tuple))):
+        return None
+    witness = default[0]
+    kind = bool if isinstance(witness, bool) else float if isinstance(witness, (int, float)) else type(witness)
+    if kind not in LISTS or all(KINDS[kind][1](v) for v in value):
+        return None
+    return f"a list of {LISTS[kind]}"
+
+
 def build(cls, base, values: dict, section: str):
     """``base`` (an instance of dataclass ``cls``) with ``values`` replaced; unknown keys and values of
     another type than the field's (:data:`KINDS`: ``"false"`` for a bool, ``"2"`` for a number) are errors."""
@@ -82,7 +98,7 @@ def build(cls, base, values: dict, section: str):
     for key, value in values.items():
         if key not in names:
             raise InputError(f"unknown config key {key!r} in [{section}] (known: {', '.join(names)})")
-        want = expected(hints.get(key, object), value)
+        want = expected(hints.get(key, object), value) or _elements(getattr(base, key), value)
         if want:
             raise InputError(f"config [{section}] {key} must be {want}, got {json.dumps(value, default=str)}")
     try:

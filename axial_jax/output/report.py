@@ -323,7 +323,7 @@ def _keyed_table(key, records: dict) -> str:
 
 def _figure(path: Path) -> str:
     """A PNG embedded as base64; a wide one (from its header's width and height) gets the full width."""
-    raw = path.read_bytes()
+    raw = inputs.read_bytes(path, "figure", MAX_RESULT_BYTES)
     width, height = int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")
     wide = ' class="wide"' if raw[12:16] == b"IHDR" and width > 1.8 * max(height, 1) else ""
     data = base64.b64encode(raw).decode("ascii")
