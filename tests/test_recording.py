@@ -167,7 +167,7 @@ def test_format_is_immutable():
 
 def test_missing_unreadable_and_not_utf8_files(tmp_path):
     assert "not found" in refused(tmp_path / "absent.csv")
-    assert "cannot read" in refused(tmp_path)
+    assert "is a directory, not a regular file" in refused(tmp_path)
     latin = write(tmp_path, "t_s,x_mm,force_N\n0,0,0\n# caf\xe9\n1,1,1\n", encoding="latin-1")
     assert "not UTF-8" in refused(latin) and "line 3" in refused(latin)
 
