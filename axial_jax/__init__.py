@@ -6,7 +6,11 @@ SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scen
 IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`).
 """
 
-import importlib
+from axial_jax import interrupt
+
+interrupt.install_for_command_line()  # first: SIGINT while the imports below run is one line, exit 130
+
+import importlib  # noqa: E402
 
 from axial_jax.version import __version__  # noqa: F401 (public)
 

@@ -188,6 +188,7 @@ class Result:
     restarts: np.ndarray = None  # (n,) how often each swarm was started afresh
     recording_files: list = None  # each recording's file, where it came from one (the CLI's)
     information: dict = None  # a joint fit's n_free, n_samples, AIC and BIC over every recording
+    unsupported: list = field(default_factory=list)  # why the data cannot support the estimate (the summary says)
 
     @property
     def names(self) -> tuple:
@@ -284,7 +285,8 @@ class Result:
                       "converged": r == "fit_target", "stop_reason": r, "fit_target": float(t), "reference": int(w)}
                      for x, f, i, r, t, w in zip(self.estimates, self.fitness, self.iterations, self.stop_reason,
                                                  self.target, self.row)],
-            force_only=self.force_only, warnings=self.warnings, wall_s=self.wall_s, compile_s=self.compile_s,
+            force_only=self.force_only, unsupported=self.unsupported, warnings=self.warnings, wall_s=self.wall_s,
+            compile_s=self.compile_s,
             diagnostics_s=self.diagnostics_s, compile_ahead_s=self.compile_ahead_s,
             rollout_steps=self.rollout_steps,
             rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
@@ -353,7 +355,8 @@ class Result:
         if self.layout and self.fits:
             fits = "; force R² " + ", ".join(f"{n} {f['force_r2']:.4f}" for n, f in
                                               zip(self.names_of_recordings(), self.fits))
-        return f"{'; '.join(parts)} (95 % intervals){fits}; {swarms}; {self.wall_s:.1f} s"
+        trust = f" (not supported: {'; '.join(self.unsupported)})" if self.unsupported else ""
+        return f"{'; '.join(parts)} (95 % intervals){trust}{fits}; {swarms}; {self.wall_s:.1f} s"
 
 
 def _fit_entries(fit: dict) -> dict:
@@ -569,6 +572,12 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if any(r.has_deformation != refs[0].has_deformation for r in refs):
         raise InputError("the references of one identification must all have, or all lack, a deformation channel")
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
+    unsupported = []
+    if config.pso.n_particles <= pset.size:
+        unsupported.append(f"{config.pso.n_particles} particle(s) for {pset.size} free parameters")
+        notes.append(f"a swarm of {config.pso.n_particles} particle(s) cannot span {pset.size} free parameters (it "
+                     f"needs at least {pset.size + 1}): its estimate is where its particles happened to go; give "
+                     f"--particles {max(10 * pset.size, 20)} or more")
     engine = engine or choice.engine("auto", scene, scene_config.drive)
     dt = scene.dt
     rows, repeats = len(refs), config.repeats
@@ -634,6 +643,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         references=refs,
         layout=lay,
         restarts=search_run.restarts,
+        unsupported=unsupported,
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
@@ -642,7 +652,10 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
             _diagnose(result, engine, pset, base, objective, stage)
             stage.close("done")
         notes.extend(identifiability_notes(result))
-        notes.extend(misfit_notes(result))
+        missed = misfit_notes(result, objective)
+        notes.extend(missed)
+        if missed:
+            unsupported.append("the fitted twin misses the recording beyond its noise")
         notes.extend(early_stop_notes(result))
         result.diagnostics_s = time.perf_counter() - started
     for note in notes:
@@ -814,19 +827,33 @@ def identifiability(result: Result, row: int = 0) -> dict:
     return out
 
 
-def misfit_notes(result: Result) -> list:
-    """One line when the fitted twin misses a recording by more than its noise explains."""
+CHANNELS = (("force", "force_N", "force_rms_N", "N"), ("deformation", "deformation_mm", "deformation_rms_mm", "mm"))
+"""(channel, recording column, fit RMS key, unit) of the signals a fit can use."""
+
+
+def misfit_notes(result: Result, objective: Objective = None) -> list:
+    """One line when the fitted twin misses a recording, on a channel the fit used (``objective``; None: every
+    recorded one), by more than its noise explains."""
+    used = {"force": objective is None or objective.use_force,
+            "deformation": objective is None or objective.use_deformation}
     missed = []
     for ref, fit in zip(result.references, result.fits):
-        sigma, rms = events.noise_std(ref), fit["force_rms_N"]
-        if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(ref.force_N)):
-            missed.append((rms, sigma))
+        misses = []
+        for channel, column, key, unit in CHANNELS:
+            if not used[channel] or fit.get(key) is None:
+                continue
+            recorded = getattr(ref, column)
+            sigma, rms = events.noise_std(ref, column), fit[key]
+            if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(recorded)):
+                misses.append(f"its {channel} misses by {rms:.3g} {unit} RMS where the sensor noise is "
+                              f"{sigma:.3g} {unit}")
+        if misses:
+            missed.append(misses)
     if not missed:
         return []
-    rms, sigma = missed[0]
-    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): its force misses by "
-            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; free more parameters (friction_scale, "
-            f"contact_mm, force_bias_N, cutting_force_N, layers) or check the model"]
+    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
+            "free more parameters (friction_scale, contact_mm, force_bias_N, cutting_force_N, layers) or check "
+            "the model"]
 
 
 def identifiability_notes(result: Result) -> list:
