@@ -59,11 +59,6 @@ class during_run:
             signal.signal(signal.SIGINT, self.before)
 
 
-def requested() -> bool:
-    """Whether a SIGINT came during the current (or last) run."""
-    return _state["requested"]
-
-
 def check():
     """Raise ``KeyboardInterrupt`` if a SIGINT came during the run (one an exception handler may have dropped)."""
     if _state["running"] and _state["requested"]:
