@@ -18,8 +18,9 @@ from axial_jax.output.atomic import KEEP
 FILE_OUTPUTS = ("simulate", "report")
 """Commands whose ``--out`` is a file; every other command's is a result directory."""
 
-INPUTS = ("reference", "config", "scene", "identified", "data", "dir")
-"""Parsed arguments that name input files or directories (a list where the flag repeats)."""
+INPUTS = ("reference", "config", "scene", "identified", "data")
+"""Parsed arguments that name input files (a list where the flag repeats); ``report``'s result directory is
+guarded by the rule on a result's own files."""
 
 OWN = ("result.json", "report.html", "fit.csv", "*.png", "*.npz")
 """Names of the files a result directory holds (its report among them); any other file there is the user's,
@@ -45,12 +46,11 @@ def _not_an_input(out, args, whole_directory):
     for name in INPUTS:
         given = getattr(args, name, None)
         for path in given if isinstance(given, list) else [given]:
-            if path is None or not os.path.exists(path) or (name == "dir" and not whole_directory):
+            if path is None or not os.path.exists(path):
                 continue
             source = os.path.realpath(path)
             if source == target or (whole_directory and source.startswith(target.rstrip(os.sep) + os.sep)):
-                flag = "DIR" if name == "dir" else f"--{name}"
-                raise InputError(f"--out {out} would replace {flag} {path}, an input of this run; "
+                raise InputError(f"--out {out} would replace --{name} {path}, an input of this run; "
                                  "give another --out")
 
 
