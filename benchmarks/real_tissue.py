@@ -1,0 +1,157 @@
+"""Issue 25's goals on recordings from a model that is not ours (benchmarks/generator.py), with their truth.
+
+For each seed: an insertion with 2-3 internal layers (Okamura's quadratic capsule, cutting and Karnopp friction,
+layers of their own stiffness, coloured noise, irregular sampling, quantisation, tare, unknown contact):
+
+* ``whole``: the whole curve identified as a user would (``--set tip_law=exponential --layers auto``, the
+  free set k, tip stiffness and stiffening, puncture and cutting forces, friction scale, contact and tare, no
+  ``--bounds``, the command line's recording defaults): force R², RMS against the true noise, each detected
+  rupture's depth against the truth, the noise estimate against the true noise, wall time;
+* ``before``: the same recording cut before its first internal rupture, identified with no ``--layers``;
+* ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly, each one's R²
+  and contact error.
+
+    python benchmarks/real_tissue.py --seeds 0,1,2,3,4 --out results/real_tissue
+"""
+
+import dataclasses
+import sys
+import time
+import warnings
+
+import generator
+import numpy as np
+from arguments import Parser, positive_int, run_script
+
+from axial_jax.data import events
+from axial_jax.data.reference import Reference
+from axial_jax.engines import sharding
+from axial_jax.errors import InputError
+from axial_jax.identification import detected
+from axial_jax.identification import driver as identify_lib
+from axial_jax.model.scene import Scene
+from axial_jax.optim import pso
+from axial_jax.output import results
+
+FREE = ("k_N_per_mm", "tip_stiffness_N_per_mm", "tip_stiffening_per_mm", "puncture_force_N", "cutting_force_N",
+        "friction_scale", "contact_mm", "force_bias_N")
+"""The whole-curve free set (force-only recordings: c is not among them)."""
+
+
+def parser():
+    p = Parser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds, one insertion each (default 0-4)")
+    p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
+    p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
+    p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
+    p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
+    p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    return p
+
+
+def _config(args, fit, bounds, joint=False):
+    return identify_lib.IdentifyConfig(
+        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
+                          stall_iterations=15),
+        fit=fit, bounds=identify_lib.Bounds(**bounds), repeats=args.swarms, restart_factor=3.0, joint=joint)
+
+
+def _identify(refs, scene, cfg, args, layers=None, joint=False):
+    """(result, setup, wall s) of one fit as the command line makes it on recordings."""
+    started = time.perf_counter()
+    setup = detected.from_recordings(refs, cfg, FREE, {}, (), layers)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # they are the result's
+        result = identify_lib.identify(refs if joint else refs[0], scene, setup.config,
+                                       _config(args, setup.fit, setup.bounds, joint), progress=not args.quiet)
+    return result, setup, time.perf_counter() - started
+
+
+def _fit(result, row=0) -> dict:
+    fit = result.fits[row]
+    return {"force_r2": fit["force_r2"], "force_rms_N": fit["force_rms_N"]}
+
+
+def whole(seed, scene, cfg, args) -> dict:
+    ins = generator.draw(seed, layers=2 + seed % 2)
+    ref, truth = generator.record(ins, seed)
+    result, setup, wall = _identify([ref], scene, cfg, args, layers="auto")
+    true_depths = [layer["depth_mm"] for layer in truth["layers"]]
+    found = [layer.depth_mm for layer in setup.layers]
+    errors = [min((abs(f - t) for f in found), default=float("inf")) for t in true_depths]
+    fit = _fit(result)
+    return {"seed": seed, **fit, "rms_over_true_noise": fit["force_rms_N"] / truth["noise_std_N"],
+            "noise_estimate_over_true": events.noise_std(ref) / truth["noise_std_N"],
+            "true_depths_mm": true_depths, "detected_depths_mm": found, "depth_errors_mm": errors,
+            "contact_error_mm": abs(setup.contact_mm - truth["contact_mm"]), "wall_s": wall,
+            "stop_reasons": result.stop_counts(), "agreement": result.agreement(0), "warnings": result.warnings}
+
+
+def before(seed, scene, cfg, args) -> dict:
+    ins = generator.draw(seed, layers=2 + seed % 2)
+    ref, truth = generator.record(ins, seed)
+    first = min(layer.onset_mm for layer in ins.layers) + ins.contact_mm
+    keep = ref.x_mm < first
+    cut = Reference(ref.t_s[keep], ref.x_mm[keep], ref.force_N[keep])
+    result, setup, wall = _identify([cut], scene, cfg, args)
+    return {"seed": seed, **_fit(result), "samples": int(keep.sum()), "cut_at_x_mm": first, "wall_s": wall,
+            "contact_error_mm": abs(setup.contact_mm - truth["contact_mm"]), "stop_reasons": result.stop_counts()}
+
+
+def joint(seed, scene, cfg, args) -> dict:
+    base = generator.draw(seed, layers=0)
+    rigs = ((6.0, 0.02, 3.0), (9.0, 0.08, 5.0), (12.0, -0.03, 8.0))  # contact mm, tare N, velocity mm/s
+    pairs = [generator.record(dataclasses.replace(base, contact_mm=c, tare_N=tare, velocity_mm_s=v), seed + i)
+             for i, (c, tare, v) in enumerate(rigs)]
+    refs = [ref for ref, _ in pairs]
+    result, _, wall = _identify(refs, scene, cfg, args, joint=True)
+    best = result.row_best(0)
+    contacts = [float(best[result.names.index(f"contact_mm[{i + 1}]")]) for i in range(len(refs))]
+    return {"seed": seed, "recordings": [dict(_fit(result, i), contact_error_mm=abs(contacts[i] - truth["contact_mm"]))
+                                         for i, (_, truth) in enumerate(pairs)], "wall_s": wall}
+
+
+PARTS = {"whole": whole, "before": before, "joint": joint}
+
+
+def summary_table(out) -> str:
+    lines = [f"device: {out['device']}", ""]
+    for row in out.get("whole", []):
+        lines.append(f"whole seed {row['seed']}: R² {row['force_r2']:.4f}, RMS/noise {row['rms_over_true_noise']:.2f}, "
+                     f"depth errors {', '.join(f'{e:.2f}' for e in row['depth_errors_mm'])} mm, noise estimate "
+                     f"×{row['noise_estimate_over_true']:.2f}, {row['wall_s']:.1f} s")
+    for row in out.get("before", []):
+        lines.append(f"before seed {row['seed']}: R² {row['force_r2']:.4f}, {row['wall_s']:.1f} s")
+    for row in out.get("joint", []):
+        lines.append(f"joint seed {row['seed']}: " + "; ".join(
+            f"R² {r['force_r2']:.4f}, contact error {r['contact_error_mm']:.3f} mm" for r in row["recordings"])
+            + f", {row['wall_s']:.1f} s")
+    return "\n".join(lines) + "\n"
+
+
+def run(args):
+    seeds = [int(s) for s in args.seeds.split(",")]
+    parts = args.parts.split(",")
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        raise InputError(f"--parts: unknown {', '.join(unknown)} (known: {', '.join(PARTS)})")
+    scene = Scene()
+    base = scene.default_config()
+    cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law="exponential"))
+    out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
+    for part in parts:
+        out[part] = [PARTS[part](seed, scene, cfg, args) for seed in seeds]
+    table = summary_table(out)
+    results.write(args.out, out, texts={"summary.md": table})
+    print(table, end="")
+    print(f"-> {args.out}/result.json")
+    return out
+
+
+def main(argv=None) -> int:
+    return run_script("real_tissue", parser, run, argv, compile_cache=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
