@@ -29,13 +29,15 @@ def recorded(engine, scene, scene_config):
 
 
 def case(name, scene_config, recorded, dtype=jnp.float32):
-    """(params at the (k, c) corners, signals): "plain" (the scene's tissue, rotating needle) or "layered"
-    (an internal layer, exponential tip law, contact shift and force tare, no rotation, uneven weights)."""
+    """(params at the (k, c) corners, signals): "plain" (the scene's tissue, rotating needle), "layered"
+    (an internal layer, exponential tip law, contact shift and force tare, no rotation, uneven weights) or
+    "own law" (the same with the layer on a tip law of its own)."""
     if name == "plain":
         base = interaction.make_params(scene_config.tissue, scene_config.friction, dtype=dtype)
         signals = recorded
     else:
-        tissue = Tissue(cutting_force_N=0.25, layers=(Layer(5.0, 1.2),), tip_law="exponential")
+        layer = Layer(5.0, 1.2) if name == "layered" else Layer(5.0, 1.6, 1.5, 0.6)
+        tissue = Tissue(cutting_force_N=0.25, layers=(layer,), tip_law="exponential")
         base = interaction.make_params(tissue, scene_config.friction, dtype=dtype, contact_shift_mm=0.1,
                                        force_bias_N=0.02)
         weight = np.random.default_rng(0).uniform(0.5e-3, 1.5e-3, len(recorded.t))
@@ -54,7 +56,7 @@ def phases(tr, gap_mm, i):
                     (slice(a, b) for a, b in zip(bounds, bounds[1:]))))
 
 
-@pytest.mark.parametrize("name", ["plain", "layered"])
+@pytest.mark.parametrize("name", ["plain", "layered", "own law"])
 def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scene, scene_config, recorded):
     params, signals = case(name, scene_config, recorded)
     want = engine.traces(params, signals, prescribed=True)

@@ -39,7 +39,8 @@ def register(sub):
                         "and units: the recording format flags); default: a noise-free twin reference")
     p.add_argument("--fit", metavar="NAME,...", default=None,
                    help="parameters to identify (default k_N_per_mm,c_Ns_per_mm): any of "
-                        + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, layerI_depth_mm, layerI_force_N")
+                        + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, "
+                        + ", ".join(f"layerI_{what}" for what in params_lib.LAYER_NAMES))
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=None,
                    help="hold a parameter at VALUE, in the units its name gives (mm, s, N); also tip_law=linear|"
                         "exponential; repeatable or comma-separated")

@@ -115,7 +115,8 @@ class NativeEngine:
         warnings0 = b.warning.copy()
 
         zero = np.zeros(n)
-        ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32))
+        ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32),
+                                zero, zero)
         pid = drive_lib.PID(zero, zero, zero)
         meas = Measurement(zero, zero, zero)
         cst = None

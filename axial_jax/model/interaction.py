@@ -19,10 +19,14 @@ rupture, cutting force after): one mechanism for the extrusion force ramp, the
 force drop at rupture, steady cutting and the static hold at the stop.
 
 Internal layers: past the next layer's depth ``d`` below the (moving) surface, the
-tip indents that layer: the compression may grow to ``u_cut + (depth − d)``, so the
-tip force climbs again along the same law, continuously in d (its derivative in d is
-the ramp's); once it reaches the layer's rupture force the layer ruptures and the
-yield falls back to the cutting force (a force drop, as at the capsule).
+tip indents that layer, along the layer's own tip law (its stiffness and stiffening,
+the tip's by default): the compression, measured along that law, may grow to
+``u_L(F_cut) + (depth − d)``, so the tip force climbs again from the cutting level,
+continuously in d (its derivative in d is the layer's ramp); once it reaches the
+layer's rupture force the layer ruptures and the yield falls back to the cutting
+force (a force drop, as at the capsule). The carried compression keeps the law it is
+measured along; where the law changes (into a layer, out of it) it is carried over
+at the same tip force, so with a layer on the tip's law nothing changes at all.
 """
 
 from typing import NamedTuple
@@ -34,7 +38,7 @@ import numpy as np
 from axial_jax import units
 from axial_jax.model import friction
 
-LAYER_FIELDS = ("layer_depth", "layer_force")
+LAYER_FIELDS = ("layer_depth", "layer_force", "layer_stiffness", "layer_stiffening")
 """Params fields with a trailing layer axis (L,)."""
 
 
@@ -56,14 +60,21 @@ class Params(NamedTuple):
     tip_stiffening: jnp.ndarray  # b of the exponential tip law, 1/m (0: linear)
     layer_depth: jnp.ndarray  # (L,) depth of each internal layer below the surface, m
     layer_force: jnp.ndarray  # (L,) rupture force of each internal layer, N
+    layer_stiffness: jnp.ndarray  # (L,) each internal layer's own k_tip, N/m (0: tip_stiffness)
+    layer_stiffening: jnp.ndarray  # (L,) each internal layer's own b, 1/m (0: tip_stiffening)
     contact_shift: jnp.ndarray  # prescribed runs: scene feed position minus recorded x, m
     force_bias: jnp.ndarray  # force-sensor tare added to the simulated reading, N
 
 
 def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_mm=0.0, force_bias_N=0.0) -> Params:
     """Params from a :class:`~axial_jax.model.tissue.Tissue`, a :class:`~axial_jax.model.friction.Friction` and the
-    recording's offsets (``contact_shift_mm``: scene feed position minus recorded x; ``force_bias_N``: tare)."""
+    recording's offsets (``contact_shift_mm``: scene feed position minus recorded x; ``force_bias_N``: tare).
+
+    A layer without a stiffness or stiffening of its own gets 0 there: it follows the tip's, also where
+    an identification frees the tip's."""
     fc, fs, vs, s0, s1, s2 = fric.si()
+    own = lambda v: 0.0 if v is None else units.per_mm_to_per_m_divided(v)
+    exponential = tissue.tip_law == "exponential"
     values = (
         units.per_mm_to_per_m_divided(tissue.k_N_per_mm),
         units.per_mm_to_per_m_divided(tissue.c_Ns_per_mm),
@@ -80,6 +91,8 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         units.per_mm_to_per_m_divided(tissue.stiffening_per_mm),
         [units.mm_to_m(layer.depth_mm) for layer in tissue.layers],
         [layer.force_N for layer in tissue.layers],
+        [own(layer.stiffness_N_per_mm) for layer in tissue.layers],
+        [own(layer.stiffening_per_mm if exponential else None) for layer in tissue.layers],
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
@@ -104,16 +117,18 @@ class State(NamedTuple):
     """Interaction state carried through the rollout."""
 
     ruptured: jnp.ndarray  # () bool: the surface has been punctured
-    compression: jnp.ndarray  # () tip compression u of the tissue ahead of the tip, m
+    compression: jnp.ndarray  # () tip compression u of the tissue ahead of the tip, along the law below, m
     bristle: jnp.ndarray  # (2,) LuGre bristle deflection (axial, tangential), m
     depth: jnp.ndarray  # () tip depth below the moving surface at the last step, m
     layer: jnp.ndarray  # () int32 number of internal layers ruptured so far
+    law_stiffness: jnp.ndarray  # () k_tip of the tip law the compression is measured along, N/m (0: none yet)
+    law_stiffening: jnp.ndarray  # () b of that law, 1/m
 
 
 def init(dtype=jnp.float32) -> State:
     """Needle outside the tissue, nothing ruptured."""
     zero = jnp.zeros((), dtype)
-    return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero, jnp.zeros((), jnp.int32))
+    return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero, jnp.zeros((), jnp.int32), zero, zero)
 
 
 def tip_force(u, k_tip, b, xp=jnp):
@@ -134,19 +149,42 @@ def tip_compression(force, k_tip, b, xp=jnp):
     return force / k_tip * psi
 
 
-NO_LAYER_FORCE = 1e30
-"""The rupture force that stands for "no layer left" (finite, so its tangents stay finite)."""
+NO_LAYER_FORCE = 1e6
+"""The rupture force that stands for "no layer left": beyond any needle insertion, finite (so its tangents
+stay finite), and small enough that its square, which the compiler may form inside the tip law's series,
+stays finite in float32."""
 
 
 def _next_layer(p: Params, layer, xp):
-    """(depth, force) of the next unruptured layer; (inf, NO_LAYER_FORCE) when none is left."""
+    """(depth, force, stiffness, stiffening) of the next unruptured layer, its law's 0s resolved to the tip's;
+    (inf, NO_LAYER_FORCE, the tip's law) when none is left."""
     count = p.layer_depth.shape[-1]
     if count == 0:
-        return xp.inf, NO_LAYER_FORCE
+        return xp.inf, NO_LAYER_FORCE, p.tip_stiffness, p.tip_stiffening
     hit = xp.arange(count) == xp.asarray(layer)[..., None]
     none = layer >= count
-    return (xp.sum(xp.where(hit, p.layer_depth, 0.0), axis=-1) + xp.where(none, xp.inf, 0.0),
-            xp.sum(xp.where(hit, p.layer_force, 0.0), axis=-1) + xp.where(none, NO_LAYER_FORCE, 0.0))
+    pick = lambda v: xp.sum(xp.where(hit, v, 0.0), axis=-1)
+    depth = pick(p.layer_depth) + xp.where(none, xp.inf, 0.0)
+    force = pick(p.layer_force) + xp.where(none, NO_LAYER_FORCE, 0.0)
+    stiffness, stiffening = pick(p.layer_stiffness), pick(p.layer_stiffening)
+    return (depth, force, xp.where(stiffness > 0, stiffness, p.tip_stiffness),
+            xp.where(stiffening > 0, stiffening, p.tip_stiffening))
+
+
+def _moved(s: State, depth, boundary, k_tip, b, xp):
+    """The carried compression moved to ``depth``, measured along the tip law (k_tip, b) of this step.
+
+    On the law it was carried along (or none yet, at the start) it moves by the change in depth. Where
+    the law changes (the tip crossed a layer's depth ``boundary``, or a layer ruptured), it moves along
+    the old law up to the boundary, carries over at the same tip force, and moves the rest along the
+    new law: continuous in the boundary.
+    """
+    same = ((s.law_stiffness == k_tip) & (s.law_stiffening == b)) | (s.law_stiffness == 0)
+    mid = xp.clip(boundary, xp.minimum(s.depth, depth), xp.maximum(s.depth, depth))
+    before = xp.maximum(s.compression + (mid - s.depth), 0.0)
+    force = tip_force(before, s.law_stiffness, s.law_stiffening, xp)
+    carried = tip_compression(force, k_tip, b, xp) + (depth - mid)
+    return xp.where(same, s.compression + (depth - s.depth), carried)
 
 
 class Force(NamedTuple):
@@ -183,13 +221,16 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     Returns:
       (new state, :class:`Force` on the needle).
     """
-    compression = lambda force: tip_compression(force, p.tip_stiffness, p.tip_stiffening, xp)
-    layer_depth, layer_force = _next_layer(p, s.layer, xp)
+    layer_depth, layer_force, layer_stiffness, layer_stiffening = _next_layer(p, s.layer, xp)
+    loading = s.ruptured & (depth >= layer_depth)  # the tip indents the next layer, along its law
+    k_tip = xp.where(loading, layer_stiffness, p.tip_stiffness)
+    b = xp.where(loading, layer_stiffening, p.tip_stiffening)
+    compression = lambda force: tip_compression(force, k_tip, b, xp)
     u_layer = xp.minimum(compression(layer_force),
                          compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
     u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
-    u = xp.clip(s.compression + (depth - s.depth), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
-    f_tip = tip_force(u, p.tip_stiffness, p.tip_stiffening, xp)
+    u = xp.clip(_moved(s, depth, layer_depth, k_tip, b, xp), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    f_tip = tip_force(u, k_tip, b, xp)
     ruptured = s.ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
     broke = s.ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
     layer = s.layer + broke.astype(s.layer.dtype)
@@ -200,5 +241,5 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     z = xp.where((inserted > 0)[..., None], z, 0.0)
     col = lambda v: xp.asarray(v)[..., None]  # a per-rollout value against the (axial, tangential) axis
     f = friction.force_per_length(z, zdot, vel, col(p.sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
-    state = State(ruptured, u, z, depth, layer)
+    state = State(ruptured, u, z, depth, layer, k_tip, b)
     return state, Force(-(f_tip + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)

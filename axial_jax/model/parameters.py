@@ -4,21 +4,25 @@ Every parameter has a name that carries its unit (mm·s·N), a value (the scene'
 one the user sets) and a documented default box. An identification frees any subset;
 the rest stay at their values. Names:
 
-=========================  ==================================================  =====================
-name                       what it is                                          default box
-=========================  ==================================================  =====================
-``k_N_per_mm``             Kelvin elastic coefficient k                        [1.612, 3.164]
-``c_Ns_per_mm``            Kelvin damping coefficient c                        [0.1, 2.0]
-``puncture_force_N``       tip force at which the surface (capsule) ruptures   [0.1, 10] (log)
-``cutting_force_N``        tip force while cutting                             [0.01, 3] (log)
-``tip_stiffness_N_per_mm`` k_tip of the tissue ahead of the tip                [0.05, 50] (log)
-``tip_stiffening_per_mm``  b of the exponential tip law                        [0.01, 2] (log)
-``friction_scale``         factor on the friction levels (Fc, Fs, σ2)          [0.1, 10] (log)
-``contact_mm``             recorded x at which the tip meets the surface       value ± 10 mm
-``force_bias_N``           force-sensor tare added to the simulated force      [−0.5, 0.5]
-``layerI_depth_mm``        depth of internal layer I (1-based) below surface   value ± 5 mm
-``layerI_force_N``         rupture force of internal layer I                   value ÷ 2 … value × 2
-=========================  ==================================================  =====================
+=============================  ==============================================  =====================
+name                           what it is                                      default box
+=============================  ==============================================  =====================
+``k_N_per_mm``                 Kelvin elastic coefficient k                    [1.612, 3.164]
+``c_Ns_per_mm``                Kelvin damping coefficient c                    [0.1, 2.0]
+``puncture_force_N``           tip force at which the surface ruptures         [0.1, 10] (log)
+``cutting_force_N``            tip force while cutting                         [0.01, 3] (log)
+``tip_stiffness_N_per_mm``     k_tip of the tissue ahead of the tip            [0.05, 50] (log)
+``tip_stiffening_per_mm``      b of the exponential tip law                    [0.01, 2] (log)
+``friction_scale``             factor on the friction levels (Fc, Fs, σ2)      [0.1, 10] (log)
+``contact_mm``                 recorded x at which the tip meets the surface   value ± 10 mm
+``force_bias_N``               force-sensor tare added to the simulated force  [−0.5, 0.5]
+``layerI_depth_mm``            depth of internal layer I (1-based)             value ± 5 mm
+``layerI_force_N``             rupture force of internal layer I               value ÷ 2 … value × 2
+``layerI_stiffness_N_per_mm``  k_tip of layer I's own tip law                  [0.05, 50] (log)
+``layerI_stiffening_per_mm``   b of layer I's own exponential tip law          [0.01, 2] (log)
+=============================  ==============================================  =====================
+
+A layer's stiffness and stiffening are the tip's unless the layer has its own.
 
 The k box is E ∈ [53.73, 105.45] kPa with A/L = 30 mm (ours); the others are ours,
 wide enough for soft tissues and phantoms. The swarm searches the unit cube: a
@@ -64,9 +68,11 @@ PHYSICAL = {
     "contact_mm": (-1000.0, 1000.0),
     "depth_mm": (0.0, 1000.0),
     "force_N": (0.0, 100.0),
+    "stiffness_N_per_mm": (1e-3, 1e4),
+    "stiffening_per_mm": (1e-4, 100.0),
 }
 """What a needle insertion into soft tissue can plausibly have (ours, wide): values and boxes beyond
-these are slips (units, exponents), refused rather than searched. Layers use the last two."""
+these are slips (units, exponents), refused rather than searched. Layers use the last four."""
 
 CONTACT_SPAN_MM = 10.0
 """Half-width of contact_mm's default box around its value."""
@@ -89,13 +95,18 @@ DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
 PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
 """The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
 
-_LAYER = re.compile(r"^layer([1-9][0-9]*)_(depth_mm|force_N)$")
+LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm")
+"""Each internal layer's parameters, ``layerI_`` + these (the :class:`~axial_jax.model.tissue.Layer` fields)."""
+
+_LAYER = re.compile(rf"^layer([1-9][0-9]*)_({'|'.join(LAYER_NAMES)})$")
+
+_LAYER_LAW = {"stiffness_N_per_mm": "tip_stiffness_N_per_mm", "stiffening_per_mm": "tip_stiffening_per_mm"}
+"""A layer's own tip-law parameters and the tip's, whose value and box they take by default."""
 
 
 def names(config: Config) -> tuple:
     """Every parameter name this configuration has (its layers' included)."""
-    layers = tuple(f"layer{i}_{what}" for i in range(1, len(config.tissue.layers) + 1)
-                   for what in ("depth_mm", "force_N"))
+    layers = tuple(f"layer{i}_{what}" for i in range(1, len(config.tissue.layers) + 1) for what in LAYER_NAMES)
     return (*FIXED_BOXES.keys(), "contact_mm", *layers)
 
 
@@ -118,8 +129,9 @@ def values(config: Config, gap_mm: float) -> dict:
            "force_bias_N": config.rig.force_bias_N,
            "contact_mm": gap_mm if config.rig.contact_mm is None else config.rig.contact_mm}
     for i, layer in enumerate(t.layers, start=1):
-        out[f"layer{i}_depth_mm"] = layer.depth_mm
-        out[f"layer{i}_force_N"] = layer.force_N
+        for what in LAYER_NAMES:
+            own = getattr(layer, what)
+            out[f"layer{i}_{what}"] = out[_LAYER_LAW[what]] if own is None else own
     return out
 
 
@@ -166,6 +178,9 @@ def default_box(name: str, value: float) -> tuple:
         return FIXED_BOXES[name]
     if name == "contact_mm":
         return (value - CONTACT_SPAN_MM, value + CONTACT_SPAN_MM)
+    law = _LAYER.match(name)
+    if law and law.group(2) in _LAYER_LAW:
+        return FIXED_BOXES[_LAYER_LAW[law.group(2)]]
     if name.endswith("_depth_mm"):
         return (max(0.1, value - LAYER_DEPTH_SPAN_MM), value + LAYER_DEPTH_SPAN_MM)
     return (value / LAYER_FORCE_FACTOR, value * LAYER_FORCE_FACTOR)
@@ -261,6 +276,13 @@ _TISSUE_FIELDS = {
     "tip_stiffening_per_mm": ("tip_stiffening", units.per_mm_to_per_m_divided),
 }
 
+_LAYER_FIELDS = {
+    "depth_mm": ("layer_depth", units.mm_to_m),
+    "force_N": ("layer_force", lambda v: v),
+    "stiffness_N_per_mm": ("layer_stiffness", units.per_mm_to_per_m_divided),
+    "stiffening_per_mm": ("layer_stiffening", units.per_mm_to_per_m_divided),
+}
+
 
 def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> interaction.Params:
     """Rollout params (N,) from base params and the values (N, S) of the parameters ``free``."""
@@ -270,10 +292,9 @@ def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> intera
         v = theta[:, i]
         m = _LAYER.match(name)
         if m:
-            field = "layer_depth" if m.group(2) == "depth_mm" else "layer_force"
-            layer = int(m.group(1)) - 1
+            field, to_si = _LAYER_FIELDS[m.group(2)]
             current = fields.get(field, getattr(p, field))
-            fields[field] = current.at[:, layer].set(units.mm_to_m(v) if field == "layer_depth" else v)
+            fields[field] = current.at[:, int(m.group(1)) - 1].set(to_si(v))
         elif name == "friction_scale":
             fields.update(fc=p.fc * v, fs=p.fs * v, sigma2=p.sigma2 * v)
         elif name == "contact_mm":
@@ -313,8 +334,9 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         _check_name(name, config)
         if name not in fit:
             raise InputError(f"bounds given for {name!r}, which is not identified (add it to --fit)")
-    if "tip_stiffening_per_mm" in fit and config.tissue.tip_law != "exponential":
-        raise InputError("tip_stiffening_per_mm is the exponential tip law's; set tip_law=exponential to fit it")
+    for name in fit:
+        if name.endswith("stiffening_per_mm") and config.tissue.tip_law != "exponential":
+            raise InputError(f"{name} is the exponential tip law's; set tip_law=exponential to fit it")
     vals = values(config, gap_mm)
     lower, upper, log = [], [], []
     for name in fit:

@@ -32,36 +32,53 @@ def _positive(name, value):
 class Layer:
     """An internal structure the needle ruptures on its way in (a membrane, a capsule of an inner organ).
 
+    The tip loads it from the cutting force along its own tip law (the tissue's ``tip_law``
+    with this layer's stiffness and stiffening) up to its rupture force.
+
     Attributes:
       depth_mm: depth below the tissue surface (a material point of the tissue) at which the tip meets it.
       force_N: tip force at which it ruptures; the tip force then falls back to the cutting force.
+      stiffness_N_per_mm: its own k_tip; None: the tissue's ``tip_stiffness_N_per_mm``.
+      stiffening_per_mm: its own b of the exponential tip law (ignored by the linear one); None: the
+        tissue's ``tip_stiffening_per_mm``.
     """
 
     depth_mm: float
     force_N: float
+    stiffness_N_per_mm: float = None
+    stiffening_per_mm: float = None
 
     def __post_init__(self):
         _positive("layer depth_mm", self.depth_mm)
         _positive("layer force_N", self.force_N)
+        for name in ("stiffness_N_per_mm", "stiffening_per_mm"):
+            if getattr(self, name) is not None:
+                _positive(f"layer {name}", getattr(self, name))
+
+
+LAYER_KEYS = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm")
+"""A ``[[tissue.layers]]`` table's keys; the first two are required."""
 
 
 def _layers(value):
-    """Layers from Layer objects or TOML tables ({depth_mm, force_N}), by increasing depth."""
+    """Layers from Layer objects or TOML tables ({depth_mm, force_N[, stiffness_N_per_mm, stiffening_per_mm]}),
+    by increasing depth."""
+    table = "{depth_mm, force_N[, stiffness_N_per_mm, stiffening_per_mm]}"
     if isinstance(value, (Layer, dict)):
         value = (value,)
     try:
         items = tuple(value)
     except TypeError:
-        raise InputError(f"tissue layers must be a list of {{depth_mm, force_N}} tables, got {value!r}") from None
+        raise InputError(f"tissue layers must be a list of {table} tables, got {value!r}") from None
     layers = []
     for item in items:
         if isinstance(item, dict):
-            unknown = set(item) - {"depth_mm", "force_N"}
-            if unknown or set(item) != {"depth_mm", "force_N"}:
-                raise InputError(f"a tissue layer needs exactly depth_mm and force_N, got {sorted(item)}")
+            if not set(item) <= set(LAYER_KEYS) or not {"depth_mm", "force_N"} <= set(item):
+                raise InputError(f"a tissue layer needs depth_mm and force_N, and may have stiffness_N_per_mm "
+                                 f"and stiffening_per_mm, got {sorted(item)}")
             item = Layer(**item)
         if not isinstance(item, Layer):
-            raise InputError(f"a tissue layer must be a {{depth_mm, force_N}} table, got {item!r}")
+            raise InputError(f"a tissue layer must be a {table} table, got {item!r}")
         layers.append(item)
     depths = [layer.depth_mm for layer in layers]
     if depths != sorted(depths) or len(set(depths)) != len(depths):

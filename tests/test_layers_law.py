@@ -1,0 +1,239 @@
+"""Each internal layer its own loading law (issue 25, item 2): the old law by default, a stiff layer's
+peak where its own curve puts it, every engine alike, and derivatives through it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import SHORT
+
+from axial_jax.data.signals import signals_from_command
+from axial_jax.engines.native import NativeEngine
+from axial_jax.errors import InputError
+from axial_jax.model import drive, interaction
+from axial_jax.model.fitness import Objective
+from axial_jax.model.friction import Friction
+from axial_jax.model.tissue import Layer, Tissue
+
+DT = 1e-3
+RADIUS = 0.635e-3
+
+
+def _stack(*tissues, fric=Friction()):
+    """Params of several tissues as one batch, float64 on the host."""
+    each = [interaction.make_params(t, fric) for t in tissues]
+    return interaction.Params(*(np.stack([np.asarray(p[i], np.float64) for p in each])
+                                for i in range(len(interaction.Params._fields))))
+
+
+def _path(*stops_mm, step_mm=0.01):
+    """Tip depths (m) from 1 mm before contact through each stop in turn, at about step_mm per step."""
+    here, out = -1.0, []
+    for stop in stops_mm:
+        n = int(round(abs(stop - here) / step_mm))
+        out.append(np.linspace(here, stop, n + 1)[1:])
+        here = stop
+    return np.concatenate(out) * 1e-3
+
+
+def _old_step(p, s, depth, xp):
+    """The former interaction.step's tip element, where every layer loads along the tip's law."""
+    ruptured, u, previous, layer = s
+    count = p.layer_depth.shape[-1]
+    hit = xp.arange(count) == layer[..., None]
+    none = layer >= count
+    layer_depth = xp.sum(xp.where(hit, p.layer_depth, 0.0), axis=-1) + xp.where(none, xp.inf, 0.0)
+    none_force = xp.where(none, interaction.NO_LAYER_FORCE, 0.0)
+    layer_force = xp.sum(xp.where(hit, p.layer_force, 0.0), axis=-1) + none_force
+    compression = lambda force: interaction.tip_compression(force, p.tip_stiffness, p.tip_stiffening, xp)
+    u_layer = xp.minimum(compression(layer_force),
+                         compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
+    u_yield = xp.where(ruptured, u_layer, compression(p.puncture_force))
+    u = xp.clip(u + (depth - previous), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    f_tip = interaction.tip_force(u, p.tip_stiffness, p.tip_stiffening, xp)
+    broke = ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
+    ruptured = ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
+    return (ruptured, u, depth, layer + broke.astype(layer.dtype)), f_tip
+
+
+def _new_step(p, s, depth, xp):
+    s, _ = interaction.step(p, s, depth, (depth - s.depth) / DT, 0.0 * depth, RADIUS, DT, xp)
+    return s, interaction.tip_force(s.compression, s.law_stiffness, s.law_stiffening, xp)
+
+
+def _tip_forces(step, p, s, depths, xp=np):
+    out = []
+    for depth in depths:
+        s, f = step(p, s, xp.full(p.k.shape, depth, p.k.dtype), xp)
+        out.append(f)
+    return np.stack(out, axis=-1)
+
+
+def _layered(tip_law, own=None):
+    """Three layers, the second with its own law (``own``: (stiffness, stiffening)) or none."""
+    second = Layer(7.0, 1.5) if own is None else Layer(7.0, 1.5, *own)
+    return Tissue(tip_stiffness_N_per_mm=1.0, tip_law=tip_law,
+                  layers=(Layer(4.0, 0.8), second, Layer(12.0, 1.2)))
+
+
+@pytest.mark.parametrize("xp", [np, jnp], ids=["numpy float64", "jax float32"])
+def test_a_layer_on_the_tips_law_is_the_old_law_bit_for_bit(xp):
+    """In, a retreat and a hold after the second layer, in again through the third: the same tip
+    force at every step as before layers had laws of their own, with or without the tip's law given."""
+    p = _stack(_layered("linear"), _layered("linear", (1.0, 0.3)), _layered("exponential"),
+               _layered("exponential", (1.0, 0.2)),
+               Tissue(tip_law="exponential", layers=(Layer(3.0, 2.0), Layer(5.0, 2.5), Layer(6.0, 3.0))))
+    depths = _path(9.0, 8.4, 8.4, 14.0, step_mm=0.02)
+    n = p.k.shape[0]
+    if xp is jnp:
+        p = interaction.Params(*(jnp.asarray(v, jnp.float32) for v in p))
+        old_step, new_step = (jax.jit(step, static_argnums=3) for step in (_old_step, _new_step))
+        new_state = jax.vmap(lambda _: interaction.init())(jnp.arange(n))
+    else:
+        old_step, new_step = _old_step, _new_step
+        zero = np.zeros(n)
+        new_state = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32),
+                                      zero, zero)
+    old_state = (new_state.ruptured, new_state.compression, new_state.depth, new_state.layer)
+    want = _tip_forces(old_step, p, old_state, depths, xp)
+    got = _tip_forces(new_step, p, new_state, depths, xp)
+    assert np.array_equal(got, want)
+    assert np.all(want[:4].max(axis=-1) > 1.49)  # each punctured and met its layers
+    stiff = _stack(_layered("linear", (3.0, 0.3)))
+    zero = np.zeros(1)
+    state = interaction.State(np.zeros(1, bool), zero, np.zeros((1, 2)), zero, np.zeros(1, np.int32), zero, zero)
+    assert not np.array_equal(_tip_forces(_new_step, stiff, state, depths), want[:1])
+
+
+def test_layers_take_their_own_law_and_refuse_a_bad_one():
+    t = Tissue(tip_law="exponential", layers=[{"depth_mm": 5.0, "force_N": 1.2, "stiffness_N_per_mm": 3.0,
+                                                "stiffening_per_mm": 0.4}, {"depth_mm": 8.0, "force_N": 2.0}])
+    assert t.layers == (Layer(5.0, 1.2, 3.0, 0.4), Layer(8.0, 2.0))
+    p = interaction.make_params(t, Friction())
+    np.testing.assert_allclose(p.layer_stiffness, [3000.0, 0.0])  # 0: the tip's
+    np.testing.assert_allclose(p.layer_stiffening, [400.0, 0.0])
+    linear = interaction.make_params(Tissue(layers=(Layer(5.0, 1.2, 3.0, 0.4),)), Friction())
+    np.testing.assert_allclose(linear.layer_stiffening, [0.0])  # the linear law has no stiffening
+    for layers, message in [
+        ([{"depth_mm": 5.0, "force_N": 1.2, "stiffness": 3.0}], "may have stiffness_N_per_mm"),
+        ([{"depth_mm": 5.0, "stiffness_N_per_mm": 3.0}], "needs depth_mm and force_N"),
+        ([{"depth_mm": 5.0, "force_N": 1.2, "stiffness_N_per_mm": -3.0}], "layer stiffness_N_per_mm must be"),
+        ([Layer(5.0, 1.2)], None),
+    ]:
+        if message is None:
+            Tissue(layers=layers)
+            continue
+        with pytest.raises(InputError, match=message) as info:
+            Tissue(layers=layers)
+        assert "\n" not in str(info.value)
+    with pytest.raises(InputError, match="layer stiffening_per_mm must be a finite number"):
+        Layer(5.0, 1.2, stiffening_per_mm=float("nan"))
+
+
+@pytest.fixture(scope="module")
+def command(scene):
+    return signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
+
+
+def test_a_stiff_layer_after_a_soft_capsule_peaks_at_its_force_over_its_own_travel(reduced, scene, command):
+    """Soft capsule (0.3 N/mm), stiff layer (3 N/mm) at 5 mm rupturing at 2 N, cutting at 0.3 N, no friction:
+    past the layer's depth the tip force climbs from 0.3 N at 3 N/mm and peaks at 2 N after
+    (2 − 0.3)/3 = 0.567 mm; on the tip's law it would need 5.67 mm and never get there."""
+    tissue = lambda k: Tissue(tip_stiffness_N_per_mm=0.3, puncture_force_N=1.0, cutting_force_N=0.3,
+                              layers=(Layer(5.0, 2.0, k),))
+    p = _stack(tissue(3.0), tissue(None), fric=Friction(coulomb_N_per_mm=1e-6, static_N_per_mm=1e-6,
+                                                       viscous_Ns_per_mm2=0.0))
+    tr = reduced.traces(p, command, prescribed=True)
+    depth = tr.x_mm - scene.gap_mm - tr.deformation_mm
+    step_mm = np.max(np.diff(depth[0]))
+    for i, k_layer in ((0, 3.0), (1, 0.3)):
+        after = np.arange(depth.shape[1]) > np.argmax(tr.ruptured[i])
+        inside = after & (depth[i] > 5.0)
+        peak = np.argmax(np.where(inside, tr.force_N[i], -np.inf))
+        entry = np.argmax(inside)
+        assert tr.force_N[i, entry - 1] == pytest.approx(0.3, abs=1e-3)
+        travel = depth[i, peak] - 5.0
+        if k_layer == 3.0:
+            assert tr.force_N[i, peak] == pytest.approx(2.0, abs=1e-3)
+            assert tr.force_N[i, peak + 1] == pytest.approx(0.3, abs=1e-3)  # ruptured: back to cutting
+            assert abs(travel - (2.0 - 0.3) / 3.0) <= 2 * step_mm
+        else:
+            assert tr.force_N[i, peak] < 1.8 and travel > 4.0  # still loading at the deepest point
+        rising = inside & (np.arange(depth.shape[1]) <= peak) & (np.arange(depth.shape[1]) > entry)
+        slope = np.polyfit(depth[i, rising], tr.force_N[i, rising], 1)[0]
+        assert slope == pytest.approx(k_layer, rel=0.02)
+
+
+def _own_law_layers():
+    return _stack(Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(5.0, 1.6, 1.5, 0.6),)),
+                  Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(4.0, 1.2, 12.0),)))
+
+
+def test_native_and_reduced_agree_on_layers_of_their_own_law(reduced, scene, scene_config, command):
+    """The NumPy interaction on native MuJoCo (float64) against the reduced engine (float32), to the
+    tolerance of tests/test_native.py; the reduced engine against MJX: tests/test_reduced.py, "own law"."""
+    p = _own_law_layers()
+    want = reduced.traces(p, command, prescribed=True)
+    native = NativeEngine(scene, scene_config.drive, nthread=2).traces(p, command, prescribed=True)
+    assert np.array_equal(native.ruptured, want.ruptured)
+    np.testing.assert_allclose(native.force_N, want.force_N, rtol=0, atol=5e-3)
+    np.testing.assert_allclose(native.deformation_mm, want.deformation_mm, rtol=0, atol=1e-4)
+    # each layer's rupture drops the tip force from its own rupture force to the cutting force
+    for i, force in enumerate((1.6, 1.2)):
+        after = np.arange(len(command.t) - 1) > np.argmax(want.ruptured[i]) + 1
+        drop = np.max(np.where(after, -np.diff(want.force_N[i]), 0.0))
+        assert drop == pytest.approx(force - 0.25, abs=0.02)
+
+
+@jax.jit
+def _law_sum(p, depths):
+    """The tip forces summed along a depth path: a smooth function of the params."""
+    def body(s, depth):
+        s, f = _new_step(p, s, depth, jnp)
+        return s, f
+    return jnp.sum(jax.lax.scan(body, interaction.init(p.k.dtype), depths)[1])
+
+
+_law_gradient = jax.jit(jax.grad(_law_sum))
+
+
+@pytest.mark.parametrize("tip_law", ["linear", "exponential"])
+def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differences(tip_law):
+    """Into a layer of its own law (loading it, not rupturing it), back out past its depth, in again;
+    finite on a path that steps on the layer's depth exactly, and b = 0 under the linear law."""
+    with jax.enable_x64():
+        t = Tissue(tip_stiffness_N_per_mm=1.0, tip_law=tip_law, layers=(Layer(7.0, 5.0, 3.0, 0.5),))
+        p = interaction.Params(*(jnp.asarray(v, jnp.float64)[0] for v in _stack(t)))
+        d = float(p.layer_depth[0])
+        depths = _path(7.405, 6.805, 7.505)
+        assert np.min(np.abs(depths - d)) > 1e-7
+        tie = depths.copy()
+        tie[np.argmin(np.abs(depths - d))] = d
+        assert all(np.all(np.isfinite(g)) for g in _law_gradient(p, tie))
+        grads = _law_gradient(p, depths)
+        assert all(np.all(np.isfinite(g)) for g in grads)
+        names = ["layer_stiffness", "layer_depth"] + (["layer_stiffening"] if tip_law == "exponential" else [])
+        for name in names:
+            v = getattr(p, name)
+            h = 1e-6 * v
+            at = lambda x: float(_law_sum(p._replace(**{name: x}), depths))
+            fd = (at(v + h) - at(v - h)) / (2 * float(h[0]))
+            assert float(getattr(grads, name)[0]) == pytest.approx(fd, rel=1e-5), name
+        assert float(grads.layer_stiffness[0]) > 0  # a stiffer layer pushes back harder
+
+
+def test_the_fitness_derivative_in_a_layers_stiffness_matches_finite_differences(reduced, command):
+    """The polish's derivative, on the reduced engine, where the layers load but do not rupture (a
+    rupture moves by whole steps, which a finite difference sees and a derivative does not)."""
+    p = _own_law_layers()
+    p = p._replace(layer_force=p.layer_force * 0 + 100.0)
+    reference = reduced.traces(p._replace(layer_stiffness=p.layer_stiffness * 1.2), command, prescribed=True)
+    signals = command._replace(force=reference.force_N[0])
+    xs = reduced.inputs(signals)
+    f = jax.jit(lambda k: reduced.batch(p._replace(layer_stiffness=k), xs, Objective(), True, False)[0])
+    k = jnp.asarray(p.layer_stiffness, jnp.float32)
+    _, d = jax.jvp(f, (k,), (jnp.ones_like(k),))
+    h = 0.02 * k
+    fd = (f(k + h) - f(k - h)) / (2 * h[:, 0])
+    assert np.all(np.abs(np.asarray(d)) > 0)
+    np.testing.assert_allclose(np.asarray(d), np.asarray(fd), rtol=0.05)
