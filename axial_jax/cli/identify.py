@@ -57,7 +57,8 @@ def register(p):
                         "contact_mm and force_bias_N re-fitted) and report its force R² and RMS (N); repeatable")
     p.add_argument("--fit", metavar="NAME,...", default=None,
                    help="parameters to identify (default k_N_per_mm,c_Ns_per_mm): any of "
-                        + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, layerI_depth_mm, layerI_force_N")
+                        + ", ".join(params_lib.FIXED_BOXES) + ", contact_mm, "
+                        + ", ".join(f"layerI_{what}" for what in params_lib.LAYER_NAMES))
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=None,
                    help="hold a parameter at VALUE, in the units its name gives (mm, s, N); also tip_law=linear|"
                         "exponential; repeatable or comma-separated")
