@@ -35,8 +35,11 @@ LAYER_AFTER_MM = 1.0
 LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
-LAYER_NAMES = ("depth_mm", "force_N")
-"""What each detected layer frees (``layerI_<name>``); each layer's own stiffness joins here."""
+LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
+"""What each detected layer frees (``layerI_<name>``)."""
+
+LAYER_STIFFNESS_FACTOR = 5.0
+"""A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +130,7 @@ def _puncture(config, fit, bounds, held, peak):
 
 
 def _layers(config, fit, bounds, capsule, internal, contact, tare):
-    """One layer per rupture, its depth and force freed in narrow boxes."""
+    """One layer per rupture, its depth, force and stiffness freed in narrow boxes."""
     cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
     for i, rupture in enumerate(internal, start=1):
         onset, depth = rupture.onset_mm - contact, rupture.depth_mm
@@ -136,9 +139,13 @@ def _layers(config, fit, bounds, capsule, internal, contact, tare):
             lo, hi = previous, depth
         force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
                      rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
+        low, high = params_lib.FIXED_BOXES["tip_stiffness_N_per_mm"]
+        secant = float(np.clip(rupture.drop_N / max(depth - onset, 0.1), low, high))
         layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)),
-                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box))))
+                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box)), stiffness_N_per_mm=secant))
         bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_force_N"] = (lo, hi), force_box
+        bounds[f"layer{i}_stiffness_N_per_mm"] = (max(low, secant / LAYER_STIFFNESS_FACTOR),
+                                                  min(high, secant * LAYER_STIFFNESS_FACTOR))
         fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)
         previous = depth
     return replace(config, tissue=replace(config.tissue, layers=tuple(layers))), fit, bounds
