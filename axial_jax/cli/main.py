@@ -59,15 +59,16 @@ def _distributed():
 def main(argv=None) -> int:
     # the library's warnings land in each result and its summary: printed once, by the command
     warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    commands = parser(argv)  # imports the named command and with it JAX: a SIGINT now ends the process at once
     with interrupt.during_run():
-        return _run(argv)
+        return _run(commands, argv)
 
 
-def _run(argv) -> int:
+def _run(commands, argv) -> int:
     """The command's exit status: 0, 2 for bad input, 130 for SIGINT (also one an exception handler dropped)."""
     try:
-        argv = sys.argv[1:] if argv is None else list(argv)
-        args = parser(argv).parse_args(argv)
+        args = commands.parse_args(argv)
         outputs.check(args)
         if args.distributed:
             _distributed()
