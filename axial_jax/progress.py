@@ -2,8 +2,9 @@
 
 On a terminal a tqdm bar redraws in place, its clock ticking even while one long
 batch or compile runs. Anywhere else (a redirected log, a notebook, a test) it
-writes a line when the work starts, one per phase and one when it ends, so a log
-holds no ``\r`` updates. Nothing shows before the work has run for ``DELAY_S``:
+writes a line when the work starts, one per phase, one every ``LINE_EVERY_S`` while
+it advances (the count and the time left) and one when it ends, so a log holds no
+``\r`` updates. Nothing shows before the work has run for ``DELAY_S``:
 input refused at once stays a one-line error. Plain ``tqdm.tqdm``: ``tqdm.auto``
 warns in a notebook without ipywidgets.
 """
@@ -20,6 +21,9 @@ TICK_S = 1.0
 DELAY_S = 0.5
 """Work that ends (or fails) sooner shows no progress at all."""
 
+LINE_EVERY_S = 10.0
+"""Outside a terminal, how often a line tells the count and the time left while the work advances."""
+
 
 class Progress:
     """``total`` steps of ``unit`` under ``desc``; nothing at all when ``enabled`` is false.
@@ -34,7 +38,8 @@ class Progress:
         self.desc, self.total, self.unit, self.n = desc, int(total), unit, 0
         self.enabled = bool(enabled)
         self._file = file or sys.stderr
-        self._start = time.perf_counter()
+        self._start = self._run_start = self._last_line = time.perf_counter()
+        self._run_n = 0
         self._bar, self._closed = None, False
         if not self.enabled:
             return
@@ -84,6 +89,7 @@ class Progress:
 
     def running(self, text: str = ""):
         """The compile is over: restart the clock, so the rate and the time left are the steps'."""
+        self._run_start, self._run_n = time.perf_counter(), self.n
         if self._bar is not None:
             self._bar.reset(self.total)
             self._bar.set_postfix_str(text, refresh=False)
@@ -94,6 +100,16 @@ class Progress:
             if text is not None:
                 self._bar.set_postfix_str(text, refresh=False)
             self._bar.update(n)
+        elif self.enabled and time.perf_counter() - self._last_line >= LINE_EVERY_S and self.n < self.total:
+            self._last_line = time.perf_counter()
+            self._line(f"{self.n}/{_count(self.total, self.unit)}, {self._left()}" + (f"; {text}" if text else ""))
+
+    def _left(self) -> str:
+        """The time left at the rate since the clock last started (at most: work may stop early)."""
+        now = time.perf_counter()
+        done = self.n - self._run_n
+        rate = (now - self._run_start) / max(done, 1)
+        return f"{now - self._start:.0f} s so far, at most about {rate * (self.total - self.n):.0f} s left"
 
     def close(self, state: str):
         """End with the state the work stopped in; a run that stopped early reads as finished."""

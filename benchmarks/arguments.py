@@ -1,5 +1,5 @@
 """What the benchmark scripts' command lines share: bad input is an InputError (one line, exit 2),
-counts are positive."""
+counts are positive, and a job sized for a GPU says up front how long it takes on a CPU."""
 
 import argparse
 import sys
@@ -12,6 +12,25 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message):
         raise InputError(message)
+
+
+CPU_STEPS_PER_S = {"mjx": 0.17e6, "reduced": 25e6, "native": 0.25e6}
+"""Rollout-steps/s of each engine on the 2-core development CPU (benchmarks/RESULTS.md, batch 100-1,500)."""
+
+
+def cpu_estimate(name: str, steps_by_engine: dict, what: str) -> str | None:
+    """On a CPU, a line saying how long ``what`` (``steps_by_engine``: rollout-steps per engine) is expected
+    to take there; None on an accelerator or when it is expected to take under a minute."""
+    import jax
+
+    if jax.default_backend() != "cpu":
+        return None
+    seconds = sum(n / CPU_STEPS_PER_S[engine] for engine, n in steps_by_engine.items())
+    if seconds < 60:
+        return None
+    return (f"{name}: running on the CPU a job sized for a GPU ({what}): expect about {seconds / 60:.0f} min at "
+            f"the 2-core CPU's rollout-steps/s ({', '.join(f'{e} {CPU_STEPS_PER_S[e] / 1e6:g} M' for e in steps_by_engine)}), "
+            f"plus the compiles")
 
 
 def positive_int(text):

@@ -19,7 +19,7 @@ import sys
 import time
 
 import numpy as np
-from arguments import Parser, positive_int, run_script
+from arguments import Parser, cpu_estimate, positive_int, run_script
 
 from axial_jax.engines import reduced, rollout, sharding, twin
 from axial_jax.errors import InputError
@@ -125,6 +125,12 @@ def run(args):
         return ref
 
     steps = drive.steps(protocol, scene.gap_mm, scene.dt)
+    estimate = cpu_estimate("repeat_stats", {args.engine: args.repeats * args.particles * steps * args.iterations},
+                            f"{args.repeats} × {args.particles} rollouts of {steps} steps on {args.engine}, up to "
+                            f"{args.iterations} iterations; --engine reduced or --repeats 5 --particles 20 "
+                            "--depth-mm 20 size it for a CPU")
+    if estimate:
+        print(estimate, file=sys.stderr, flush=True)
     result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
                                              progress=not args.quiet)
     total_s = time.perf_counter() - start

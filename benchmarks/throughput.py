@@ -21,9 +21,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import numpy as np
-from arguments import Parser, positive_int, positive_ints, run_script
+from arguments import Parser, cpu_estimate, positive_int, positive_ints, run_script
 
-from axial_jax import units
+from axial_jax import progress, units
 from axial_jax.data.signals import Signals, signals_from_command
 from axial_jax.engines import rollout, sharding
 from axial_jax.engines.native import NativeEngine
@@ -140,17 +140,26 @@ def run(args):
         raise InputError(f"--threads must be >= 0, got {args.threads}")
     scene, cfg, signals, base = workload(args.steps)
     steps = len(signals.t)
+    per_engine = {e: sum(args.batches) * steps * (1 if e == "native" else 1 + args.reps) for e in args.engines}
+    estimate = cpu_estimate("throughput", per_engine, f"batches {', '.join(map(str, args.batches))} of {steps} steps")
+    if estimate:
+        print(estimate, file=sys.stderr, flush=True)
+    bar = progress.Progress("throughput", len(args.batches) * len(args.engines), "measurement")
     native, threads = {}, None
     if "native" in args.engines:
+        bar.phase(f"native engine, batches {', '.join(map(str, args.batches))}")
         with ProcessPoolExecutor(1, multiprocessing.get_context("spawn"), _cpu_only) as pool:
             threads, timed = pool.submit(time_native, args.batches, args.steps, args.threads, args.seed).result()
         native = dict(zip(args.batches, timed))
+        bar.update(len(args.batches))
+    bar.running()
     engines = {name: JAX_ENGINES[name](scene, cfg.drive) for name in JAX_ENGINES if name in args.engines}
     rows = []
     for n in args.batches:
         params = candidates(base, n, args.seed)
         row, fit, notes = {"batch": n}, {}, []
         for name, engine in engines.items():
+            bar.phase(f"{name}, batch {n}: compile and {args.reps} timed call(s)")
             try:
                 first, best, fit[name] = time_jax(engine, params, signals, Objective(), args.reps)
                 row.update({f"{name}_compile_s": first - best, f"{name}_run_s": best,
@@ -158,6 +167,7 @@ def run(args):
                             f"{name}_peak_device_memory_bytes": peak_device_memory_bytes()})
             except jax.errors.JaxRuntimeError as e:  # out of device memory: record and go on
                 notes.append(f"{name} failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}")
+            bar.update(1, f"{name} batch {n} done")
         if notes:
             row["note"] = "; ".join(notes)
         if n in native:
@@ -179,6 +189,7 @@ def run(args):
         "rows": rows,
         "command": " ".join(sys.argv),
     }
+    bar.close("done")
     table = summary_table(out)
     results.write(args.out, out)
     with atomic.writing(f"{args.out}/summary.md") as f:

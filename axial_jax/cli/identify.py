@@ -52,8 +52,8 @@ def register(sub):
                    help=f"iteration cap Iter (default 100, at most {MAX_ITERATIONS})")
     p.add_argument("--fit-target", type=float, default=None,
                    help="stop a swarm when its best fitness J <= this (J in s² units of the ITAE with scales "
-                        "1 N and 1 mm; default 0.1, the paper's, on the twin reference; with --reference 0: "
-                        "an absolute J means nothing across recordings, so the stall rule decides)")
+                        "1 N and 1 mm; default 0: the stall rule decides; the paper's 0.1 is an absolute J of its "
+                        "own twin setup and stops short of the minimum)")
     p.add_argument("--stall", type=int, default=None, metavar="N",
                    help="stop a swarm whose best fitness improved by less than 0.1 %% in N iterations "
                         "(default 15; 0: never)")
@@ -87,7 +87,8 @@ def register(sub):
     common.add_quiet(p)
     p.add_argument("--polish", action="store_true",
                    help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
-                        "and report 95%% intervals of every free parameter (default off)")
+                        "and give the 95%% intervals at the polished estimate (default off: the intervals are at "
+                        "the swarm's estimate, widened to cover its Gauss–Newton step to the minimum)")
     p.add_argument("--polish-steps", type=common.positive_int, default=None,
                    help="L-BFGS iterations of --polish (default 10)")
     p.set_defaults(func=run)
@@ -118,9 +119,6 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
     base = identify_lib.IdentifyConfig()
     pso_cfg = common.build(pso.PSOConfig, base.pso, toml.get("pso", {}), "pso")
     flags = common.overrides(args, PSO_FLAGS)
-    if getattr(args, "reference", None) is not None and "fit_target" not in flags and \
-            "fit_target" not in toml.get("pso", {}):
-        flags["fit_target"] = 0.0
     if "stall_iterations" in flags:
         if flags["stall_iterations"] < 0:
             raise InputError(f"--stall must be >= 0, got {flags['stall_iterations']}")
@@ -185,14 +183,7 @@ def run(args):
         result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     reference, source, truth, notes = found[0]
     result.warnings[:0] = notes
-    context = {
-        "command": "identify",
-        "device": sharding.device_name(),
-        "engine": engine.name,
-        "reference": dict(source, samples=len(reference.t_s), columns=list(reference.columns)),
-        "scene": {"path": str(scene.path), "config": scene_cfg},
-        "config": config,
-    }
+    context = {"command": "identify", "reference": dict(source, **result.context["reference"])}
     polished = ""
     if args.polish:
         polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))

@@ -32,7 +32,7 @@ from axial_jax import units
 from axial_jax.data.recording import noise_std
 from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
-from axial_jax.engines import reduced, rollout
+from axial_jax.engines import reduced, rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -50,6 +50,9 @@ IDENTIFIABLE_RELATIVE = 0.1
 
 IDENTIFIABLE_BOX = 0.05
 """An offset (contact, tare) is identifiable when its 95 % half-width is below this fraction of its box."""
+
+REMEDIES = ("friction_scale", "contact_mm", "force_bias_N", "cutting_force_N", "puncture_force_N")
+"""The nuisance parameters a misfit warning suggests freeing (those not free already)."""
 
 CORRELATED = 0.95
 """|correlation| above which two parameters are reported as traded against each other."""
@@ -96,7 +99,9 @@ class IdentifyConfig:
 
     Attributes:
       pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01,
-        β = 2); the stall rule is on by default (15 iterations below 0.1 % relative progress).
+        β = 2), with the fit target 0 and the stall rule on (15 iterations below 0.1 % relative
+        progress): the paper's J <= 0.1 is an absolute number of its own twin setup and stops short of
+        the minimum, so the stall rule decides (the command line's defaults are these).
       objective: fitness definition (ITAE over force and deformation by default).
       fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
       bounds: boxes that replace the free parameters' default boxes.
@@ -109,7 +114,7 @@ class IdentifyConfig:
         every free parameter at its estimate (one recorded rollout with a tangent per parameter).
     """
 
-    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(stall_iterations=15))
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
     objective: Objective = field(default_factory=Objective)
     fit: tuple = params_lib.DEFAULT_FIT
     bounds: Bounds = field(default_factory=Bounds)
@@ -160,6 +165,7 @@ class Result:
     uncertainty: list = None  # per row: {"std", "ci95", "correlation", "condition_number", "noise_std"}
     fits: list = None  # per row: {"force_r2", ...} and the fitted signals on the recording's samples
     references: list = None  # the recordings, one per row
+    context: dict = None  # what result.json records of the run: config, device, engine, scene, reference
 
     @property
     def names(self) -> tuple:
@@ -269,11 +275,12 @@ class Result:
         return "\n".join(lines) + "\n"
 
     def save(self, out_dir, context: dict = None, truth: dict = None):
-        """The result directory (:func:`axial_jax.output.results.save_identification`): result.json with
-        ``context``, history.npz, fit.csv and the figures."""
+        """The result directory (:func:`axial_jax.output.results.save_identification`): result.json with the
+        run's own ``context`` (configuration, device, engine, scene, reference) and ``context`` (the command
+        line adds ``command``), history.npz, fit.csv and the figures."""
         from axial_jax.output import results
 
-        results.save_identification(self, out_dir, context, truth)
+        results.save_identification(self, out_dir, {**(self.context or {}), **(context or {})}, truth)
 
     def summary(self) -> str:
         """One line: the estimates with their intervals, how the swarms stopped, the time."""
@@ -544,6 +551,10 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         compile_s=compile_s,
         warnings=notes,
         references=refs,
+        context={"config": config, "device": sharding.device_name(), "engine": engine.name,
+                 "scene": {"path": str(scene.path), "config": scene_config},
+                 **({"reference": {"samples": len(refs[0].t_s), "columns": list(refs[0].columns)}}
+                    if rows == 1 else {})},
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
@@ -604,8 +615,10 @@ def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> d
 
 
 def identifiability(result: Result, row: int = 0) -> dict:
-    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval, and
-    whether the recording determines it (and why not)."""
+    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval (widened to
+    cover ``to_minimum``, the Gauss–Newton step to the least-squares minimum), and whether the recording
+    determines it (and why not: a wide interval, a correlation, or a share of an ill-conditioned
+    combination)."""
     pset, unc = result.parameters, (result.uncertainty or [None] * (row + 1))[row]
     estimate = result.row_best(row)
     out = {}
@@ -633,7 +646,15 @@ def identifiability(result: Result, row: int = 0) -> dict:
         for j, other in enumerate(pset.free):
             if j != i and abs(corr[i][j]) > CORRELATED:
                 why.append(f"correlated {corr[i][j]:+.3f} with {other}")
+        weak = unc.get("weak", ())
+        if name in weak:
+            ok = False
+            others = ", ".join(n for n in weak if n != name) or "the others"
+            why.append(f"condition number {unc['condition_number']:.3g}: the data fix only its combination "
+                       f"with {others}")
         entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
+        if "to_minimum" in unc and math.isfinite(unc["to_minimum"][i]):
+            entry["to_minimum"] = float(unc["to_minimum"][i])
         if why:
             entry["why"] = "; ".join(why)
         out[name] = entry
@@ -653,9 +674,15 @@ def misfit_notes(result: Result) -> list:
     if not missed:
         return []
     rms, sigma = missed[0]
+    untried = [n for n in REMEDIES if n not in result.names]
+    layers = [n for n, _ in result.parameters.values if n.startswith("layer")]
+    if not layers:
+        untried.append("internal layers ([[tissue.layers]])")
+    elif not set(layers) & set(result.names):
+        untried.append("layerI_depth_mm, layerI_force_N")
+    remedy = f"free more parameters ({', '.join(untried)}) or check the model" if untried else "check the model"
     return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): its force misses by "
-            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; free more parameters (friction_scale, "
-            f"contact_mm, force_bias_N, cutting_force_N, layers) or check the model"]
+            f"{rms:.3g} N RMS where the sensor noise is {sigma:.3g} N; {remedy}"]
 
 
 def identifiability_notes(result: Result) -> list:
@@ -667,14 +694,14 @@ def identifiability_notes(result: Result) -> list:
 
 def early_stop_notes(result: Result) -> list:
     """A line when the first reference's best swarm stopped at its fit target, above the fitness minimum:
-    its intervals are the curvature there, not the distance of the estimate from the minimum."""
+    its intervals are widened to cover the estimate's distance from the minimum."""
     best = _best(result, 0)
     if result.stop_reason[best] != "fit_target":
         return []
     j, target = result.fitness[best], result.target[best]
     return [f"the best swarm stopped at its fit target (J = {j:.3g} <= {target:.3g}) before the fitness minimum: "
-            "the 95 % intervals describe the curvature at that estimate, not its distance from the minimum "
-            "(--polish goes on to the minimum)"]
+            "its 95 % intervals are widened to cover the Gauss–Newton step to the minimum ('to_minimum'); "
+            "--polish goes on to the minimum"]
 
 
 def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
@@ -729,7 +756,7 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
         "wall_s": res.wall_s,
         "compile_s": res.compile_s,
     }
-    notes = [uncertainty.warning(unc["uncertainty"])] + identifiability_notes(polished)
+    notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
                      "intervals assume the least-squares optimum")

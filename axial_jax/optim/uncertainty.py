@@ -136,26 +136,60 @@ def residuals(engine, signals, estimate, objective, base, pset: params_lib.Param
     return (np.asarray(r, float)[:, mask], np.moveaxis(np.asarray(tangents, float), 0, -1)[:, mask], groups)
 
 
+WEAK_SHARE = 0.25
+"""A parameter whose share of the least-determined relative direction (the unit eigenvector of the
+smallest eigenvalue) exceeds this is among those the data fix only in combination."""
+
+
+def step_to_minimum(r, jac) -> np.ndarray:
+    """(R, p) the Gauss–Newton step ``−(JᵀJ)⁺Jᵀr`` from the estimate to the least-squares minimum."""
+    r, jac = np.asarray(r, float), np.asarray(jac, float)
+    hess = np.einsum("rni,rnj->rij", jac, jac)
+    grad = np.einsum("rni,rn->ri", jac, r)
+    return -np.einsum("rij,rj->ri", np.linalg.pinv(hess, hermitian=True), grad)
+
+
+def weakest(jac, estimate) -> np.ndarray:
+    """(p,) whether each parameter takes part in the least-determined relative direction of row 0."""
+    jac, estimate = np.asarray(jac, float)[0], np.asarray(estimate, float)
+    scale = np.where(estimate != 0, estimate, 1.0)
+    _, vectors = np.linalg.eigh((jac.T @ jac) * scale[:, None] * scale[None, :])
+    return np.abs(vectors[:, 0]) > WEAK_SHARE
+
+
 def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta) -> dict:
-    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,)."""
+    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,).
+
+    An estimate short of the least-squares minimum (a swarm stopped at its fit target or by its stall
+    rule) has an interval widened to cover the Gauss–Newton step to that minimum (``to_minimum``): the
+    curvature's interval alone would be about an estimate that is not the minimum. ``weak`` lists the
+    parameters the data fix only in combination when the condition number exceeds
+    :data:`CONDITION_WARNING`.
+    """
     signals = reference.signals(engine.scene.dt)
     r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
     u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None])
     names = [n for n, on in (("force_N", objective.use_force), ("deformation_mm", objective.use_deformation)) if on]
     scales = {"force_N": objective.force_scale_N, "deformation_mm": objective.deformation_scale_mm}
     std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
+    step = step_to_minimum(r, jac)[0]
+    ci95 = np.stack([ci95[:, 0] - np.maximum(-step, 0), ci95[:, 1] + np.maximum(step, 0)], axis=-1)
     norms = np.linalg.norm(jac[0], axis=0)
     dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
-    std[dead], ci95[dead] = np.inf, (-np.inf, np.inf)
-    return {"std": std, "ci95": ci95,
-            "correlation": u.correlation_matrix[0], "condition_number": float(u.condition_number[0]),
+    std[dead], ci95[dead], step[dead] = np.inf, (-np.inf, np.inf), np.nan
+    cond = float(u.condition_number[0])
+    weak = [n for n, w in zip(pset.free, weakest(jac, theta)) if w] if cond > CONDITION_WARNING else []
+    return {"std": std, "ci95": ci95, "to_minimum": step,
+            "correlation": u.correlation_matrix[0], "condition_number": cond, "weak": weak,
             "noise_std": {n: float(sd * scales[n]) for n, sd in zip(names, u.noise[0])}, "uncertainty": u}
 
 
-def warning(u: Uncertainty, row=0):
-    """A one-line warning when the row's condition number is large, else None."""
+def warning(u: Uncertainty, row=0, weak=()):
+    """A one-line warning when the row's condition number is large (naming ``weak``, the parameters the
+    data fix only in combination), else None."""
     cond = float(u.condition_number[row])
     if cond > CONDITION_WARNING:
+        which = ", ".join(weak) if weak else "the parameters"
         return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only a combination "
-                f"of the parameters; their intervals are wide")
+                f"of {which}; their intervals are wide")
     return None

@@ -10,6 +10,7 @@ import datetime
 import json
 import math
 import platform
+import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -80,7 +81,8 @@ def jsonable(obj):
 def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, texts: dict = None):
     """Write ``result.json`` (+ ``history.npz``-style arrays and PNG figures) as one whole result.
 
-    An earlier result in ``out_dir`` is replaced in one step (:func:`axial_jax.output.atomic.directory`);
+    An earlier result in ``out_dir`` is replaced in one step (:func:`axial_jax.output.atomic.directory`), and a
+    line on stderr says so and when it was written;
     a directory holding other files is refused.
 
     Args:
@@ -98,6 +100,7 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, text
         if jax.process_index() != 0:  # multi-host: one writer
             return
         outputs.replaceable(out_dir, "result directory")
+        replaced = earlier(out_dir)
         result = dict(result)
         result.setdefault("created", datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"))
         result.setdefault("versions", versions())
@@ -109,8 +112,25 @@ def write(out_dir, result: dict, arrays: dict = None, figures: dict = None, text
             for name, text in (texts or {}).items():
                 (stage / name).write_text(text, encoding="utf-8")
             (stage / "result.json").write_text(json.dumps(jsonable(result), indent=2) + "\n")
+        if replaced:
+            print(f"axial-jax: replacing {out_dir} (written {replaced})", file=sys.stderr)
     finally:
         plots.close(figures or {})
+
+
+def earlier(out_dir):
+    """When the result in ``out_dir`` was written (its ``created``, else its file's time), or None if none is."""
+    path = Path(out_dir) / "result.json"
+    if not path.is_file():
+        return None
+    try:
+        created = json.loads(path.read_text()).get("created")
+    except (OSError, ValueError, AttributeError):
+        created = None
+    if isinstance(created, str):
+        return created
+    stamp = datetime.datetime.fromtimestamp(path.stat().st_mtime, datetime.timezone.utc)
+    return stamp.strftime("%Y-%m-%d %H:%M:%S UTC")
 
 
 def save_identification(result, out_dir, context: dict = None, truth: dict = None):
