@@ -3,7 +3,23 @@
 The public API, in the order data flows: scene -> rollout -> fitness ->
 optimizer -> results -> reports. Units: mm·s·N at every user-facing surface,
 SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scene_config,
-IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`).
+IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`),
+with the command line's defaults. Quick start (the README's; ``tests/test_readme.py`` runs it)::
+
+    import dataclasses
+
+    import axial_jax as aj
+
+    scene = aj.Scene()                       # the bundled prostate-puncture scene
+    config = scene.default_config()          # its tissue, friction, drive and rig
+    truth = dataclasses.replace(config, tissue=dataclasses.replace(config.tissue, k_N_per_mm=2.0, c_Ns_per_mm=0.9))
+    reference = aj.simulate(scene, truth, aj.Protocol(depth_mm=10.0), force_noise_N=0.02, deformation_noise_mm=0.01,
+                            seed=1)          # a twin's recording; a rig's file: aj.read_csv("puncture.csv")
+    result = aj.identify(reference, scene, config, aj.IdentifyConfig())  # the command line's defaults
+    print(result.summary())
+    k = result.to_dict()["parameters"]["k_N_per_mm"]  # value, std, ci95, identifiable, ...
+    print(k["value"], k["ci95"], k["identifiable"])
+    result.save("results/python")            # the directory `axial-jax identify` writes
 """
 
 import contextlib

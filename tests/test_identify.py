@@ -38,6 +38,11 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
     assert np.all(np.diff(result.history_fitness, axis=0) <= 0)
     assert not result.force_only and result.rollout_steps > 0
     assert any(w.startswith("the best swarm stopped at its fit target") for w in result.warnings)
+    table = identification.identifiability(result)
+    for name, truth in TRUTH.items():  # stopped short of the minimum, the intervals still reach the truth
+        lo, hi = table[name]["ci95"]
+        assert lo <= truth <= hi and table[name]["identifiable"]
+        assert abs(table[name]["value"] + table[name]["to_minimum"] - truth) < abs(table[name]["value"] - truth)
 
 
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
@@ -83,3 +88,45 @@ def test_reference_beyond_the_limit_switch_is_rejected(scene, scene_config, engi
 def test_bad_bounds(bounds, message):
     with pytest.raises(InputError, match=message):
         identification.Bounds(**bounds)
+
+
+def _fake(names, values=(), uncertainty=None, rms=1.0):
+    """A one-reference result with what the identifiability and misfit notes read."""
+    from types import SimpleNamespace
+
+    from axial_jax.model import parameters
+
+    pset = SimpleNamespace(free=tuple(names), lower=(0.0,) * len(names), upper=(10.0,) * len(names),
+                           values=tuple((n, 1.0) for n in (*names, *values)))
+    ref = Reference(np.arange(200) * 1e-3, np.linspace(0, 10, 200), np.sin(np.linspace(0, 3, 200)) * 5)
+    assert parameters.OFFSETS  # offsets are judged against their box, magnitudes against their value
+    return SimpleNamespace(parameters=pset, names=tuple(names), estimates=np.ones((1, len(names))),
+                           fitness=np.zeros(1), row=np.zeros(1, int), uncertainty=[uncertainty],
+                           references=[ref], fits=[{"force_rms_N": rms}], row_best=lambda row=0: np.ones(len(names)))
+
+
+def test_a_misfit_names_only_remedies_not_yet_taken():
+    taken = ("k_N_per_mm", "friction_scale", "contact_mm", "force_bias_N", "cutting_force_N")
+    [note] = identification.misfit_notes(_fake(taken))
+    remedy = note.split("free more parameters (")[1]
+    assert "puncture_force_N" in remedy and not any(n in remedy for n in taken[1:])
+    [note] = identification.misfit_notes(_fake(taken, values=("layer1_depth_mm", "layer1_force_N")))
+    assert "layerI_depth_mm" in note
+    [note] = identification.misfit_notes(_fake((*taken, "puncture_force_N", "layer1_depth_mm"),
+                                                values=("layer1_force_N",)))
+    assert note.endswith("; check the model")
+
+
+def test_a_parameter_of_an_ill_conditioned_combination_is_not_identifiable():
+    names = ("k_N_per_mm", "c_Ns_per_mm", "force_bias_N")
+    unc = {"std": np.full(3, 1e-4), "ci95": np.array([[0.9999, 1.0001]] * 3), "correlation": np.eye(3),
+           "condition_number": 2.9e6, "weak": ["k_N_per_mm", "force_bias_N"], "to_minimum": np.zeros(3)}
+    table = identification.identifiability(_fake(names, uncertainty=unc))
+    assert table["c_Ns_per_mm"]["identifiable"] is True  # a narrow interval outside the weak combination
+    for name, other in (("k_N_per_mm", "force_bias_N"), ("force_bias_N", "k_N_per_mm")):
+        assert table[name]["identifiable"] is False and "condition number 2.9e+06" in table[name]["why"]
+        assert other in table[name]["why"]
+    from axial_jax.optim import uncertainty
+
+    u = uncertainty.Uncertainty(*[None] * 4, np.array([2.9e6]), *[None] * 3)
+    assert "k_N_per_mm, force_bias_N" in uncertainty.warning(u, weak=unc["weak"])

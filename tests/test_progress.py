@@ -83,3 +83,14 @@ def test_counting_advances_one_batch_per_traces_call_and_passes_the_rest_through
     bar.close("done")
     assert engine.name == "fake" and bar.n == 2
     assert log.getvalue().splitlines()[-1].startswith("velocity: done (2/2 sweeps")
+
+
+def test_a_log_tells_the_count_and_the_time_left_while_the_work_advances(monkeypatch):
+    monkeypatch.setattr(progress, "LINE_EVERY_S", 0.0)
+    log = io.StringIO()
+    bar = progress.Progress("identify", 10, "iteration", file=log)
+    bar.running()
+    bar.update(1, "best J 0.5")
+    bar.close("stall at 1/10")
+    line = log.getvalue().splitlines()[1]
+    assert line.startswith("identify: 1/10 iterations, ") and " s left; best J 0.5" in line

@@ -649,9 +649,9 @@ def identifiability(result: Result, row: int = 0) -> dict:
         weak = unc.get("weak", ())
         if name in weak:
             ok = False
-            others = ", ".join(n for n in weak if n != name) or "the others"
-            why.append(f"condition number {unc['condition_number']:.3g}: the data fix only its combination "
-                       f"with {others}")
+            others = ", ".join(n for n in weak if n != name)
+            why.append(f"condition number {unc['condition_number']:.3g}: the data fix only "
+                       + (f"its combination with {others}" if others else "it relative to the others, poorly"))
         entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
         if "to_minimum" in unc and math.isfinite(unc["to_minimum"][i]):
             entry["to_minimum"] = float(unc["to_minimum"][i])

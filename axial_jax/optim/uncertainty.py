@@ -149,12 +149,22 @@ def step_to_minimum(r, jac) -> np.ndarray:
     return -np.einsum("rij,rj->ri", np.linalg.pinv(hess, hermitian=True), grad)
 
 
-def weakest(jac, estimate) -> np.ndarray:
-    """(p,) whether each parameter takes part in the least-determined relative direction of row 0."""
-    jac, estimate = np.asarray(jac, float)[0], np.asarray(estimate, float)
-    scale = np.where(estimate != 0, estimate, 1.0)
-    _, vectors = np.linalg.eigh((jac.T @ jac) * scale[:, None] * scale[None, :])
-    return np.abs(vectors[:, 0]) > WEAK_SHARE
+def conditioning(jac, scale) -> tuple:
+    """(condition number, (p,) whether each parameter takes part in the least-determined direction) of
+    row 0's ``JᵀJ`` in parameters divided by ``scale`` (unit-free)."""
+    jac, scale = np.asarray(jac, float)[0], np.asarray(scale, float)
+    values, vectors = np.linalg.eigh((jac.T @ jac) * scale[:, None] * scale[None, :])
+    cond = values[-1] / values[0] if values[0] > 0 else np.inf
+    return float(cond), np.abs(vectors[:, 0]) > WEAK_SHARE
+
+
+def _scales(pset: params_lib.ParameterSet, theta) -> np.ndarray:
+    """Each parameter's own scale: its value for a magnitude, its box for an offset (contact, tare), whose
+    value may sit at zero."""
+    theta = np.asarray(theta, float)
+    box = np.asarray(pset.upper, float) - np.asarray(pset.lower, float)
+    offset = np.array([n in params_lib.OFFSETS for n in pset.free])
+    return np.where(offset, box, np.where(theta != 0, theta, 1.0))
 
 
 def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta) -> dict:
@@ -162,8 +172,9 @@ def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta)
 
     An estimate short of the least-squares minimum (a swarm stopped at its fit target or by its stall
     rule) has an interval widened to cover the Gauss–Newton step to that minimum (``to_minimum``): the
-    curvature's interval alone would be about an estimate that is not the minimum. ``weak`` lists the
-    parameters the data fix only in combination when the condition number exceeds
+    curvature's interval alone would be about an estimate that is not the minimum. The condition number
+    is that of ``JᵀJ`` in parameters relative to their value, an offset's (contact, tare) to its box;
+    ``weak`` lists the parameters the data fix only in combination when it exceeds
     :data:`CONDITION_WARNING`.
     """
     signals = reference.signals(engine.scene.dt)
@@ -177,8 +188,9 @@ def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta)
     norms = np.linalg.norm(jac[0], axis=0)
     dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
     std[dead], ci95[dead], step[dead] = np.inf, (-np.inf, np.inf), np.nan
-    cond = float(u.condition_number[0])
-    weak = [n for n, w in zip(pset.free, weakest(jac, theta)) if w] if cond > CONDITION_WARNING else []
+    cond, weakest = conditioning(jac, _scales(pset, theta))
+    u = u._replace(condition_number=np.array([cond]))
+    weak = [n for n, w in zip(pset.free, weakest) if w] if cond > CONDITION_WARNING else []
     return {"std": std, "ci95": ci95, "to_minimum": step,
             "correlation": u.correlation_matrix[0], "condition_number": cond, "weak": weak,
             "noise_std": {n: float(sd * scales[n]) for n, sd in zip(names, u.noise[0])}, "uncertainty": u}
@@ -189,7 +201,7 @@ def warning(u: Uncertainty, row=0, weak=()):
     data fix only in combination), else None."""
     cond = float(u.condition_number[row])
     if cond > CONDITION_WARNING:
-        which = ", ".join(weak) if weak else "the parameters"
-        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only a combination "
-                f"of {which}; their intervals are wide")
+        which = f"the one {', '.join(weak)} take{'s' if len(weak) == 1 else ''} part in" if weak else "some"
+        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only combinations of the "
+                f"parameters, {which} poorly; {'its' if len(weak) == 1 else 'their'} intervals are wide")
     return None

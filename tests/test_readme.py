@@ -1,0 +1,57 @@
+"""What a newcomer reads runs as written: the Python quick start of the README and of ``axial_jax``'s
+docstring; the library's defaults are the command line's; a run says what it replaces."""
+
+import json
+import re
+import textwrap
+from argparse import Namespace
+from pathlib import Path
+
+import axial_jax
+from axial_jax.cli.identify import configure
+from axial_jax.identification import driver as identification
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _readme_quick_start() -> str:
+    section = README.read_text().split("## From Python\n", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def _docstring_quick_start() -> str:
+    block = axial_jax.__doc__.split("Quick start", 1)[1].split("::\n", 1)[1]
+    return textwrap.dedent(block)
+
+
+def test_the_quick_start_runs_as_written_and_saves_what_the_cli_writes(tmp_path, monkeypatch, capsys):
+    code = _readme_quick_start()
+    assert code.strip() == _docstring_quick_start().strip()  # one quick start: the README's is the docstring's
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out.splitlines()
+    assert printed[0].startswith("k_N_per_mm = ") and "(95 % intervals)" in printed[0]
+    saved = json.loads((tmp_path / "results/python/result.json").read_text())
+    for key in ("config", "device", "engine", "scene", "reference", "parameters", "versions"):
+        assert key in saved
+    k = saved["parameters"]["k_N_per_mm"]
+    assert k["ci95"][0] <= 2.0 <= k["ci95"][1] and k["identifiable"]  # the twin's truth is inside
+
+
+def test_the_library_defaults_are_the_command_lines():
+    flags = dict(particles=None, iterations=None, fit_target=None, levy_beta=None, levy_alpha0=None, stall=None,
+                 objective=None, repeats=None, seed=None, noise_floor_factor=None, fit=None, bounds=None)
+    for reference in (None, "puncture.csv"):
+        assert configure(Namespace(reference=reference, **flags), {}) == identification.IdentifyConfig()
+    assert identification.IdentifyConfig().pso.fit_target == 0.0
+
+
+def test_a_run_that_replaces_a_result_says_so_and_from_when(tmp_path, capsys):
+    from axial_jax.output import results
+
+    out = tmp_path / "identify"
+    results.write(out, {"answer": 1})
+    assert capsys.readouterr().err == ""  # a new directory replaces nothing
+    created = json.loads((out / "result.json").read_text())["created"]
+    results.write(out, {"answer": 2})
+    assert capsys.readouterr().err == f"axial-jax: replacing {out} (written {created})\n"
