@@ -183,10 +183,17 @@ def tissue(r):
     return fig
 
 
-def fit(reference, fitted):
-    """Recorded and fitted force against needle displacement, the residual below."""
+def fit(reference, fitted, contact_mm=None):
+    """Recorded and fitted force against the recorded needle position, the residual below; with
+    ``contact_mm`` (where the tip meets the surface) the contact marked and the insertion depth on top."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     x = reference.x_mm
+    if contact_mm is not None:
+        for ax in (top, bottom):
+            ax.axvline(contact_mm, color="k", ls=":", lw=1,
+                       label=f"contact: the tip meets the surface at x = {contact_mm:.3g} mm" if ax is top else None)
+        depth = top.secondary_xaxis("top", functions=(lambda v: v - contact_mm, lambda d: d + contact_mm))
+        depth.set_xlabel("insertion depth below the surface (mm)")
     top.plot(x, reference.force_N, lw=0.8, color="0.4", label=f"recorded ({len(x)} samples)")
     top.plot(x, fitted["force_fit_N"], lw=1.2, color="C1",
              label=f"fitted twin (R² {fitted['force_r2']:.4f}, RMS {fitted['force_rms_N']:.3g} N)")
@@ -196,7 +203,7 @@ def fit(reference, fitted):
     bottom.plot(x, reference.force_N - fitted["force_fit_N"], lw=0.6, color="C0")
     bottom.axhline(0, color="k", lw=0.8)
     bottom.set_ylabel("residual (N)")
-    bottom.set_xlabel("needle displacement x (mm)")
+    bottom.set_xlabel("needle position x as recorded (mm)")
     for ax in (top, bottom):
         _plain(ax)
         ax.grid(True, alpha=0.3)
@@ -213,11 +220,12 @@ def landscape(land, truth=None, estimate=None, title="Fitness landscape"):
     cs = ax.contourf(land.k_N_per_mm, land.c_Ns_per_mm, level, levels=30, cmap="viridis")
     fig.colorbar(cs, ax=ax, label="log10 fitness J")
     k, c, _ = land.minimum
-    ax.plot([k], [c], "rx", ms=9, label="grid minimum")
     if truth:
-        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=12, mew=2, label="truth")
+        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=10, mew=1.5, label="truth", zorder=3)
     if estimate is not None:
-        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate")
+        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate", zorder=3)
+    ax.plot([k], [c], "s", mfc="none", mec="r", ms=13, mew=2, zorder=4,  # drawn last: visible on the truth
+            label=f"grid minimum (k {k:.4g} N/mm, c {c:.4g} N·s/mm)")
     ax.set_xlabel("k (N/mm)")
     ax.set_ylabel("c (N·s/mm)")
     ax.set_title(title)
@@ -239,7 +247,10 @@ def identification(result, truth=None, objective=None) -> dict:
         figures["scatter.png"] = scatter(result.estimates[:, 0], result.estimates[:, 1], truth,
                                          names=result.names[:2], interval=interval)
     if result.fits and result.references and one:
-        figures["fit.png"] = fit(result.references[0], result.fits[0])
+        best = result.row_best(0)
+        contact = best[result.names.index("contact_mm")] if "contact_mm" in result.names else \
+            result.parameters.value("contact_mm")
+        figures["fit.png"] = fit(result.references[0], result.fits[0], float(contact))
     return figures
 
 
@@ -345,8 +356,10 @@ def velocity_fine(sweep, fit, best, where=""):
     v = np.linspace(*fit.domain, 400)
     b.plot(sweep.velocity_mm_s, sweep.deviation_mm, "o", ms=3, alpha=0.5, label="group means")
     b.plot(v, fit(v), lw=1.5, label=f"degree-{fit.degree} fit f(v), R² = {fit.r2:.4f}")
+    searches = len(best.searches_mm_s)
     b.plot([best.velocity_mm_s], [best.deviation_mm], "r*", ms=12,
-           label=f"CS-PSO minimum {best.velocity_mm_s:.3f} ± {best.velocity_std_mm_s:.3f} mm/s")
+           label=f"CS-PSO minimum of f: {best.velocity_mm_s:.3f} mm/s\n(mean of {searches} searches, SD "
+                 f"{best.velocity_std_mm_s:.3f} mm/s:\nthe searches' spread, not the optimum's uncertainty)")
     b.set_title("(b) fitted f(v) and its minimum")
     b.legend(loc="best", fontsize=8)
     for ax in (a, b):
