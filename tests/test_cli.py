@@ -211,3 +211,24 @@ def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
         del r["wall_s"], r["created"]
     assert written[0] == written[1] and written[0]["command"] == "velocity"
     assert sorted(p.name for p in (tmp_path / "py").iterdir()) == ["result.json", "velocity_fine.png"]
+
+
+def test_result_save_writes_what_identify_writes_but_the_command(reference_csv, tmp_path, capsys):
+    from axial_jax.identification import driver as identification
+    from axial_jax.model.scene import Scene
+    from axial_jax.optim import pso
+
+    assert cli.main(["identify", "--reference", str(reference_csv), "--out", str(tmp_path / "cli"), *SMALL]) == 0
+    scene = Scene()
+    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=3, fit_target=0.0,
+                                                             stall_iterations=15), repeats=2)
+    with pytest.warns(UserWarning, match="iteration cap"):
+        result = identification.identify(read_csv(reference_csv), scene, scene.default_config(), config,
+                                         progress=False)
+    result.save(tmp_path / "py")
+    cli_json, py_json = (json.loads((tmp_path / d / "result.json").read_text()) for d in ("cli", "py"))
+    assert cli_json.pop("command") == "identify" and cli_json["reference"].pop("file") == str(reference_csv)
+    for r in (cli_json, py_json):
+        for key in ("created", "wall_s", "compile_s", "diagnostics_s", "compile_ahead_s", "rollout_steps_per_s"):
+            del r[key]
+    assert cli_json == py_json

@@ -42,7 +42,7 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
     for name, truth in TRUTH.items():  # stopped short of the minimum, the intervals still reach the truth
         lo, hi = table[name]["ci95"]
         assert lo <= truth <= hi and table[name]["identifiable"]
-        assert abs(table[name]["value"] + table[name]["to_minimum"] - truth) < abs(table[name]["value"] - truth)
+        assert abs(table[name]["value"] + table[name]["to_minimum"] - truth) < 1e-3 * truth  # the step's end
 
 
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
