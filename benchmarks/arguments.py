@@ -28,7 +28,9 @@ def cpu_estimate(name: str, steps_by_engine: dict, what: str) -> str | None:
     seconds = sum(n / CPU_STEPS_PER_S[engine] for engine, n in steps_by_engine.items())
     if seconds < 60:
         return None
-    return (f"{name}: running on the CPU a job sized for a GPU ({what}): expect about {seconds / 60:.0f} min at "
+    hours = f" ({seconds / 3600:.0f} h)" if seconds >= 7200 else ""
+    return (f"{name}: running on the CPU a job sized for a GPU ({what}): expect up to about {seconds / 60:.0f} "
+            f"min{hours} at "
             f"the 2-core CPU's rollout-steps/s ({', '.join(f'{e} {CPU_STEPS_PER_S[e] / 1e6:g} M' for e in steps_by_engine)}), "
             f"plus the compiles")
 

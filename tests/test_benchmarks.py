@@ -82,3 +82,12 @@ def test_bad_input_exits_2_and_writes_nothing(script, argv, tmp_path, capsys, re
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"{script}: error:") and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_gpu_sized_job_on_a_cpu_says_up_front_how_long_it_takes(repeat_stats):
+    import arguments
+
+    paper = arguments.cpu_estimate("repeat_stats", {"mjx": 150 * 100 * 8006 * 100}, "150 × 100 rollouts")
+    assert paper.startswith("repeat_stats: running on the CPU a job sized for a GPU (150 × 100 rollouts)")
+    assert "up to about 1177 min (20 h)" in paper  # 1.2e11 rollout-steps at 0.17 M/s
+    assert arguments.cpu_estimate("repeat_stats", {"reduced": 5 * 20 * 3905 * 100}, "small") is None
