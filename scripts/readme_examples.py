@@ -90,7 +90,7 @@ def check(out_dir: str, stderr: str) -> list:
     for remedy in re.findall(r"free more parameters \(([^)]*)\)", stderr):
         if free & {n.strip() for n in remedy.split(",")}:
             problems.append(f"a misfit warning names parameters already free: {remedy}")
-    for weak in re.findall(r"condition number [^:]*: [^;]*the one ([\w, ]+) takes? part in", stderr):
+    for weak in re.findall(r"condition number [^:]*: the data barely fix the combination of ([\w, ]+);", stderr):
         for name in (n.strip() for n in weak.split(",")):
             if table.get(name, {}).get("identifiable"):
                 problems.append(f"{name} is called ill-conditioned and identifiable at once")

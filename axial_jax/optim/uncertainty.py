@@ -201,7 +201,7 @@ def warning(u: Uncertainty, row=0, weak=()):
     data fix only in combination), else None."""
     cond = float(u.condition_number[row])
     if cond > CONDITION_WARNING:
-        which = f"the one {', '.join(weak)} take{'s' if len(weak) == 1 else ''} part in" if weak else "some"
-        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only combinations of the "
-                f"parameters, {which} poorly; {'its' if len(weak) == 1 else 'their'} intervals are wide")
+        which = f"the combination of {', '.join(weak)}" if weak else "a combination of the parameters"
+        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data barely fix {which}; "
+                f"{'its' if len(weak) == 1 else 'their'} intervals are wide")
     return None
