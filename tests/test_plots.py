@@ -86,3 +86,52 @@ def test_tissue_joins_each_estimate_to_its_own_truth_and_names_the_preset():
     ax = plots.tissue(r).axes[0]
     assert "pig_kidney" in ax.get_title() and "repeats" not in ax.get_title()
     assert sum(len(line.get_xdata()) == 2 for line in ax.get_lines()) == 2  # truth -> estimate, per trial
+
+
+def test_the_fit_marks_the_contact_and_gives_the_depth_below_the_surface():
+    from axial_jax.data.reference import Reference
+
+    x = np.linspace(0.0, 80.0, 50)
+    force = np.clip(x - 20.0, 0, None) * 0.1
+    fig = plots.fit(Reference(np.arange(50) * 0.1, x, force),
+                    {"force_fit_N": force, "force_r2": 1.0, "force_rms_N": 0.0}, contact_mm=20.0)
+    top = fig.axes[0]
+    assert any("the tip meets the surface at x = 20 mm" in t.get_text() for t in top.get_legend().get_texts())
+    fig.canvas.draw()
+    [depth] = [a for a in top.child_axes if "depth below the surface" in a.get_xlabel()]
+    ticks = {float(t.get_text().replace("−", "-")) for t in depth.get_xticklabels() if t.get_text()}
+    assert 0.0 in ticks and 60.0 in ticks  # the 60 mm insertion reads as 0-60 mm deep, contact at 0
+
+
+def test_the_grid_minimum_is_drawn_over_the_truth_with_its_values():
+    from types import SimpleNamespace
+
+    k, c = np.linspace(1.6, 3.2, 5), np.linspace(0.1, 2.0, 5)
+    fitness = 1 + (k[None, :] - 2.0) ** 2 + (c[:, None] - 0.575) ** 2
+    land = SimpleNamespace(k_N_per_mm=k, c_Ns_per_mm=c, fitness=fitness, minimum=(2.0, 0.575, 1.0))
+    ax = plots.landscape(land, truth={"k_N_per_mm": 2.0, "c_Ns_per_mm": 0.575}).axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    minimum = lines["grid minimum (k 2 N/mm, c 0.575 N·s/mm)"]
+    assert minimum.get_zorder() > lines["truth"].get_zorder() and minimum.get_markersize() > lines["truth"].get_markersize()
+
+
+class _Cubic:
+    """A fitted f(v) as velocity_fine reads it."""
+
+    domain, degree, r2 = (10.0, 15.0), 2, 1.0
+
+    def __call__(self, v):
+        return 1.7 + 0.01 * (v - 12.5) ** 2
+
+
+def test_the_velocity_optimum_says_its_spread_is_the_searches_not_an_uncertainty():
+    from types import SimpleNamespace
+
+    v = np.linspace(10, 15, 6)
+    sweep = SimpleNamespace(velocity_mm_s=v, deviation_mm=_Cubic()(v), std_mm=np.full(6, 0.003),
+                            runs_mm=np.ones((6, 5)))
+    best = SimpleNamespace(velocity_mm_s=12.5, deviation_mm=1.7, velocity_std_mm_s=0.001,
+                           searches_mm_s=np.full(10, 12.5))
+    label = [t.get_text() for t in plots.velocity_fine(sweep, _Cubic(), best).axes[1].get_legend().get_texts()][-1]
+    assert "±" not in label and "mean of 10 searches, SD 0.001 mm/s" in label
+    assert "not the optimum's uncertainty" in label
