@@ -20,7 +20,6 @@ import time
 import warnings
 
 import generator
-import numpy as np
 from arguments import Parser, positive_int, run_script
 
 from axial_jax.data import events

@@ -38,7 +38,7 @@ from axial_jax import units
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
-from axial_jax.engines import choice, rollout
+from axial_jax.engines import choice, rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import joint as joint_lib
 from axial_jax.model import parameters as params_lib
@@ -57,6 +57,9 @@ IDENTIFIABLE_RELATIVE = 0.1
 
 IDENTIFIABLE_BOX = 0.05
 """An offset (contact, tare) is identifiable when its 95 % half-width is below this fraction of its box."""
+
+REMEDIES = ("friction_scale", "contact_mm", "force_bias_N", "cutting_force_N", "puncture_force_N")
+"""The nuisance parameters a misfit warning suggests freeing (those not free already)."""
 
 CORRELATED = 0.95
 """|correlation| above which two parameters are reported as traded against each other."""
@@ -106,7 +109,9 @@ class IdentifyConfig:
 
     Attributes:
       pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01,
-        β = 2); the stall rule is on by default (15 iterations below 0.1 % relative progress).
+        β = 2), with the fit target 0 and the stall rule on (15 iterations below 0.1 % relative
+        progress): the paper's J <= 0.1 is an absolute number of its own twin setup and stops short of
+        the minimum, so the stall rule decides (the command line's defaults are these).
       objective: fitness definition (ITAE over force and deformation by default).
       fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
       bounds: boxes that replace the free parameters' default boxes.
@@ -125,7 +130,7 @@ class IdentifyConfig:
         noise floor starts afresh while at least the stall window of iterations is left; None: never.
     """
 
-    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(stall_iterations=15))
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
     objective: Objective = field(default_factory=Objective)
     fit: tuple = params_lib.DEFAULT_FIT
     bounds: Bounds = field(default_factory=Bounds)
@@ -189,6 +194,7 @@ class Result:
     recording_files: list = None  # each recording's file, where it came from one (the CLI's)
     information: dict = None  # a joint fit's n_free, n_samples, AIC and BIC over every recording
     unsupported: list = field(default_factory=list)  # why the data cannot support the estimate (the summary says)
+    context: dict = None  # what result.json records of the run: config, device, engine, scene, reference
 
     @property
     def names(self) -> tuple:
@@ -330,11 +336,12 @@ class Result:
         return "\n".join(lines) + "\n"
 
     def save(self, out_dir, context: dict = None, truth: dict = None):
-        """The result directory (:func:`axial_jax.output.results.save_identification`): result.json with
-        ``context``, history.npz, fit.csv and the figures."""
+        """The result directory (:func:`axial_jax.output.results.save_identification`): result.json with the
+        run's own ``context`` (configuration, device, engine, scene, reference) and ``context`` (the command
+        line adds ``command``), history.npz, fit.csv and the figures."""
         from axial_jax.output import results
 
-        results.save_identification(self, out_dir, context, truth)
+        results.save_identification(self, out_dir, {**(self.context or {}), **(context or {})}, truth)
 
     def summary(self) -> str:
         """One line: the estimates with their intervals, how the swarms stopped, the time."""
@@ -624,6 +631,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if capped:
         notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "
                      f"reaching the fit target or stalling: raise --iterations or check the model")
+    described = [{"samples": len(r.t_s), "columns": list(r.columns)} for r in refs]
     result = Result(
         parameters=search,
         estimates=best_x[-1],
@@ -644,6 +652,9 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         layout=lay,
         restarts=search_run.restarts,
         unsupported=unsupported,
+        context={"config": config, "device": sharding.device_name(), "engine": engine.name,
+                 "scene": {"path": str(scene.path), "config": scene_config},
+                 "reference": described[0] if len(described) == 1 else described},
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
@@ -788,8 +799,10 @@ def information(references, fits, objective: Objective, n_free: int) -> dict:
 
 
 def identifiability(result: Result, row: int = 0) -> dict:
-    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval, and
-    whether the recording determines it (and why not)."""
+    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval (widened to
+    cover ``to_minimum``, the Gauss–Newton step to the least-squares minimum), and whether the recording
+    determines it (and why not: a wide interval, a correlation, or a share of an ill-conditioned
+    combination)."""
     pset, unc = result.parameters, (result.uncertainty or [None] * (row + 1))[row]
     estimate = result.row_best(row)
     out = {}
@@ -817,7 +830,15 @@ def identifiability(result: Result, row: int = 0) -> dict:
         for j, other in enumerate(pset.free):
             if j != i and abs(corr[i][j]) > CORRELATED:
                 why.append(f"correlated {corr[i][j]:+.3f} with {other}")
+        weak = unc.get("weak", ())
+        if name in weak:
+            ok = False
+            others = ", ".join(n for n in weak if n != name)
+            why.append(f"condition number {unc['condition_number']:.3g}: the data fix only "
+                       + (f"its combination with {others}" if others else "it relative to the others, poorly"))
         entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
+        if "to_minimum" in unc and math.isfinite(unc["to_minimum"][i]):
+            entry["to_minimum"] = float(unc["to_minimum"][i])
         if why:
             entry["why"] = "; ".join(why)
         out[name] = entry
@@ -851,9 +872,16 @@ def misfit_notes(result: Result, objective: Objective = None) -> list:
             missed.append(misses)
     if not missed:
         return []
+    free = {params_lib.base_name(n) for n in result.names}
+    untried = [n for n in REMEDIES if n not in free]
+    layers = [n for n, _ in result.parameters.values if n.startswith("layer")]
+    if not layers:
+        untried.append("internal layers (--layers auto, or [[tissue.layers]])")
+    elif not set(layers) & free:
+        untried.append("layerI_depth_mm, layerI_force_N, layerI_stiffness_N_per_mm")
+    remedy = f"free more parameters ({', '.join(untried)}) or check the model" if untried else "check the model"
     return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
-            "free more parameters (friction_scale, contact_mm, force_bias_N, cutting_force_N, layers) or check "
-            "the model"]
+            f"{remedy}"]
 
 
 def identifiability_notes(result: Result) -> list:
@@ -865,14 +893,14 @@ def identifiability_notes(result: Result) -> list:
 
 def early_stop_notes(result: Result) -> list:
     """A line when the first reference's best swarm stopped at its fit target, above the fitness minimum:
-    its intervals are the curvature there, not the distance of the estimate from the minimum."""
+    its intervals are widened to cover the estimate's distance from the minimum."""
     best = _best(result, 0)
     if result.stop_reason[best] != "fit_target":
         return []
     j, target = result.fitness[best], result.target[best]
     return [f"the best swarm stopped at its fit target (J = {j:.3g} <= {target:.3g}) before the fitness minimum: "
-            "the 95 % intervals describe the curvature at that estimate, not its distance from the minimum "
-            "(--polish goes on to the minimum)"]
+            "its 95 % intervals are widened to cover the Gauss–Newton step to the minimum ('to_minimum'); "
+            "--polish goes on to the minimum"]
 
 
 def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
@@ -927,7 +955,7 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
         "wall_s": res.wall_s,
         "compile_s": res.compile_s,
     }
-    notes = [uncertainty.warning(unc["uncertainty"])] + identifiability_notes(polished)
+    notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
                      "intervals assume the least-squares optimum")

@@ -157,8 +157,47 @@ def residuals(engine, signals, estimate, objective, base, pset: params_lib.Param
     return (np.asarray(r, float)[:, mask], np.moveaxis(np.asarray(tangents, float), 0, -1)[:, mask], groups)
 
 
+WEAK_SHARE = 0.25
+"""A parameter whose share of the least-determined relative direction (the unit eigenvector of the
+smallest eigenvalue) exceeds this is among those the data fix only in combination."""
+
+
+def step_to_minimum(r, jac) -> np.ndarray:
+    """(R, p) the Gauss–Newton step ``−(JᵀJ)⁺Jᵀr`` from the estimate to the least-squares minimum."""
+    r, jac = np.asarray(r, float), np.asarray(jac, float)
+    hess = np.einsum("rni,rnj->rij", jac, jac)
+    grad = np.einsum("rni,rn->ri", jac, r)
+    return -np.einsum("rij,rj->ri", np.linalg.pinv(hess, hermitian=True), grad)
+
+
+def conditioning(jac, scale) -> tuple:
+    """(condition number, (p,) whether each parameter takes part in the least-determined direction) of
+    row 0's ``JᵀJ`` in parameters divided by ``scale`` (unit-free)."""
+    jac, scale = np.asarray(jac, float)[0], np.asarray(scale, float)
+    values, vectors = np.linalg.eigh((jac.T @ jac) * scale[:, None] * scale[None, :])
+    cond = values[-1] / values[0] if values[0] > 0 else np.inf
+    return float(cond), np.abs(vectors[:, 0]) > WEAK_SHARE
+
+
+def _scales(pset: params_lib.ParameterSet, theta) -> np.ndarray:
+    """Each parameter's own scale: its value for a magnitude, its box for an offset (contact, tare), whose
+    value may sit at zero."""
+    theta = np.asarray(theta, float)
+    box = np.asarray(pset.upper, float) - np.asarray(pset.lower, float)
+    offset = np.array([n in params_lib.OFFSETS for n in pset.free])
+    return np.where(offset, box, np.where(theta != 0, theta, 1.0))
+
+
 def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta) -> dict:
-    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,)."""
+    """The free parameters' standard deviations, 95 % intervals, correlations and noise at ``theta`` (S,).
+
+    An estimate short of the least-squares minimum (a swarm stopped at its fit target or by its stall
+    rule) has an interval widened to cover the Gauss–Newton step to that minimum (``to_minimum``): the
+    curvature's interval alone would be about an estimate that is not the minimum. The condition number
+    is that of ``JᵀJ`` in parameters relative to their value, an offset's (contact, tare) to its box;
+    ``weak`` lists the parameters the data fix only in combination when it exceeds
+    :data:`CONDITION_WARNING`.
+    """
     signals = reference.signals(engine.scene.dt)
     r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
     return summary(r, jac, groups, theta, pset, objective)
@@ -173,18 +212,36 @@ def summary(r, jac, groups, theta, pset: params_lib.ParameterSet, objective) -> 
         channel = ("force_N", "deformation_mm")[int(label) % 2]
         rows.setdefault(int(label) // 2, {})[channel] = float(sd * scales[channel])
     std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
+    step = step_to_minimum(r, jac)[0]
+    ci95 = _widened(ci95, step, np.asarray(theta, float), positive(pset))
     norms = np.linalg.norm(jac[0], axis=0)
     dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
-    std[dead], ci95[dead] = np.inf, (-np.inf, np.inf)
-    return {"std": std, "ci95": ci95,
-            "correlation": u.correlation_matrix[0], "condition_number": float(u.condition_number[0]),
+    std[dead], ci95[dead], step[dead] = np.inf, (-np.inf, np.inf), np.nan
+    cond, weakest = conditioning(jac, _scales(pset, theta))
+    u = u._replace(condition_number=np.array([cond]))
+    weak = [n for n, w in zip(pset.free, weakest) if w] if cond > CONDITION_WARNING else []
+    return {"std": std, "ci95": ci95, "to_minimum": step,
+            "correlation": u.correlation_matrix[0], "condition_number": cond, "weak": weak,
             "noise_std": rows[min(rows)], "noise_std_rows": [rows[i] for i in sorted(rows)], "uncertainty": u}
 
 
-def warning(u: Uncertainty, row=0):
-    """A one-line warning when the row's condition number is large, else None."""
+def _widened(ci95, step, theta, log):
+    """Intervals (S, 2) stretched to hold ``theta + step`` (the least-squares minimum): a positive parameter's
+    (``log``) by the factor (θ + step)/θ, so it stays above zero (a step past zero by exp(step/θ)), an
+    offset's by the step."""
+    down, up = np.maximum(-step, 0.0), np.maximum(step, 0.0)
+    scale = np.where(theta > 0, theta, 1.0)
+    shrink = np.where(down < scale, 1.0 - down / scale, np.exp(-down / scale))
+    return np.stack([np.where(log, ci95[:, 0] * shrink, ci95[:, 0] - down),
+                     np.where(log, ci95[:, 1] * (1.0 + up / scale), ci95[:, 1] + up)], axis=-1)
+
+
+def warning(u: Uncertainty, row=0, weak=()):
+    """A one-line warning when the row's condition number is large (naming ``weak``, the parameters the
+    data fix only in combination), else None."""
     cond = float(u.condition_number[row])
     if cond > CONDITION_WARNING:
-        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data fix only a combination "
-                f"of the parameters; their intervals are wide")
+        which = f"the combination of {', '.join(weak)}" if weak else "a combination of the parameters"
+        return (f"condition number {cond:.3g} > {CONDITION_WARNING:.0e}: the data barely fix {which}; "
+                f"{'its' if len(weak) == 1 else 'their'} intervals are wide")
     return None

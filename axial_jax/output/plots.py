@@ -200,15 +200,24 @@ def tissue(r):
     return fig
 
 
-def fit(reference, fitted, names=None):
-    """Recorded and fitted force against needle displacement, the residual below; given lists of
-    references and fits (a joint fit's), one column of panels per recording, titled by ``names``."""
-    refs, fits = (list(reference), list(fitted)) if isinstance(reference, (list, tuple)) else ([reference], [fitted])
+def fit(reference, fitted, contact_mm=None, names=None):
+    """Recorded and fitted force against the recorded needle position, the residual below; with ``contact_mm``
+    (where the tip meets the surface) the contact marked and the insertion depth on top. Given lists of
+    references, fits and contacts (a joint fit's), one column of panels per recording, titled by ``names``."""
+    several = isinstance(reference, (list, tuple))
+    refs, fits = (list(reference), list(fitted)) if several else ([reference], [fitted])
+    contacts = list(contact_mm) if several and contact_mm is not None else [contact_mm] * len(refs)
     fig, axes = plt.subplots(2, len(refs), figsize=(7 if len(refs) == 1 else 4.6 * len(refs), 5.5), sharex="col",
                              gridspec_kw={"height_ratios": [3, 1]}, squeeze=False)
-    for i, (ref, one) in enumerate(zip(refs, fits)):
+    for i, (ref, one, contact) in enumerate(zip(refs, fits, contacts)):
         top, bottom = axes[:, i]
         x = ref.x_mm
+        if contact is not None:
+            for ax in (top, bottom):
+                ax.axvline(contact, color="k", ls=":", lw=1,
+                           label=f"contact: the tip meets the surface at x = {contact:.3g} mm" if ax is top else None)
+            depth = top.secondary_xaxis("top", functions=(lambda v, c=contact: v - c, lambda d, c=contact: d + c))
+            depth.set_xlabel("insertion depth below the surface (mm)")
         top.plot(x, ref.force_N, lw=0.8, color="0.4", label=f"recorded ({len(x)} samples)")
         top.plot(x, one["force_fit_N"], lw=1.2, color="C1",
                  label=f"fitted twin (R² {one['force_r2']:.4f}, RMS {one['force_rms_N']:.3g} N)")
@@ -216,7 +225,7 @@ def fit(reference, fitted, names=None):
         top.set_title("Recorded and fitted force" if names is None else f"Recording {names[i]}")
         bottom.plot(x, ref.force_N - one["force_fit_N"], lw=0.6, color="C0")
         bottom.axhline(0, color="k", lw=0.8)
-        bottom.set_xlabel("needle displacement x (mm)")
+        bottom.set_xlabel("needle position x as recorded (mm)")
         for ax in (top, bottom):
             _plain(ax)
             ax.grid(True, alpha=0.3)
@@ -235,11 +244,12 @@ def landscape(land, truth=None, estimate=None, title="Fitness landscape"):
     cs = ax.contourf(land.k_N_per_mm, land.c_Ns_per_mm, level, levels=30, cmap="viridis")
     fig.colorbar(cs, ax=ax, label="log10 fitness J")
     k, c, _ = land.minimum
-    ax.plot([k], [c], "rx", ms=9, label="grid minimum")
     if truth:
-        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=12, mew=2, label="truth")
+        ax.plot([truth["k_N_per_mm"]], [truth["c_Ns_per_mm"]], "w+", ms=10, mew=1.5, label="truth", zorder=3)
     if estimate is not None:
-        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate")
+        ax.plot([estimate[0]], [estimate[1]], "o", mfc="none", mec="w", ms=9, label="estimate", zorder=3)
+    ax.plot([k], [c], "s", mfc="none", mec="r", ms=13, mew=2, zorder=4,  # drawn last: visible on the truth
+            label=f"grid minimum (k {k:.4g} N/mm, c {c:.4g} N·s/mm)")
     ax.set_xlabel("k (N/mm)")
     ax.set_ylabel("c (N·s/mm)")
     ax.set_title(title)
@@ -262,10 +272,18 @@ def identification(result, truth=None, objective=None) -> dict:
                                                      for n in result.names[:2]]}
         figures["scatter.png"] = scatter(result.estimates[:, 0], result.estimates[:, 1], truth,
                                          names=result.names[:2], interval=interval)
-    if result.fits and result.references and result.layout:
-        figures["fit.png"] = fit(result.references, result.fits, result.names_of_recordings())
-    elif result.fits and result.references and one:
-        figures["fit.png"] = fit(result.references[0], result.fits[0])
+    if result.fits and result.references and (result.layout or one):
+        best, names = result.row_best(0), result.names
+
+        def contact(r):
+            name = params_lib.recording_name("contact_mm", r) if result.layout else "contact_mm"
+            return float(best[names.index(name)]) if name in names else float(result.parameters.value("contact_mm"))
+
+        if result.layout:
+            figures["fit.png"] = fit(result.references, result.fits, [contact(r) for r in range(len(result.references))],
+                                     result.names_of_recordings())
+        else:
+            figures["fit.png"] = fit(result.references[0], result.fits[0], contact(0))
     return figures
 
 
@@ -369,8 +387,10 @@ def velocity_fine(sweep, fit, best, where=""):
     v = np.linspace(*fit.domain, 400)
     b.plot(sweep.velocity_mm_s, sweep.deviation_mm, "o", ms=3, alpha=0.5, label="group means")
     b.plot(v, fit(v), lw=1.5, label=f"degree-{fit.degree} fit f(v), R² = {fit.r2:.4f}")
+    searches = len(best.searches_mm_s)
     b.plot([best.velocity_mm_s], [best.deviation_mm], "r*", ms=12,
-           label=f"CS-PSO minimum {best.velocity_mm_s:.3f} ± {best.velocity_std_mm_s:.3f} mm/s")
+           label=f"CS-PSO minimum of f: {best.velocity_mm_s:.3f} mm/s\n(mean of {searches} searches, SD "
+                 f"{best.velocity_std_mm_s:.3f} mm/s:\nthe searches' spread, not the optimum's uncertainty)")
     b.set_title("(b) fitted f(v) and its minimum")
     b.legend(loc="best", fontsize=8)
     for ax in (a, b):
