@@ -82,3 +82,13 @@ def test_bad_input_exits_2_and_writes_nothing(script, argv, tmp_path, capsys, re
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"{script}: error:") and len(err.splitlines()) == 1
     assert not out.exists()
+
+
+def test_swarms_small(tmp_path):
+    out = tmp_path / "sw"
+    argv = ["--seeds", "1", "--particles", "4", "--iterations", "2", "--depth-mm", "8", "--out", str(out)]
+    assert _load("swarms").main(argv) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert [r["scheme"] for r in result["rows"]] == ["1 swarm", "4 swarms", "4 swarms + restarts"]
+    assert all(1 <= r["agree_agreed"] <= r["agree_swarms"] and r["iterations"] == 2 for r in result["rows"])
+    assert "| scheme |" in (out / "summary.md").read_text()

@@ -151,6 +151,8 @@ class IdentifyConfig:
             object.__setattr__(self, "per_recording",
                                tuple(n.strip() for n in self.per_recording.split(",") if n.strip()))
         object.__setattr__(self, "per_recording", tuple(self.per_recording))
+        if self.per_recording and not self.joint:
+            raise InputError("per_recording names parameters of a joint fit: set joint=True (several recordings)")
         for name in ("noise_floor_factor", "restart_factor"):
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
