@@ -125,6 +125,10 @@ def test_a_reference_pattern_that_matches_nothing_is_one_line(tmp_path, capsys):
     code = cli.main(["identify", "--reference", str(tmp_path / "none*.csv"), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "matches no file" in err and not (tmp_path / "o").exists()
+    code = cli.main(["identify", "--reference", str(tmp_path / "one.csv"), "--per-recording", "friction_scale",
+                     "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "needs several recordings" in err
 
 
 def test_several_references_from_the_command_line(tmp_path, capsys, recordings):
@@ -142,3 +146,22 @@ def test_several_references_from_the_command_line(tmp_path, capsys, recordings):
     assert result["recordings"][1]["file"] == str((tmp_path / "run2.csv").resolve())
     assert result["validation"][0]["force_r2"] >= 0.95 and result["config"]["joint"] is True
     assert (out / "fit.csv").read_text().startswith("recording,") and (out / "fit.png").stat().st_size > 1000
+
+
+def test_the_joint_vector_holds_the_shared_parameters_once_and_each_recordings_own(scene, scene_config):
+    from axial_jax.errors import InputError
+    from axial_jax.identification import joint as joint_lib
+
+    pset = parameters.choose(scene_config, scene.gap_mm, ("k_N_per_mm", "contact_mm", "friction_scale", "force_bias_N"))
+    lay = joint_lib.layout(pset, ("friction_scale",), 2)
+    assert lay.shared == ("k_N_per_mm",) and lay.own == ("contact_mm", "friction_scale", "force_bias_N")
+    assert lay.names == ("k_N_per_mm", "contact_mm[1]", "friction_scale[1]", "force_bias_N[1]",
+                         "contact_mm[2]", "friction_scale[2]", "force_bias_N[2]")
+    theta = np.arange(7.0)
+    np.testing.assert_array_equal(lay.split(theta), [[0, 1, 2, 3], [0, 4, 5, 6]])  # in the recording's own order
+    joint_set = joint_lib.joint_set(pset, lay)
+    assert joint_set.lower[4] == pset.lower[1] and joint_set.log[5] == pset.log[2]
+    with pytest.raises(InputError, match="not identified"):
+        joint_lib.layout(pset, ("c_Ns_per_mm",), 2)
+    with pytest.raises(InputError, match="joint=True"):
+        identification.IdentifyConfig(per_recording=("friction_scale",))
