@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from axial_jax.cli import main as cli
-from axial_jax.data.reference import Reference
 from axial_jax.data.recording import noise_std
+from axial_jax.data.reference import Reference
 from axial_jax.engines import twin
 from axial_jax.identification import driver as identification
 from axial_jax.identification import validation

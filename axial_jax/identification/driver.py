@@ -242,7 +242,7 @@ class Result:
         f = self.fitness[self.row == row]
         best = float(np.min(f))
         agreed = int(np.sum(f <= best + AGREE * abs(best)))
-        return {"swarms": int(len(f)), "agreed": agreed, "fitness_tolerance": AGREE}
+        return {"swarms": len(f), "agreed": agreed, "fitness_tolerance": AGREE}
 
     def stop_counts(self) -> dict:
         return {r: self.stop_reason.count(r) for r in pso_lib.STOP_REASONS[1:] if r in self.stop_reason}

@@ -27,7 +27,7 @@ def tissue_values(result: driver.Result) -> dict:
 
 
 def validate(result: driver.Result, reference, scene, scene_config, config: driver.IdentifyConfig, engine=None,
-             name: str = None) -> dict:
+             name: str | None = None) -> dict:
     """The identified tissue of ``result`` (made with ``scene_config`` and ``config``) predicting
     ``reference``: its rig offsets fitted, then its force R² and RMS (mm·s·N keys, for result.json)."""
     held = params_lib.with_values(scene_config, tissue_values(result))
