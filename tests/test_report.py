@@ -272,3 +272,16 @@ def test_report_renders_in_headless_chromium(result_dir, tmp_path):
     assert ink.mean() > 0.02  # text, table borders and figures were drawn
     colour = pixels.max(axis=-1) - pixels.min(axis=-1) > 0.3  # matplotlib's blue/red: the PNGs displayed
     assert colour.sum() > 200
+
+
+def test_a_joint_fit_report_leads_with_each_recordings_rig_and_the_prediction(tmp_path):
+    contact = {"value": 9.201, "free": True, "std": 0.001, "ci95": [9.199, 9.203], "identifiable": True}
+    joint = {"command": "identify", "parameters": {
+        "k_N_per_mm": {"value": 2.306, "free": True, "std": 0.002, "ci95": [2.301, 2.31], "identifiable": True}},
+        "recordings": [{"recording": "run1", "file": "/data/run1.csv", "parameters": {"contact_mm": contact},
+                        "fit": {"force_r2": 0.9975}}],
+        "validation": [{"file": "/data/held.csv", "force_r2": 0.9973, "force_rms_N": 0.0201}],
+        "stop_reasons": {"stall": 4}, "repeats": [{}] * 4, "wall_s": 20.0}
+    answer = _written(tmp_path, "joint", joint).split("Answer", 1)[1].split("Results", 1)[0]
+    assert "run1: contact 9.201 [9.199, 9.203] mm" in answer and "run1: fit: force R² 0.9975" in answer
+    assert "predicted held.csv: force R² 0.9973 RMS 0.0201 N, its offsets re-fitted" in answer

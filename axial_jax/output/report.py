@@ -347,8 +347,25 @@ def _identify_headline(r) -> list:
     stops = ", ".join(f"{v} {k}" for k, v in (r.get("stop_reasons") or {}).items())
     polish = r.get("polish") or {}
     time_note = f"+ polish {_number(polish.get('wall_s'), 3)} s" if polish else ""
+    rows += _recording_rows(r)
     rows.append(("swarms", str(len(r.get("repeats") or [])), "", "", f"stopped by {stops}" if stops else ""))
     rows.append(("wall time", _number(r.get("wall_s"), 3), "", "s", time_note))
+    return rows
+
+
+def _recording_rows(r) -> list:
+    """A joint fit's recordings (each one's own parameters and force R²) and the held-out predictions."""
+    rows = []
+    for rec in r.get("recordings") or []:
+        label = rec.get("recording") or rec.get("file")
+        for key, entry in (rec.get("parameters") or {}).items():
+            digits = _digits(entry.get("value"), entry.get("ci95"))
+            rows.append((f"{label}: {name(key)}", _number(entry.get("value"), digits),
+                         _interval(entry.get("ci95"), digits), unit(key), ""))
+        rows.append((f"{label}: fit: {name('force_r2')}", _number((rec.get("fit") or {}).get("force_r2")), "", "", ""))
+    for v in r.get("validation") or []:
+        rows.append((f"predicted {str(v.get('file')).rsplit('/', 1)[-1]}: {name('force_r2')}", _number(v.get("force_r2")), "", "",
+                     f"RMS {_number(v.get('force_rms_N'), 3)} N, its offsets re-fitted"))
     return rows
 
 
