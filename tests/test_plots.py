@@ -96,3 +96,15 @@ def test_a_positive_parameters_region_is_drawn_in_log_space_and_stays_positive()
     assert y.min() > 0 and y.max() > 0.2 + 0.3  # a linear region would reach 0.2 − 2.45 × 0.3 < 0
     assert np.isclose(np.log(y.max()) - np.log(0.2), np.sqrt(plots.CHI2_2D_95) * 0.3 / 0.2, rtol=1e-3)
     assert "ln θ" in region.get_label() and ax.get_ylim()[0] < y.min()
+
+
+def test_a_joint_fit_draws_one_panel_per_recording():
+    from axial_jax.data.reference import Reference
+
+    x = np.linspace(0, 10, 50)
+    refs = [Reference(x, x, 0.1 * x * (1 + i)) for i in range(3)]
+    fits = [{"force_fit_N": ref.force_N + 0.01, "force_r2": 0.99, "force_rms_N": 0.01} for ref in refs]
+    fig = plots.fit(refs, fits, ["run1", "run2", "run3"])
+    tops = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in tops] == ["Recording run1", "Recording run2", "Recording run3"]
+    assert len(fig.axes) == 6 and fig.axes[0].get_ylabel() == "axial force (N)"
