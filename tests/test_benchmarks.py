@@ -119,3 +119,13 @@ def test_a_gpu_sized_job_on_a_cpu_says_up_front_how_long_it_takes(repeat_stats):
     assert paper.startswith("repeat_stats: running on the CPU a job sized for a GPU (150 × 100 rollouts)")
     assert "up to about 1177 min (20 h)" in paper  # 1.2e11 rollout-steps at 0.17 M/s
     assert arguments.cpu_estimate("repeat_stats", {"reduced": 5 * 20 * 3905 * 100}, "small") is None
+
+
+def test_swarms_small(tmp_path):
+    out = tmp_path / "sw"
+    argv = ["--seeds", "1", "--particles", "4", "--iterations", "2", "--depth-mm", "8", "--out", str(out)]
+    assert _load("swarms").main(argv) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert [r["scheme"] for r in result["rows"]] == ["1 swarm", "4 swarms", "4 swarms + restarts"]
+    assert all(1 <= r["agree_agreed"] <= r["agree_swarms"] and r["iterations"] == 2 for r in result["rows"])
+    assert "| scheme |" in (out / "summary.md").read_text()

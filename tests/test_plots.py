@@ -145,3 +145,15 @@ def test_the_velocity_optimum_says_its_spread_is_the_searches_not_an_uncertainty
     label = [t.get_text() for t in plots.velocity_fine(sweep, _Cubic(), best).axes[1].get_legend().get_texts()][-1]
     assert "±" not in label and "mean of 10 searches, SD 0.001 mm/s" in label
     assert "not the optimum's uncertainty" in label
+
+
+def test_a_joint_fit_draws_one_panel_per_recording():
+    from axial_jax.data.reference import Reference
+
+    x = np.linspace(0, 10, 50)
+    refs = [Reference(x, x, 0.1 * x * (1 + i)) for i in range(3)]
+    fits = [{"force_fit_N": ref.force_N + 0.01, "force_r2": 0.99, "force_rms_N": 0.01} for ref in refs]
+    fig = plots.fit(refs, fits, ["run1", "run2", "run3"])
+    tops = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in tops] == ["Recording run1", "Recording run2", "Recording run3"]
+    assert len(fig.axes) == 6 and fig.axes[0].get_ylabel() == "axial force (N)"

@@ -156,6 +156,8 @@ class IdentifyConfig:
             object.__setattr__(self, "per_recording",
                                tuple(n.strip() for n in self.per_recording.split(",") if n.strip()))
         object.__setattr__(self, "per_recording", tuple(self.per_recording))
+        if self.per_recording and not self.joint:
+            raise InputError("per_recording names parameters of a joint fit: set joint=True (several recordings)")
         for name in ("noise_floor_factor", "restart_factor"):
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
@@ -247,7 +249,7 @@ class Result:
         f = self.fitness[self.row == row]
         best = float(np.min(f))
         agreed = int(np.sum(f <= best + AGREE * abs(best)))
-        return {"swarms": int(len(f)), "agreed": agreed, "fitness_tolerance": AGREE}
+        return {"swarms": len(f), "agreed": agreed, "fitness_tolerance": AGREE}
 
     def stop_counts(self) -> dict:
         return {r: self.stop_reason.count(r) for r in pso_lib.STOP_REASONS[1:] if r in self.stop_reason}
