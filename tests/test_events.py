@@ -133,3 +133,18 @@ def test_bad_layers_are_one_line_errors(insertion_csv, tmp_path, capsys, flags, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("axial-jax: error:") and message in err, err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("value, reference, message", [
+    ('"auto"', False, "--layers reads the layers from a recording"),
+    ("0", True, "[tissue] layers must be 'auto' or a positive number"),
+])
+def test_toml_layers_are_checked(insertion_csv, tmp_path, capsys, value, reference, message):
+    from axial_jax.cli import main as cli
+
+    config = tmp_path / "c.toml"
+    config.write_text(f"[tissue]\nlayers = {value}\n")
+    argv = ["identify", "--config", str(config), "--quiet", "--out", str(tmp_path / "out")]
+    assert cli.main(argv + (["--reference", str(insertion_csv[0])] if reference else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err, err

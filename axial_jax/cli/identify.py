@@ -180,7 +180,7 @@ def _layers(args, toml):
     return layers
 
 
-def _start(reference, scene_cfg, config, held, layers, quiet):
+def _start(reference, scene_cfg, config, held, layers):
     """The scene configuration and identification configuration a recording starts from, its detected
     events printed (stderr) and returned for result.json."""
     setup = detected.from_recording(reference, scene_cfg, config.fit, dict(config.bounds.items()), held, layers)
@@ -189,9 +189,8 @@ def _start(reference, scene_cfg, config, held, layers, quiet):
     if layers is not None:
         found["layers_detected"] = [r.to_dict() for r in setup.layers]
         drops = ", ".join(f"{r.depth_mm:.2f} mm ({r.force_N:.3g} N, drop {r.drop_N:.3g} N)" for r in setup.layers)
-        if not quiet:
-            print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
-                  f"the surface: {drops or 'none'}", file=sys.stderr)
+        print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
+              f"the surface: {drops or 'none'}", file=sys.stderr)
     return setup.config, config, found
 
 
@@ -223,7 +222,7 @@ def run(args):
                                                  progress=not args.quiet)
         found_events = {}
     else:
-        scene_cfg, config, found_events = _start(record(), scene_cfg, config, held, layers, args.quiet)
+        scene_cfg, config, found_events = _start(record(), scene_cfg, config, held, layers)
         result = identify_lib.identify(found[0][0], scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     reference, source, truth, notes = found[0]
     result.warnings[:0] = notes

@@ -25,6 +25,9 @@ MAD_TO_STD = 1.4826
 BIN_MM = 0.05
 """Width of the displacement bins that contact and rupture detection average the force over, mm."""
 
+MAX_BINS = 5000
+"""Most bins of a recording (a 250 mm insertion at BIN_MM)."""
+
 SMOOTH_MM = 0.2
 """Running mean of the binned force before drops are measured, mm."""
 
@@ -39,6 +42,9 @@ MERGE_MM = 1.0
 
 RISE_FRACTION = 0.9
 """The contact's hinge is fitted to the rise up to this fraction of the first peak above the start."""
+
+HINGES = 100
+"""Bins tried as a hinge in the first, coarse pass of an onset fit."""
 
 PRE_CONTACT_MARGIN_MM = 0.5
 """The pre-contact window ends this far before the detected contact, mm."""
@@ -111,8 +117,8 @@ def ruptures(reference: Reference, contact: float = None, noise: float = None) -
     x, f = _binned(reference)
     smooth = _running_mean(f, max(1, int(round(SMOOTH_MM / BIN_MM))))
     span = max(1, int(round(DROP_MM / BIN_MM)))
-    ahead = np.array([smooth[i + 1: i + 1 + span].min() if i + 1 < len(smooth) else smooth[i]
-                      for i in range(len(smooth))])
+    padded = np.concatenate([smooth[1:], np.full(span, smooth[-1])])
+    ahead = np.lib.stride_tricks.sliding_window_view(padded, span).min(axis=1)
     falls = (smooth - ahead > DROP_NOISE_FACTOR * noise) & (x >= contact)
     peaks = []
     for run in np.split(np.flatnonzero(falls), np.flatnonzero(np.diff(np.flatnonzero(falls)) > 1) + 1):
@@ -162,14 +168,16 @@ def _segment_scatter(values) -> float:
 
 
 def _binned(reference: Reference) -> tuple:
-    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (empty bins interpolated)."""
+    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (wider where more than
+    :data:`MAX_BINS` would be needed; empty bins interpolated)."""
     x, f = reference.x_mm, reference.force_N
     forward = x >= np.maximum.accumulate(x)
     x, f = x[forward], f[forward]
-    edges = np.arange(x.min(), x.max() + BIN_MM, BIN_MM)
+    width = max(BIN_MM, float(x.max() - x.min()) / MAX_BINS)
+    edges = np.arange(x.min(), x.max() + width, width)
     index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 1)
     count = np.bincount(index, minlength=len(edges))
-    centres = edges + BIN_MM / 2
+    centres = edges + width / 2
     has = count > 0
     mean = np.bincount(index, weights=f, minlength=len(edges))[has] / count[has]
     return centres, np.interp(centres, centres[has], mean)
@@ -192,13 +200,20 @@ def _first_peak(x, f) -> int:
 def _onset(x, f, trend: bool) -> float:
     """The x where a hinge fits best: constant (``trend``: linear) before it, plus a rise after it
     that is linear and quadratic in the distance from it with non-negative coefficients, by least
-    squares over every bin as the hinge."""
+    squares with each of :data:`HINGES` bins as the hinge, then each bin around the best."""
     if len(x) < 6:
         return float(x[0])
-    best, where = math.inf, float(x[0])
-    for x0 in x[:-3]:
-        s = np.maximum(x - x0, 0.0)
-        base = [np.ones_like(x)] + ([x - x0] if trend else [])
+    stride = max(1, math.ceil((len(x) - 3) / HINGES))
+    best = _best_hinge(x, f, trend, range(0, len(x) - 3, stride))
+    return float(x[_best_hinge(x, f, trend, range(max(0, best - stride), min(len(x) - 3, best + stride + 1)))])
+
+
+def _best_hinge(x, f, trend, candidates) -> int:
+    """The candidate bin whose hinge fits ``f`` with the least squared error."""
+    best, where = math.inf, candidates[0]
+    for i in candidates:
+        s = np.maximum(x - x[i], 0.0)
+        base = [np.ones_like(x)] + ([x - x[i]] if trend else [])
         for rise in ([s, s * s], [s * s], [s]):
             design = np.stack(base + rise, axis=1)
             coef, *_ = np.linalg.lstsq(design, f, rcond=None)
@@ -208,7 +223,7 @@ def _onset(x, f, trend: bool) -> float:
             continue
         sse = float(np.sum((design @ coef - f) ** 2))
         if sse < best:
-            best, where = sse, float(x0)
+            best, where = sse, i
     return where
 
 
