@@ -55,6 +55,9 @@ MIN_WINDOW = 32
 MIN_SEGMENTS = 16
 """Segments the scatter's median is taken over (without a pre-contact window), at the longest."""
 
+MAX_SEGMENTS = 64
+"""Segments, evenly spread over the recording, that one segment length is judged on, at the most."""
+
 SHORTEST_SEGMENT = 16
 """Samples of the shortest segment of the local quadratic fits."""
 
@@ -150,7 +153,8 @@ def _pre_contact(reference: Reference) -> np.ndarray:
 
 
 def _segment_scatter(values) -> float:
-    """The median robust scatter about quadratic fits over consecutive segments, at the segment length
+    """The median robust scatter about quadratic fits over segments (at most :data:`MAX_SEGMENTS`, evenly
+    spread), at the segment length
     (doubling from :data:`SHORTEST_SEGMENT` while :data:`MIN_SEGMENTS` remain) where it is largest:
     long segments hold correlated noise, the median ignores those that hold a contact or a rupture."""
     best, width = 0.0, SHORTEST_SEGMENT
@@ -158,7 +162,8 @@ def _segment_scatter(values) -> float:
         count = len(values) // width
         if count == 0:
             break
-        segments = values[: count * width].reshape(count, width)
+        starts = np.linspace(0, len(values) - width, min(count, MAX_SEGMENTS)).astype(int)
+        segments = values[starts[:, None] + np.arange(width)]
         design = np.vander(np.linspace(-1.0, 1.0, width), 3)
         residuals = segments - segments @ np.linalg.pinv(design).T @ design.T
         spread = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)), axis=1)
