@@ -7,7 +7,8 @@ Pure NumPy, on the recording alone (no model):
   fits over segments long enough to hold correlated (filtered, interpolated) noise; never below
   the recording's quantisation (step/√12).
 * :func:`contact_mm` — the onset of the sustained force rise: a hinge (constant, then linear plus
-  quadratic) fitted to the rise up to 90 % of the first peak; the tare drops out as the constant.
+  quadratic) fitted to the rise up to 90 % of the first peak (the first drop that stands above the
+  noise after a quarter of the recording's rise); the tare drops out as the constant.
 * :func:`ruptures` — force drops along the forward insertion that stand well above the noise,
   the capsule's first, each with the onset of the rise that ends in it.
 """
@@ -105,9 +106,13 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
 def contact_mm(reference: Reference) -> float:
     """Recorded x at which the sustained force rise begins (the tip meets the tissue)."""
     x, f = _binned(reference)
-    peak = _first_peak(x, f)
+    smooth = _running_mean(f, _bins(x, SMOOTH_MM))
     base = float(np.median(f[: max(3, len(f) // 50)]))
-    end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (f[peak] - base)))
+    rise = float(smooth.max()) - base
+    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _segment_scatter(reference.force_N))
+             if smooth[p] - base > rise / 4]
+    peak = drops[0] if drops else int(np.argmax(smooth))
+    end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (smooth[peak] - base)))
     return _onset(x[: end + 1], f[: end + 1], trend=False)
 
 
@@ -118,28 +123,41 @@ def ruptures(reference: Reference, contact: float = None, noise: float = None) -
     contact = contact_mm(reference) if contact is None else contact
     noise = noise_std(reference) if noise is None else noise
     x, f = _binned(reference)
-    smooth = _running_mean(f, max(1, int(round(SMOOTH_MM / BIN_MM))))
-    span = max(1, int(round(DROP_MM / BIN_MM)))
-    padded = np.concatenate([smooth[1:], np.full(span, smooth[-1])])
-    ahead = np.lib.stride_tricks.sliding_window_view(padded, span).min(axis=1)
-    falls = (smooth - ahead > DROP_NOISE_FACTOR * noise) & (x >= contact)
-    peaks = []
-    for run in np.split(np.flatnonzero(falls), np.flatnonzero(np.diff(np.flatnonzero(falls)) > 1) + 1):
-        if run.size:
-            peak = int(run[np.argmax(smooth[run])])
-            if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
-                peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
-            peaks.append(peak)
-    out, start, width = [], int(np.searchsorted(x, contact)), max(1, int(round(SMOOTH_MM / BIN_MM)))
-    for peak in peaks:
-        end = min(len(x), peak + 1 + span)
-        bottom = peak + int(np.argmin(smooth[peak:end]))
+    width, span = _bins(x, SMOOTH_MM), _bins(x, DROP_MM)
+    smooth = _running_mean(f, width)
+    out, start = [], int(np.searchsorted(x, contact))
+    for peak in _drops(x, smooth, DROP_NOISE_FACTOR * noise):
+        if x[peak] < contact:
+            continue
+        bottom = peak + int(np.argmin(smooth[peak: peak + 1 + span]))
         top = float(f[max(0, peak - width): peak + width + 1].max())  # the smoothing rounds a sharp peak off
         start = min(start, peak)
         onset = contact if not out else _onset(x[start: peak + 1], smooth[start: peak + 1], trend=True)
         out.append(Rupture(float(x[peak]), float(x[peak] - contact), top, top - float(smooth[bottom]), float(onset)))
         start = bottom
     return out
+
+
+def _bins(x, mm) -> int:
+    """Bins of the binned force ``x`` that span ``mm`` (at least one)."""
+    return max(1, int(round(mm / (x[1] - x[0])))) if len(x) > 1 else 1
+
+
+def _drops(x, smooth, threshold) -> list:
+    """The bins of peaks after which the smoothed force falls by more than ``threshold`` within
+    :data:`DROP_MM`, one per run of such bins, peaks closer than :data:`MERGE_MM` merged."""
+    span = _bins(x, DROP_MM)
+    padded = np.concatenate([smooth[1:], np.full(span, smooth[-1])])
+    ahead = np.lib.stride_tricks.sliding_window_view(padded, span).min(axis=1)
+    falls = np.flatnonzero(smooth - ahead > threshold)
+    peaks = []
+    for run in np.split(falls, np.flatnonzero(np.diff(falls) > 1) + 1):
+        if run.size:
+            peak = int(run[np.argmax(smooth[run])])
+            if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
+                peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
+            peaks.append(peak)
+    return peaks
 
 
 def _robust_std(residuals) -> float:
@@ -186,20 +204,6 @@ def _binned(reference: Reference) -> tuple:
     has = count > 0
     mean = np.bincount(index, weights=f, minlength=len(edges))[has] / count[has]
     return centres, np.interp(centres, centres[has], mean)
-
-
-def _first_peak(x, f) -> int:
-    """The bin of the first peak: the highest force before the force first falls by a third of its rise,
-    once it has risen a quarter of the recording's whole rise."""
-    base = float(np.median(f[: max(3, len(f) // 50)]))
-    whole = float(f.max()) - base
-    top, peak = -math.inf, 0
-    for i, value in enumerate(f):
-        if value > top:
-            top, peak = value, i
-        elif top - base > whole / 4 and top - value > (top - base) / 3:
-            break
-    return peak
 
 
 def _onset(x, f, trend: bool) -> float:
