@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from arguments import Parser, positive_int, run_script
+from arguments import Parser, run_script
 
 from axial_jax.data.reference import Reference
 from axial_jax.errors import InputError

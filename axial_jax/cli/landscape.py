@@ -14,11 +14,11 @@ from axial_jax.model.fitness import Objective
 from axial_jax.output import plots, results
 
 
-def register(sub):
-    p = sub.add_parser("landscape", help="fitness over a (k, c) grid: which combination the data fix",
-                       description="Evaluate the identification fitness at every point of a grid over the "
-                       "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
-                       "against a twin reference with the paper's values.")
+def register(p):
+    """The command's arguments on its subparser ``p``."""
+    p.description = ("Evaluate the identification fitness at every point of a grid over the "
+                     "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
+                     "against a twin reference with the paper's values.")
     p.add_argument("--reference", metavar="FILE.csv", default=None,
                    help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg]; "
                         "default: a twin reference with the paper's values")
@@ -36,6 +36,7 @@ def register(sub):
                    help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
     common.add_protocol(p)
     common.add_scene(p)
+    common.add_engine(p, "the grid's batch", names=("auto", "mjx", "reduced"))
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/landscape",
                    help="result directory (default results/landscape)")
@@ -71,8 +72,8 @@ def run(args):
     common.check_sections(toml)
     objective = common.build(Objective, Objective(), toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
-    boxes = toml.get("bounds", {})
-    if not isinstance(boxes, dict) or set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
+    boxes = common.toml_bounds(toml)
+    if set(boxes) - {"k_N_per_mm", "c_Ns_per_mm"}:
         raise InputError("config [bounds] of landscape takes k_N_per_mm and c_Ns_per_mm only")
     bounds = Bounds(**boxes)
     if args.reference is not None:

@@ -48,6 +48,7 @@ class Setup:
     bounds: dict
     contact_mm: float
     layers: tuple  # the Rupture of each detected layer, by depth
+    contacts_mm: tuple = ()  # with several recordings, each one's detected contact
 
 
 def layers_request(value, source: str):
@@ -90,6 +91,22 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
     return Setup(config, fit, bounds, contact, tuple(internal))
+
+
+def from_recordings(references, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
+    """:func:`from_recording` of several recordings of one tissue: the layers from the first (they are the
+    tissue's), and one contact box that holds every recording's detected contact ± :data:`CONTACT_BOX_MM`
+    within every recording (each recording fits its own copy of ``contact_mm`` in it)."""
+    setup = from_recording(references[0], config, fit, bounds, held, layers)
+    if len(references) == 1:
+        return setup
+    contacts = tuple(events.contact_mm(r) for r in references)
+    out = dict(setup.bounds)
+    if "contact_mm" not in held and "contact_mm" not in bounds and "contact_mm" in setup.fit:
+        lo = max(float(r.x_mm.min()) for r in references)
+        hi = min(float(r.x_mm.max()) for r in references)
+        out["contact_mm"] = (max(lo, min(contacts) - CONTACT_BOX_MM), min(hi, max(contacts) + CONTACT_BOX_MM))
+    return replace(setup, bounds=out, contacts_mm=contacts)
 
 
 def _tare(reference, contact):

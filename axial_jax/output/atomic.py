@@ -36,6 +36,7 @@ import tempfile
 from contextlib import contextmanager, suppress
 from pathlib import Path
 
+from axial_jax import interrupt
 from axial_jax.errors import InputError
 
 RUNS, CURRENT = ".runs", ".current"
@@ -58,12 +59,15 @@ def writing(path, mode="w"):
     path = Path(path)
     if path.is_dir():
         raise InputError(f"{path} is a directory; give a file name")
+    if path.exists() and not path.is_file():  # a rename would replace the device, FIFO or socket itself
+        raise InputError(f"{path} is not a regular file; give a file name")
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, mode) as f:
             yield f
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it owner-only
+        interrupt.check()  # an interrupted run replaces nothing
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
@@ -146,6 +150,7 @@ def _plain(path):
         try:
             yield stage
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp makes it owner-only
+            interrupt.check()
             _swap(stage, path)
         finally:
             shutil.rmtree(stage, ignore_errors=True)  # the old run, or the failed new one
@@ -174,6 +179,7 @@ def _linked(path):
         try:
             yield stage
             os.chmod(stage, 0o777 & ~_umask())
+            interrupt.check()
             old = _switch(path, stage)
         except BaseException:
             if _current(path) != stage:  # failed before the switch
