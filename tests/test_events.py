@@ -110,7 +110,7 @@ def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     assert set(found[0]) == {"depth_mm", "x_mm", "force_N", "drop_N"}
     assert abs(result["contact_detected_mm"] - truth["contact_mm"]) < 0.7
     free = result["parameter_set"]["free"]
-    assert {"layer1_depth_mm", "layer1_force_N", "layer2_depth_mm", "layer2_force_N"} <= set(free)
+    assert {f"layer{i}_{n}" for i in (1, 2) for n in ("depth_mm", "force_N", "stiffness_N_per_mm")} <= set(free)
     lo, hi = result["parameter_set"]["bounds"]["contact_mm"]
     assert lo < truth["contact_mm"] < hi and hi - lo <= 4.0
     assert result["noise_std"]["force_N"] == pytest.approx(truth["noise_std_N"], rel=0.5)

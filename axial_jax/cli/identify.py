@@ -95,7 +95,8 @@ def register(p):
                    help="with --reference: read the internal layers from the recording: auto, one layer per "
                         "force drop after the capsule that stands above the noise; N, the N largest drops (N); "
                         "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
-                        "narrows puncture_force_N's box (N) around the capsule's; TOML [tissue] layers = \"auto\"")
+                        "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
+                        "capsule's; TOML [tissue] layers = \"auto\"")
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
                    help="identify against N references drawn from this tissue preset (paper Fig. 14) "
                         "instead of one reference")

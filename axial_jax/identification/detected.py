@@ -5,7 +5,8 @@ met the tissue, and a tissue's layers are not known beforehand. :func:`from_reco
 from the recording (:mod:`axial_jax.data.events`): ``contact_mm`` (when the user neither set it
 nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
 recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
-capsule becomes one internal layer with narrow boxes around its depth and force, freed, and the
+capsule becomes one internal layer with narrow boxes around its depth and force, freed with its own
+loading stiffness, and the
 puncture force's box narrows around the capsule's peak.
 """
 
@@ -35,8 +36,9 @@ LAYER_AFTER_MM = 1.0
 LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
-LAYER_NAMES = ("depth_mm", "force_N")
-"""What each detected layer frees (``layerI_<name>``); each layer's own stiffness joins here."""
+LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
+"""What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
+(in its default box; the exponential law's stiffening stays the tip's)."""
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,7 @@ def _puncture(config, fit, bounds, held, peak):
 
 
 def _layers(config, fit, bounds, capsule, internal, contact, tare):
-    """One layer per rupture, its depth and force freed in narrow boxes."""
+    """One layer per rupture, its depth and force freed in narrow boxes, its stiffness in its default one."""
     cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
     for i, rupture in enumerate(internal, start=1):
         onset, depth = rupture.onset_mm - contact, rupture.depth_mm
