@@ -2,10 +2,10 @@
 
 Pure NumPy, on the recording alone (no model):
 
-* :func:`noise_std` — the per-sample noise of a channel: the robust, detrended scatter of the
-  pre-contact window where the recording has one, else the median scatter about local quadratic
-  fits over segments long enough to hold correlated (filtered, interpolated) noise; never below
-  the recording's quantisation (step/√12).
+* :func:`noise_std` — the per-sample noise of a channel: the larger of the robust, detrended
+  scatter of the pre-contact window (where the recording has one) and the median scatter about
+  local quadratic fits over segments long enough to hold correlated (filtered, interpolated)
+  noise; never below the recording's quantisation (step/√12).
 * :func:`contact_mm` — the onset of the sustained force rise: a hinge (constant, then linear plus
   quadratic) fitted to the rise up to 90 % of the first peak (the first drop that stands above the
   noise after a quarter of the recording's rise); the tare drops out as the constant.
@@ -54,7 +54,7 @@ MIN_WINDOW = 32
 """Samples a pre-contact window needs to estimate the noise from."""
 
 MIN_SEGMENTS = 16
-"""Segments the scatter's median is taken over (without a pre-contact window), at the longest."""
+"""Segments the scatter's median is taken over, at the fewest (the longest segments)."""
 
 MAX_SEGMENTS = 64
 """Segments, evenly spread over the recording, that one segment length is judged on, at the most."""
