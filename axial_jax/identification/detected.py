@@ -5,9 +5,9 @@ met the tissue, and a tissue's layers are not known beforehand. :func:`from_reco
 from the recording (:mod:`axial_jax.data.events`): ``contact_mm`` (when the user neither set it
 nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
 recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
-capsule becomes one internal layer with narrow boxes around its depth and force, freed with its own
-loading stiffness, and the
-puncture force's box narrows around the capsule's peak.
+capsule becomes one internal layer with narrow boxes around its depth, force and own loading
+stiffness, freed, and the puncture force's and tip stiffness's boxes narrow around the capsule's peak
+and mean slope.
 """
 
 from dataclasses import dataclass, replace
@@ -27,6 +27,10 @@ CONTACT_BOX_MM = 2.0
 PUNCTURE_FACTOR = 1.25
 """The puncture force is searched within this factor of the capsule's peak above the tare."""
 
+TIP_BELOW, TIP_ABOVE = 10.0, 4.0
+"""The tip stiffness is searched from its capsule rise's mean slope ÷ the first to × the second (a convex
+law starts below its mean slope; the tissue's yield lowers the slope)."""
+
 LAYER_BEFORE_MM = 2.0
 """A layer's depth box reaches this far before the onset of its rise (the tissue yields ahead of the tip), mm."""
 
@@ -36,9 +40,13 @@ LAYER_AFTER_MM = 1.0
 LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
+LAYER_STIFFNESS_FACTOR = 4.0
+"""A layer's own stiffness is searched within this factor of its rise's mean slope (drop over the travel
+from the onset of its rise to its peak)."""
+
 LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
 """What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
-(in its default box; the exponential law's stiffening stays the tip's)."""
+(the exponential law's stiffening stays the tip's)."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
     tare = _tare(reference, contact)
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
+    config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
     return Setup(config, fit, bounds, contact, tuple(internal))
 
@@ -128,8 +137,17 @@ def _puncture(config, fit, bounds, held, peak):
     return config, fit, bounds
 
 
+def _tip(config, fit, bounds, held, slope):
+    """The tip stiffness boxed around the capsule rise's mean slope (:data:`TIP_BELOW`, :data:`TIP_ABOVE`)."""
+    name = "tip_stiffness_N_per_mm"
+    if name in held or name in bounds or name not in fit or slope <= 0:
+        return config, fit, bounds
+    bounds[name] = (slope / TIP_BELOW, slope * TIP_ABOVE)
+    return params_lib.with_values(config, {name: slope}), fit, bounds
+
+
 def _layers(config, fit, bounds, capsule, internal, contact, tare):
-    """One layer per rupture, its depth and force freed in narrow boxes, its stiffness in its default one."""
+    """One layer per rupture, its depth, force and stiffness freed in narrow boxes."""
     cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
     for i, rupture in enumerate(internal, start=1):
         onset, depth = rupture.onset_mm - contact, rupture.depth_mm
@@ -138,9 +156,11 @@ def _layers(config, fit, bounds, capsule, internal, contact, tare):
             lo, hi = previous, depth
         force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
                      rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
+        slope = rupture.drop_N / max(rupture.x_mm - rupture.onset_mm, events.BIN_MM)
         layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)),
-                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box))))
+                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box)), stiffness_N_per_mm=slope))
         bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_force_N"] = (lo, hi), force_box
+        bounds[f"layer{i}_stiffness_N_per_mm"] = (slope / LAYER_STIFFNESS_FACTOR, slope * LAYER_STIFFNESS_FACTOR)
         fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)
         previous = depth
     return replace(config, tissue=replace(config.tissue, layers=tuple(layers))), fit, bounds
