@@ -40,13 +40,12 @@ LAYER_AFTER_MM = 1.0
 LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
-LAYER_STIFFNESS_FACTOR = 4.0
-"""A layer's own stiffness is searched within this factor of its rise's mean slope (drop over the travel
-from the onset of its rise to its peak)."""
-
 LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
 """What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
 (the exponential law's stiffening stays the tip's)."""
+
+LAYER_STIFFNESS_FACTOR = 5.0
+"""A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
 
 
 @dataclass(frozen=True)
@@ -156,11 +155,13 @@ def _layers(config, fit, bounds, capsule, internal, contact, tare):
             lo, hi = previous, depth
         force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
                      rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
-        slope = rupture.drop_N / max(rupture.x_mm - rupture.onset_mm, events.BIN_MM)
+        low, high = params_lib.FIXED_BOXES["tip_stiffness_N_per_mm"]
+        secant = float(np.clip(rupture.drop_N / max(depth - onset, 0.1), low, high))
         layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)),
-                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box)), stiffness_N_per_mm=slope))
+                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box)), stiffness_N_per_mm=secant))
         bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_force_N"] = (lo, hi), force_box
-        bounds[f"layer{i}_stiffness_N_per_mm"] = (slope / LAYER_STIFFNESS_FACTOR, slope * LAYER_STIFFNESS_FACTOR)
+        bounds[f"layer{i}_stiffness_N_per_mm"] = (max(low, secant / LAYER_STIFFNESS_FACTOR),
+                                                  min(high, secant * LAYER_STIFFNESS_FACTOR))
         fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)
         previous = depth
     return replace(config, tissue=replace(config.tissue, layers=tuple(layers))), fit, bounds
