@@ -95,7 +95,8 @@ def register(p):
                    help="with --reference: read the internal layers from the recording: auto, one layer per "
                         "force drop after the capsule that stands above the noise; N, the N largest drops (N); "
                         "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
-                        "narrows puncture_force_N's box (N) around the capsule's; TOML [tissue] layers = \"auto\"")
+                        "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
+                        "capsule's; TOML [tissue] layers = \"auto\"")
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
                    help="identify against N references drawn from this tissue preset (paper Fig. 14) "
                         "instead of one reference")
@@ -240,7 +241,7 @@ def _layers(args, toml):
     return layers
 
 
-def _start(references, scene_cfg, config, held, layers, quiet):
+def _start(references, scene_cfg, config, held, layers):
     """The scene configuration and identification configuration the recording (or several, a list) start
     from, the detected events printed (stderr) and returned for result.json."""
     refs = references if isinstance(references, list) else [references]
@@ -250,9 +251,8 @@ def _start(references, scene_cfg, config, held, layers, quiet):
     if layers is not None:
         found["layers_detected"] = [r.to_dict() for r in setup.layers]
         drops = ", ".join(f"{r.depth_mm:.2f} mm ({r.force_N:.3g} N, drop {r.drop_N:.3g} N)" for r in setup.layers)
-        if not quiet:
-            print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
-                  f"the surface: {drops or 'none'}", file=sys.stderr)
+        print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
+              f"the surface: {drops or 'none'}", file=sys.stderr)
     return setup.config, config, found
 
 
@@ -290,7 +290,7 @@ def run(args):
         found_events = {}
     else:
         refs = record()
-        scene_cfg, config, found_events = _start(refs, scene_cfg, config, held, layers, args.quiet)
+        scene_cfg, config, found_events = _start(refs, scene_cfg, config, held, layers)
         result = identify_lib.identify(refs, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
     sources, truth, notes = found[0]
     result.warnings[:0] = notes

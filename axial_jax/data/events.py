@@ -2,12 +2,13 @@
 
 Pure NumPy, on the recording alone (no model):
 
-* :func:`noise_std` — the per-sample noise of a channel: the robust, detrended scatter of the
-  pre-contact window where the recording has one, else the median scatter about local quadratic
-  fits over segments long enough to hold correlated (filtered, interpolated) noise; never below
-  the recording's quantisation (step/√12).
+* :func:`noise_std` — the per-sample noise of a channel: the larger of the robust, detrended
+  scatter of the pre-contact window (where the recording has one) and the median scatter about
+  local quadratic fits over segments long enough to hold correlated (filtered, interpolated)
+  noise; never below the recording's quantisation (step/√12).
 * :func:`contact_mm` — the onset of the sustained force rise: a hinge (constant, then linear plus
-  quadratic) fitted to the rise up to 90 % of the first peak; the tare drops out as the constant.
+  quadratic) fitted to the rise up to 90 % of the first peak (the first drop that stands above the
+  noise after a quarter of the recording's rise); the tare drops out as the constant.
 * :func:`ruptures` — force drops along the forward insertion that stand well above the noise,
   the capsule's first, each with the onset of the rise that ends in it.
 """
@@ -25,6 +26,9 @@ MAD_TO_STD = 1.4826
 BIN_MM = 0.05
 """Width of the displacement bins that contact and rupture detection average the force over, mm."""
 
+MAX_BINS = 5000
+"""Most bins of a recording (a 250 mm insertion at BIN_MM)."""
+
 SMOOTH_MM = 0.2
 """Running mean of the binned force before drops are measured, mm."""
 
@@ -40,6 +44,9 @@ MERGE_MM = 1.0
 RISE_FRACTION = 0.9
 """The contact's hinge is fitted to the rise up to this fraction of the first peak above the start."""
 
+HINGES = 100
+"""Bins tried as a hinge in the first, coarse pass of an onset fit."""
+
 PRE_CONTACT_MARGIN_MM = 0.5
 """The pre-contact window ends this far before the detected contact, mm."""
 
@@ -47,7 +54,10 @@ MIN_WINDOW = 32
 """Samples a pre-contact window needs to estimate the noise from."""
 
 MIN_SEGMENTS = 16
-"""Segments the scatter's median is taken over (without a pre-contact window), at the longest."""
+"""Segments the scatter's median is taken over, at the fewest (the longest segments)."""
+
+MAX_SEGMENTS = 64
+"""Segments, evenly spread over the recording, that one segment length is judged on, at the most."""
 
 SHORTEST_SEGMENT = 16
 """Samples of the shortest segment of the local quadratic fits."""
@@ -96,9 +106,13 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
 def contact_mm(reference: Reference) -> float:
     """Recorded x at which the sustained force rise begins (the tip meets the tissue)."""
     x, f = _binned(reference)
-    peak = _first_peak(x, f)
+    smooth = _running_mean(f, _bins(x, SMOOTH_MM))
     base = float(np.median(f[: max(3, len(f) // 50)]))
-    end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (f[peak] - base)))
+    rise = float(smooth.max()) - base
+    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _segment_scatter(reference.force_N))
+             if smooth[p] - base > rise / 4]
+    peak = drops[0] if drops else int(np.argmax(smooth))
+    end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (smooth[peak] - base)))
     return _onset(x[: end + 1], f[: end + 1], trend=False)
 
 
@@ -109,28 +123,41 @@ def ruptures(reference: Reference, contact: float = None, noise: float = None) -
     contact = contact_mm(reference) if contact is None else contact
     noise = noise_std(reference) if noise is None else noise
     x, f = _binned(reference)
-    smooth = _running_mean(f, max(1, int(round(SMOOTH_MM / BIN_MM))))
-    span = max(1, int(round(DROP_MM / BIN_MM)))
-    ahead = np.array([smooth[i + 1: i + 1 + span].min() if i + 1 < len(smooth) else smooth[i]
-                      for i in range(len(smooth))])
-    falls = (smooth - ahead > DROP_NOISE_FACTOR * noise) & (x >= contact)
-    peaks = []
-    for run in np.split(np.flatnonzero(falls), np.flatnonzero(np.diff(np.flatnonzero(falls)) > 1) + 1):
-        if run.size:
-            peak = int(run[np.argmax(smooth[run])])
-            if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
-                peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
-            peaks.append(peak)
-    out, start, width = [], int(np.searchsorted(x, contact)), max(1, int(round(SMOOTH_MM / BIN_MM)))
-    for peak in peaks:
-        end = min(len(x), peak + 1 + span)
-        bottom = peak + int(np.argmin(smooth[peak:end]))
+    width, span = _bins(x, SMOOTH_MM), _bins(x, DROP_MM)
+    smooth = _running_mean(f, width)
+    out, start = [], int(np.searchsorted(x, contact))
+    for peak in _drops(x, smooth, DROP_NOISE_FACTOR * noise):
+        if x[peak] < contact:
+            continue
+        bottom = peak + int(np.argmin(smooth[peak: peak + 1 + span]))
         top = float(f[max(0, peak - width): peak + width + 1].max())  # the smoothing rounds a sharp peak off
         start = min(start, peak)
         onset = contact if not out else _onset(x[start: peak + 1], smooth[start: peak + 1], trend=True)
         out.append(Rupture(float(x[peak]), float(x[peak] - contact), top, top - float(smooth[bottom]), float(onset)))
         start = bottom
     return out
+
+
+def _bins(x, mm) -> int:
+    """Bins of the binned force ``x`` that span ``mm`` (at least one)."""
+    return max(1, int(round(mm / (x[1] - x[0])))) if len(x) > 1 else 1
+
+
+def _drops(x, smooth, threshold) -> list:
+    """The bins of peaks after which the smoothed force falls by more than ``threshold`` within
+    :data:`DROP_MM`, one per run of such bins, peaks closer than :data:`MERGE_MM` merged."""
+    span = _bins(x, DROP_MM)
+    padded = np.concatenate([smooth[1:], np.full(span, smooth[-1])])
+    ahead = np.lib.stride_tricks.sliding_window_view(padded, span).min(axis=1)
+    falls = np.flatnonzero(smooth - ahead > threshold)
+    peaks = []
+    for run in np.split(falls, np.flatnonzero(np.diff(falls) > 1) + 1):
+        if run.size:
+            peak = int(run[np.argmax(smooth[run])])
+            if peaks and x[peak] - x[peaks[-1]] < MERGE_MM:
+                peak = peaks.pop() if smooth[peaks[-1]] >= smooth[peak] else peak
+            peaks.append(peak)
+    return peaks
 
 
 def _robust_std(residuals) -> float:
@@ -144,7 +171,8 @@ def _pre_contact(reference: Reference) -> np.ndarray:
 
 
 def _segment_scatter(values) -> float:
-    """The median robust scatter about quadratic fits over consecutive segments, at the segment length
+    """The median robust scatter about quadratic fits over segments (at most :data:`MAX_SEGMENTS`, evenly
+    spread), at the segment length
     (doubling from :data:`SHORTEST_SEGMENT` while :data:`MIN_SEGMENTS` remain) where it is largest:
     long segments hold correlated noise, the median ignores those that hold a contact or a rupture."""
     best, width = 0.0, SHORTEST_SEGMENT
@@ -152,7 +180,8 @@ def _segment_scatter(values) -> float:
         count = len(values) // width
         if count == 0:
             break
-        segments = values[: count * width].reshape(count, width)
+        starts = np.linspace(0, len(values) - width, min(count, MAX_SEGMENTS)).astype(int)
+        segments = values[starts[:, None] + np.arange(width)]
         design = np.vander(np.linspace(-1.0, 1.0, width), 3)
         residuals = segments - segments @ np.linalg.pinv(design).T @ design.T
         spread = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)), axis=1)
@@ -162,43 +191,38 @@ def _segment_scatter(values) -> float:
 
 
 def _binned(reference: Reference) -> tuple:
-    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (empty bins interpolated)."""
+    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (wider where more than
+    :data:`MAX_BINS` would be needed; empty bins interpolated)."""
     x, f = reference.x_mm, reference.force_N
     forward = x >= np.maximum.accumulate(x)
     x, f = x[forward], f[forward]
-    edges = np.arange(x.min(), x.max() + BIN_MM, BIN_MM)
+    width = max(BIN_MM, float(x.max() - x.min()) / MAX_BINS)
+    edges = np.arange(x.min(), x.max() + width, width)
     index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 1)
     count = np.bincount(index, minlength=len(edges))
-    centres = edges + BIN_MM / 2
+    centres = edges + width / 2
     has = count > 0
     mean = np.bincount(index, weights=f, minlength=len(edges))[has] / count[has]
     return centres, np.interp(centres, centres[has], mean)
 
 
-def _first_peak(x, f) -> int:
-    """The bin of the first peak: the highest force before the force first falls by a third of its rise,
-    once it has risen a quarter of the recording's whole rise."""
-    base = float(np.median(f[: max(3, len(f) // 50)]))
-    whole = float(f.max()) - base
-    top, peak = -math.inf, 0
-    for i, value in enumerate(f):
-        if value > top:
-            top, peak = value, i
-        elif top - base > whole / 4 and top - value > (top - base) / 3:
-            break
-    return peak
-
-
 def _onset(x, f, trend: bool) -> float:
     """The x where a hinge fits best: constant (``trend``: linear) before it, plus a rise after it
     that is linear and quadratic in the distance from it with non-negative coefficients, by least
-    squares over every bin as the hinge."""
+    squares with each of :data:`HINGES` bins as the hinge, then each bin around the best."""
     if len(x) < 6:
         return float(x[0])
-    best, where = math.inf, float(x[0])
-    for x0 in x[:-3]:
-        s = np.maximum(x - x0, 0.0)
-        base = [np.ones_like(x)] + ([x - x0] if trend else [])
+    stride = max(1, math.ceil((len(x) - 3) / HINGES))
+    best = _best_hinge(x, f, trend, range(0, len(x) - 3, stride))
+    return float(x[_best_hinge(x, f, trend, range(max(0, best - stride), min(len(x) - 3, best + stride + 1)))])
+
+
+def _best_hinge(x, f, trend, candidates) -> int:
+    """The candidate bin whose hinge fits ``f`` with the least squared error."""
+    best, where = math.inf, candidates[0]
+    for i in candidates:
+        s = np.maximum(x - x[i], 0.0)
+        base = [np.ones_like(x)] + ([x - x[i]] if trend else [])
         for rise in ([s, s * s], [s * s], [s]):
             design = np.stack(base + rise, axis=1)
             coef, *_ = np.linalg.lstsq(design, f, rcond=None)
@@ -208,7 +232,7 @@ def _onset(x, f, trend: bool) -> float:
             continue
         sse = float(np.sum((design @ coef - f) ** 2))
         if sse < best:
-            best, where = sse, float(x0)
+            best, where = sse, i
     return where
 
 

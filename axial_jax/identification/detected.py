@@ -5,8 +5,9 @@ met the tissue, and a tissue's layers are not known beforehand. :func:`from_reco
 from the recording (:mod:`axial_jax.data.events`): ``contact_mm`` (when the user neither set it
 nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
 recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
-capsule becomes one internal layer with narrow boxes around its depth and force, freed, and the
-puncture force's box narrows around the capsule's peak.
+capsule becomes one internal layer with narrow boxes around its depth, force and own loading
+stiffness, freed, and the puncture force's and tip stiffness's boxes narrow around the capsule's peak
+and mean slope.
 """
 
 from dataclasses import dataclass, replace
@@ -26,6 +27,10 @@ CONTACT_BOX_MM = 2.0
 PUNCTURE_FACTOR = 1.25
 """The puncture force is searched within this factor of the capsule's peak above the tare."""
 
+TIP_BELOW, TIP_ABOVE = 10.0, 4.0
+"""The tip stiffness is searched from its capsule rise's mean slope ÷ the first to × the second (a convex
+law starts below its mean slope; the tissue's yield lowers the slope)."""
+
 LAYER_BEFORE_MM = 2.0
 """A layer's depth box reaches this far before the onset of its rise (the tissue yields ahead of the tip), mm."""
 
@@ -36,7 +41,8 @@ LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
 LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
-"""What each detected layer frees (``layerI_<name>``)."""
+"""What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
+(the exponential law's stiffening stays the tip's)."""
 
 LAYER_STIFFNESS_FACTOR = 5.0
 """A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
@@ -92,6 +98,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
     tare = _tare(reference, contact)
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
+    config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
     return Setup(config, fit, bounds, contact, tuple(internal))
 
@@ -127,6 +134,15 @@ def _puncture(config, fit, bounds, held, peak):
     if name in fit:
         bounds[name] = (peak / PUNCTURE_FACTOR, peak * PUNCTURE_FACTOR)
     return config, fit, bounds
+
+
+def _tip(config, fit, bounds, held, slope):
+    """The tip stiffness boxed around the capsule rise's mean slope (:data:`TIP_BELOW`, :data:`TIP_ABOVE`)."""
+    name = "tip_stiffness_N_per_mm"
+    if name in held or name in bounds or name not in fit or slope <= 0:
+        return config, fit, bounds
+    bounds[name] = (slope / TIP_BELOW, slope * TIP_ABOVE)
+    return params_lib.with_values(config, {name: slope}), fit, bounds
 
 
 def _layers(config, fit, bounds, capsule, internal, contact, tare):
