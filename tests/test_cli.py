@@ -115,6 +115,9 @@ def test_bad_flags(tmp_path, capsys, flags, message):
     ("[pso]\nswarm = 3\n", "unknown config key 'swarm'"),
     ("[nonsense]\nx = 1\n", "unknown config section"),
     ("[pso\n", "not valid TOML"),
+    ("[[tissue.layers]]\ndepth_mm = 5.0\nforce_N = 1.2\nstiffness = 3.0\n", "may have stiffness_N_per_mm"),
+    ("[[tissue.layers]]\ndepth_mm = 5.0\nforce_N = 1.2\nstiffness_N_per_mm = -3.0\n",
+     "layer stiffness_N_per_mm must be a positive"),
 ])
 def test_bad_config(tmp_path, capsys, toml, message):
     config = _csv(tmp_path, toml, "config.toml")

@@ -1,19 +1,26 @@
 """Each internal layer its own loading law (issue 25, item 2): the old law by default, a stiff layer's
 peak where its own curve puts it, every engine alike, and derivatives through it."""
 
+import json
+from dataclasses import replace
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import SHORT
 
+from axial_jax.cli import main as cli
+from axial_jax.data.reference import Reference
 from axial_jax.data.signals import signals_from_command
 from axial_jax.engines.native import NativeEngine
 from axial_jax.errors import InputError
-from axial_jax.model import drive, interaction
+from axial_jax.identification import driver as identification
+from axial_jax.model import drive, interaction, parameters
 from axial_jax.model.fitness import Objective
 from axial_jax.model.friction import Friction
 from axial_jax.model.tissue import Layer, Tissue
+from axial_jax.optim import pso
 
 DT = 1e-3
 RADIUS = 0.635e-3
@@ -237,3 +244,66 @@ def test_the_fitness_derivative_in_a_layers_stiffness_matches_finite_differences
     fd = (f(k + h) - f(k - h)) / (2 * h[:, 0])
     assert np.all(np.abs(np.asarray(d)) > 0)
     np.testing.assert_allclose(np.asarray(d), np.asarray(fd), rtol=0.05)
+
+
+def test_a_layers_law_is_named_parameters_with_values_boxes_and_apply(scene, scene_config):
+    config = replace(scene_config, tissue=replace(scene_config.tissue, tip_law="exponential",
+                                                  layers=(Layer(5.0, 1.2), Layer(8.0, 2.0, 3.0, 0.5))))
+    gap = scene.gap_mm
+    names = parameters.names(config)
+    assert names[-8:] == tuple(f"layer{i}_{what}" for i in (1, 2) for what in
+                               ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm"))
+    values = parameters.values(config, gap)
+    assert (values["layer1_stiffness_N_per_mm"], values["layer1_stiffening_per_mm"]) == (5.0, 0.2)  # the tip's
+    assert (values["layer2_stiffness_N_per_mm"], values["layer2_stiffening_per_mm"]) == (3.0, 0.5)
+    free = ("layer1_stiffness_N_per_mm", "layer2_stiffening_per_mm", "tip_stiffness_N_per_mm")
+    pset = parameters.choose(config, gap, free)
+    assert (pset.lower, pset.upper, pset.log) == ((0.05, 0.01, 0.05), (50.0, 2.0, 50.0), (True, True, True))
+    p = pset.apply(parameters.base_params(config, gap), jnp.array([[1.5, 0.25, 0.7]]))
+    np.testing.assert_allclose(p.layer_stiffness, [[1500.0, 3000.0]], rtol=1e-6)
+    np.testing.assert_allclose(p.layer_stiffening, [[0.0, 250.0]], rtol=1e-6)  # layer 1 follows the tip's b
+    np.testing.assert_allclose(p.tip_stiffness, [700.0], rtol=1e-6)
+    fitted = parameters.config_at(config, pset, [1.5, 0.25, 0.7]).tissue
+    assert fitted.layers == (Layer(5.0, 1.2, 1.5), Layer(8.0, 2.0, 3.0, 0.25)) and fitted.tip_stiffness_N_per_mm == 0.7
+    linear = replace(config, tissue=replace(config.tissue, tip_law="linear"))
+    for cfg, fit, message in [
+        (linear, ("layer1_stiffening_per_mm",), "layer1_stiffening_per_mm is the exponential tip law's"),
+        (config, ("layer3_stiffness_N_per_mm",), "names layer 3, but the tissue has 2 layer"),
+        (config, ("layer1_stiffnes_N_per_mm",), "known: .*layer1_stiffness_N_per_mm"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            parameters.choose(cfg, gap, fit)
+    with pytest.raises(InputError, match="layer1_stiffness_N_per_mm value 1e\\+06 is outside the plausible range"):
+        parameters.with_values(config, {"layer1_stiffness_N_per_mm": 1e6})
+
+
+def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(tmp_path, scene, reduced):
+    """A 4 N/mm layer at 5 mm after a 1 N/mm capsule, in a force-only recording with 5 mN noise;
+    the TOML declares the layer without a stiffness (its nominal value is the tip's, 1 N/mm)."""
+    tissue = Tissue(tip_stiffness_N_per_mm=1.0, cutting_force_N=0.3, layers=(Layer(5.0, 2.0, 4.0),))
+    command = signals_from_command(drive.command(replace(SHORT, rotation=False), scene.gap_mm, scene.dt))
+    tr = reduced.traces(_stack(tissue, tissue), command, prescribed=True)
+    force = tr.force_N[0] + np.random.default_rng(3).normal(0.0, 0.005, len(command.t))
+    ref = Reference(command.t, command.x * 1e3, force)
+    path = tmp_path / "layered.csv"
+    np.savetxt(path, np.column_stack([ref.t_s, ref.x_mm, ref.force_N]), delimiter=",", header="t_s,x_mm,force_N",
+               comments="", fmt="%.9g")
+    toml = tmp_path / "layered.toml"
+    toml.write_text("[tissue]\ntip_stiffness_N_per_mm = 1.0\ncutting_force_N = 0.3\n"
+                    "[[tissue.layers]]\ndepth_mm = 5.0\nforce_N = 2.0\n")
+    fit = "k_N_per_mm,layer1_stiffness_N_per_mm"
+    out = tmp_path / "run"
+    assert cli.main(["identify", "--reference", str(path), "--config", str(toml), "--fit", fit, "--engine",
+                     "reduced", "--particles", "12", "--iterations", "30", "--seed", "2", "--quiet",
+                     "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    stiffness = result["parameters"]["layer1_stiffness_N_per_mm"]
+    assert stiffness["free"] is True and stiffness["value"] == pytest.approx(4.0, rel=0.02)
+    assert result["fit"]["force_r2"] > 0.99
+    config = replace(scene.default_config(), tissue=replace(tissue, layers=(Layer(5.0, 2.0),)))
+    settings = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=30, fit_target=0.0),
+                                             fit=tuple(fit.split(",")), seed=2)
+    with pytest.warns(UserWarning, match="no deformation"):
+        python = identification.identify(ref, scene, config, settings, engine=reduced, progress=False)
+    assert python.names == tuple(fit.split(","))
+    assert python.estimates[0][1] == pytest.approx(4.0, rel=0.02)
