@@ -137,6 +137,21 @@ def test_layers_take_their_own_law_and_refuse_a_bad_one():
         Layer(5.0, 1.2, stiffening_per_mm=float("nan"))
 
 
+def test_a_tip_held_inside_a_layer_holds_its_force_and_unloads_along_the_layers_law():
+    """Linear law, 1 N/mm tip, a 3 N/mm layer at 7 mm (cutting 0.5 N): at 7.5 mm the tip force is
+    0.5 + 3·0.5 = 2 N; held there it stays; backed off to 7.4 mm it is 2 − 3·0.1 N; backed off past the
+    layer's depth to 6.9 mm, 0.5 − 1·0.1 N (along the tip's law from the layer's depth)."""
+    p = _stack(Tissue(tip_stiffness_N_per_mm=1.0, layers=(Layer(7.0, 5.0, 3.0),)))
+    into, hold, back = _path(7.5), np.full(50, 7.5e-3), np.linspace(7.5, 6.9, 61)[1:] * 1e-3
+    zero = np.zeros(1)
+    state = interaction.State(np.zeros(1, bool), zero, np.zeros((1, 2)), zero, np.zeros(1, np.int32), zero, zero)
+    f = _tip_forces(_new_step, p, state, np.concatenate([into, hold, back]))[0]
+    n = len(into) + len(hold)
+    np.testing.assert_allclose(f[len(into) - 1:n], 2.0, atol=1e-5)
+    np.testing.assert_allclose(f[n + 9], 2.0 - 0.3, atol=1e-5)
+    np.testing.assert_allclose(f[-1], 0.5 - 0.1, atol=1e-5)
+
+
 @pytest.fixture(scope="module")
 def command(scene):
     return signals_from_command(drive.command(SHORT, scene.gap_mm, scene.dt))
