@@ -32,4 +32,10 @@ echo "=== recordings"
 AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python benchmarks/recordings.py --recordings "${RECORDINGS:-10,100,1000}" \
   --quiet --out "$work/recordings" 2> "$work/recordings.time"
 grep -E "Elapsed|Maximum resident" "$work/recordings.time"
+if [ -n "${REAL_TISSUE:-}" ]; then
+  echo "=== real_tissue"
+  (cd benchmarks && AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python real_tissue.py --seeds "$REAL_TISSUE" \
+     --quiet --out "$work/real_tissue" 2> "$work/real_tissue.time")
+  grep -E "Elapsed|Maximum resident" "$work/real_tissue.time"
+fi
 tar czf "$out/gpu.tgz" -C "$work" --exclude='cache_*' .
