@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 27's GPU goals in one run: the compensate job on both presets (all three modes, both experiments) cold and
 # warm against a baseline tree, and many recordings in one batched job (benchmarks/recordings.py).
-# Usage: benchmarks/gpu_studies.sh OUT_DIR [BASE_TREE]   (BASE_TREE: a `git archive` of the baseline commit)
+# Usage: RECORDINGS=10,100,1000 COMPENSATE='phantom pig_kidney' REAL_TISSUE=0,1 benchmarks/gpu_studies.sh OUT_DIR [BASE_TREE]
+# (each part only when its variable is set; BASE_TREE: a `git archive` of the baseline commit)
 set -uo pipefail
 out=${1:?usage: gpu_studies.sh OUT_DIR [BASE_TREE]}
 base=${2:-}
@@ -16,22 +17,24 @@ timed() {  # name, tree, then the command line's arguments
   grep -E "Elapsed|Maximum resident" "$work/$name.time"
   grep -E "error|Traceback" "$work/$name.time" | head -3
 }
-for tissue in phantom pig_kidney; do
+if [ -n "${RECORDINGS:-}" ]; then
+  echo "=== recordings"
+AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python benchmarks/recordings.py --recordings "$RECORDINGS" \
+  --quiet --out "$work/recordings" 2> "$work/recordings.time"
+grep -E "Elapsed|Maximum resident" "$work/recordings.time"
+fi
+for tissue in ${COMPENSATE:-}; do
   for pass in cold warm; do
     AXIAL_JAX_CACHE="$work/cache_new" timed "new_${tissue}_$pass" "$root" compensate --tissue $tissue \
       --experiment all --mode direct,nominal,patient
   done
 done
-if [ -n "$base" ]; then
+if [ -n "$base" ] && [ -n "${COMPENSATE:-}" ]; then
   for pass in cold warm; do
     AXIAL_JAX_CACHE="$work/cache_base" timed "base_phantom_$pass" "$base" compensate --tissue phantom \
       --experiment all --mode direct,nominal,patient
   done
 fi
-echo "=== recordings"
-AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python benchmarks/recordings.py --recordings "${RECORDINGS:-10,100,1000}" \
-  --quiet --out "$work/recordings" 2> "$work/recordings.time"
-grep -E "Elapsed|Maximum resident" "$work/recordings.time"
 if [ -n "${REAL_TISSUE:-}" ]; then
   echo "=== real_tissue"
   (cd benchmarks && AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python real_tissue.py --seeds "$REAL_TISSUE" \
