@@ -148,3 +148,15 @@ def test_toml_layers_are_checked(insertion_csv, tmp_path, capsys, value, referen
     assert cli.main(argv + (["--reference", str(insertion_csv[0])] if reference else [])) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err, err
+
+
+def test_generator_script_writes_recordings_and_their_truth(tmp_path):
+    from axial_jax.data.recording import read
+
+    assert generator.main(["--seeds", "1,2", "--layers", "2", "--digitise-mm", "0.1", "--out", str(tmp_path)]) == 0
+    ref = read(tmp_path / "insertion_2.csv")
+    truth = json.loads((tmp_path / "insertion_2.json").read_text())
+    assert ref.columns == ("t_s", "x_mm", "force_N") and len(truth["layers"]) == 2
+    steps = np.diff(ref.t_s)
+    assert 1 / 1000 - 1e-9 <= steps.min() and steps.max() <= 1 / 200 + 1e-9
+    assert generator.main(["--seeds", "x"]) == 2
