@@ -7,7 +7,7 @@ nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` cli
 recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
 capsule becomes one internal layer with narrow boxes around its depth, force and own loading
 stiffness, freed, and the puncture force's and tip stiffness's boxes narrow around the capsule's peak
-and mean slope.
+and mean slope. A free ``friction_scale`` searches :data:`RECORDING_FRICTION_BOX` unless boxed.
 """
 
 from dataclasses import dataclass, replace
@@ -26,6 +26,10 @@ CONTACT_BOX_MM = 2.0
 
 PUNCTURE_FACTOR = 1.25
 """The puncture force is searched within this factor of the capsule's peak above the tare."""
+
+RECORDING_FRICTION_BOX = (0.01, 10.0)
+"""``friction_scale``'s box on a recording: a real tissue's friction may lie far below the scene's phantom (its
+default box reaches 0.1 of it)."""
 
 TIP_BELOW, TIP_ABOVE = 10.0, 4.0
 """The tip stiffness is searched from its capsule rise's mean slope ÷ the first to × the second (a convex
@@ -82,6 +86,8 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         if "contact_mm" in fit:
             bounds["contact_mm"] = (max(float(x.min()), contact - CONTACT_BOX_MM),
                                     min(float(x.max()), contact + CONTACT_BOX_MM))
+    if "friction_scale" in fit and "friction_scale" not in bounds:
+        bounds["friction_scale"] = RECORDING_FRICTION_BOX
     if layers is None:
         return Setup(config, fit, bounds, contact, ())
     if config.tissue.layers:
