@@ -239,8 +239,8 @@ def test_result_save_writes_what_identify_writes_but_the_command(reference_csv, 
 
     assert cli.main(["identify", "--reference", str(reference_csv), "--out", str(tmp_path / "cli"), *SMALL]) == 0
     scene = Scene()
-    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=3, fit_target=0.0,
-                                                             stall_iterations=15), repeats=2)
+    config = identification.IdentifyConfig.recording(
+        pso=pso.PSOConfig(n_particles=12, max_iterations=3, fit_target=0.0, stall_iterations=15), repeats=2)
     with pytest.warns(UserWarning, match="iteration cap"):
         result = identification.identify(read_csv(reference_csv), scene, scene.default_config(), config,
                                          progress=False)

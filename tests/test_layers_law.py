@@ -284,7 +284,7 @@ def test_a_layers_law_is_named_parameters_with_values_boxes_and_apply(scene, sce
     for cfg, fit, message in [
         (linear, ("layer1_stiffening_per_mm",), "layer1_stiffening_per_mm is the exponential tip law's"),
         (config, ("layer3_stiffness_N_per_mm",), "names layer 3, but the tissue has 2 layer"),
-        (config, ("layer1_stiffnes_N_per_mm",), "known: .*layer1_stiffness_N_per_mm"),
+        (config, ("layer1_stiffnes_N_per_mm",), "known: .*layerI_stiffness_N_per_mm"),
     ]:
         with pytest.raises(InputError, match=message):
             parameters.choose(cfg, gap, fit)
@@ -310,7 +310,7 @@ def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(
     out = tmp_path / "run"
     assert cli.main(["identify", "--reference", str(path), "--config", str(toml), "--fit", fit, "--engine",
                      "reduced", "--particles", "12", "--iterations", "30", "--seed", "2", "--quiet",
-                     "--out", str(out)]) == 0
+                     "--set", f"contact_mm={scene.gap_mm}", "--out", str(out)]) == 0  # x is the scene's feed
     result = json.loads((out / "result.json").read_text())
     stiffness = result["parameters"]["layer1_stiffness_N_per_mm"]
     assert stiffness["free"] is True and stiffness["value"] == pytest.approx(4.0, rel=0.02)

@@ -153,7 +153,7 @@ def test_a_joint_fit_draws_one_panel_per_recording():
     x = np.linspace(0, 10, 50)
     refs = [Reference(x, x, 0.1 * x * (1 + i)) for i in range(3)]
     fits = [{"force_fit_N": ref.force_N + 0.01, "force_r2": 0.99, "force_rms_N": 0.01} for ref in refs]
-    fig = plots.fit(refs, fits, ["run1", "run2", "run3"])
+    fig = plots.fit(refs, fits, names=["run1", "run2", "run3"])
     tops = [ax for ax in fig.axes if ax.get_title()]
     assert [ax.get_title() for ax in tops] == ["Recording run1", "Recording run2", "Recording run3"]
     assert len(fig.axes) == 6 and fig.axes[0].get_ylabel() == "axial force (N)"

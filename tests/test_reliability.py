@@ -387,7 +387,8 @@ def _fitted(deformation_offset_mm):
     rms = lambda a, b: float(np.sqrt(np.mean(np.square(a - b))))
     fit = {"force_rms_N": rms(ref.force_N, force),
            "deformation_rms_mm": rms(ref.deformation_mm, deformation + deformation_offset_mm)}
-    return SimpleNamespace(references=[ref], fits=[fit])
+    return SimpleNamespace(references=[ref], fits=[fit], names=("k_N_per_mm", "c_Ns_per_mm"),
+                           parameters=SimpleNamespace(values=()))
 
 
 def test_a_deformation_the_twin_misses_is_a_misfit_when_the_fit_used_it():

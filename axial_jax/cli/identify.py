@@ -8,7 +8,6 @@ identifications runs against its own twin reference, drawn from the tissue prese
 import dataclasses
 import glob
 import json
-import sys
 from pathlib import Path
 
 from axial_jax import progress
@@ -31,12 +30,6 @@ PSO_FLAGS = {"particles": "n_particles", "iterations": "max_iterations", "fit_ta
 
 MAX_ITERATIONS = 100_000
 """An iteration cap beyond reason (the paper's is 100)."""
-
-RECORDING_SWARMS = 4
-"""Independent swarms of an identification from recordings, by default: the best is reported, and how many agree."""
-
-RESTART_FACTOR = 3.0
-"""With recordings, a swarm that stalls above this factor of the noise floor starts afresh (by default)."""
 
 
 def register(p):
@@ -66,7 +59,7 @@ def register(p):
                    help="search box of a free parameter, in its name's units; repeatable or comma-separated")
     p.add_argument("--repeats", type=common.positive_int, default=None,
                    help="independent swarms, run as one batch; the best is reported (default 1 on the twin "
-                        f"reference, {RECORDING_SWARMS} with --reference; paper 150)")
+                        f"reference, {identify_lib.RECORDING_SWARMS} with --reference; paper 150)")
     p.add_argument("--particles", type=common.positive_int, default=None, help="swarm size m (default 100)")
     p.add_argument("--iterations", type=common.positive_int, default=None,
                    help=f"iteration cap Iter (default 100, at most {MAX_ITERATIONS})")
@@ -82,7 +75,7 @@ def register(p):
                         "noise alone gives at the truth); default off")
     p.add_argument("--restart-factor", type=float, default=None, metavar="F",
                    help="start afresh a swarm that stalls with J > F × the noise floor while iterations are "
-                        f"left (default {RESTART_FACTOR:g} with --reference, off on the twin reference; 0: never)")
+                        f"left (default {identify_lib.RESTART_FACTOR:g} with --reference, off on the twin reference; 0: never)")
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
@@ -150,10 +143,10 @@ def settings(args, toml):
 
 def configure(args, toml) -> identify_lib.IdentifyConfig:
     """The identification configuration from TOML, then flags."""
-    base = identify_lib.IdentifyConfig()
+    recorded = getattr(args, "reference", None) is not None
+    base = identify_lib.IdentifyConfig.recording() if recorded else identify_lib.IdentifyConfig()
     pso_cfg = common.build(pso.PSOConfig, base.pso, toml.get("pso", {}), "pso")
     flags = common.overrides(args, PSO_FLAGS)
-    recorded = getattr(args, "reference", None) is not None
     if "stall_iterations" in flags:
         if flags["stall_iterations"] < 0:
             raise InputError(f"--stall must be >= 0, got {flags['stall_iterations']}")
@@ -164,8 +157,7 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
     objective = common.build(Objective, base.objective, toml.get("objective", {}), "objective")
     objective = common.build(Objective, objective, common.overrides(args, {"objective": "kind"}), "objective")
     fit, _, boxes = settings(args, toml)
-    top = {"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR} if recorded else {}
-    top.update({k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"})
+    top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
     top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed", "noise_floor_factor": "noise_floor_factor",
                                        "restart_factor": "restart_factor", "per_recording": "per_recording"}))
     if top.get("restart_factor") == 0:
@@ -241,21 +233,6 @@ def _layers(args, toml):
     return layers
 
 
-def _start(references, scene_cfg, config, held, layers):
-    """The scene configuration and identification configuration the recording (or several, a list) start
-    from, the detected events printed (stderr) and returned for result.json."""
-    refs = references if isinstance(references, list) else [references]
-    setup = detected.from_recordings(refs, scene_cfg, config.fit, dict(config.bounds.items()), held, layers)
-    config = dataclasses.replace(config, fit=setup.fit, bounds=identify_lib.Bounds(**setup.bounds))
-    found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
-    if layers is not None:
-        found["layers_detected"] = [r.to_dict() for r in setup.layers]
-        drops = ", ".join(f"{r.depth_mm:.2f} mm ({r.force_N:.3g} N, drop {r.drop_N:.3g} N)" for r in setup.layers)
-        print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
-              f"the surface: {drops or 'none'}", file=sys.stderr)
-    return setup.config, config, found
-
-
 def run(args):
     toml = common.load_toml(args.config)
     common.check_sections(toml, common.SECTIONS | {"fit", "set"})
@@ -287,11 +264,10 @@ def run(args):
         steps = drive.steps(prot, scene.gap_mm, scene.dt)
         result = identify_lib.identify_recording(record, steps, scene, scene_cfg, config, engine=engine,
                                                  progress=not args.quiet)
-        found_events = {}
     else:
-        refs = record()
-        scene_cfg, config, found_events = _start(refs, scene_cfg, config, held, layers)
-        result = identify_lib.identify(refs, scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+        config = dataclasses.replace(config, layers=layers, held=tuple(held))
+        result = identify_lib.identify(record(), scene, scene_cfg, config, engine=engine, progress=not args.quiet)
+        scene_cfg, config = result.context["scene"]["config"], result.context["config"]  # as read from the recording
     sources, truth, notes = found[0]
     result.warnings[:0] = notes
     if len(sources) > 1:
@@ -299,7 +275,7 @@ def run(args):
     seen = result.context["reference"]
     reference = (dict(sources[0][1], **seen) if len(sources) == 1 else
                  [dict(source, **one) for (_, source), one in zip(sources, seen)])
-    context = {"command": "identify", "reference": reference, **found_events}
+    context = {"command": "identify", "reference": reference}
     polished = ""
     if args.polish:
         polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))

@@ -2,6 +2,7 @@
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
 
@@ -88,5 +89,16 @@ def _run(commands, argv) -> int:
         return interrupt.STATUS
 
 
+def console():
+    """The ``axial-jax`` script and ``python -m axial_jax``: :func:`main`'s status as the process's. After a SIGINT
+    the process ends at once: a compile another thread still runs must not crash the interpreter's teardown."""
+    status = main()
+    if status == interrupt.STATUS:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -24,6 +24,7 @@ kept), so the stall rule never ends a search whose fit is far from the noise.
 import concurrent.futures
 import functools
 import math
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field, replace
@@ -40,6 +41,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals
 from axial_jax.engines import choice, rollout, sharding
 from axial_jax.errors import InputError
+from axial_jax.identification import detected
 from axial_jax.identification import joint as joint_lib
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -103,6 +105,13 @@ class Bounds:
         return {n: list(b) for n, b in self._boxes}
 
 
+RECORDING_SWARMS = 4
+"""Independent swarms of an identification from recordings, by default: the best is reported, and how many agree."""
+
+RESTART_FACTOR = 3.0
+"""On recordings, a swarm that stalls above this factor of its noise floor starts afresh (by default)."""
+
+
 @dataclass(frozen=True)
 class IdentifyConfig:
     """Everything an identification needs besides the references and the scene.
@@ -128,6 +137,13 @@ class IdentifyConfig:
       per_recording: further free parameters each recording of a joint fit has its own.
       restart_factor: a swarm stopped by the stall rule with its fitness above this factor of its
         noise floor starts afresh while at least the stall window of iterations is left; None: never.
+      detect: read the start from the recordings themselves before the search
+        (:func:`axial_jax.identification.detected.from_recordings`): ``contact_mm``'s value and box (unless the
+        scene's rig sets it), the capsule's puncture force and tip stiffness boxes, and with ``layers`` one
+        internal layer per rupture after the capsule; what was found goes into the result
+        (``contact_detected_mm``, ``layers_detected``).
+      layers: with ``detect``: "auto" (every rupture after the capsule), N (the N largest) or None.
+      held: with ``detect``: names whose configured values detection keeps (the command line's ``--set``).
     """
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
@@ -141,6 +157,16 @@ class IdentifyConfig:
     joint: bool = False
     per_recording: tuple = ()
     restart_factor: float | None = None
+    detect: bool = False
+    layers: str | int | None = None
+    held: tuple = ()
+
+    @classmethod
+    def recording(cls, **fields) -> "IdentifyConfig":
+        """The defaults of an identification from recordings (the command line's with ``--reference``): the
+        start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
+        restart above :data:`RESTART_FACTOR` × the noise floor; ``fields`` as the constructor's."""
+        return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True, **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -158,6 +184,10 @@ class IdentifyConfig:
         object.__setattr__(self, "per_recording", tuple(self.per_recording))
         if self.per_recording and not self.joint:
             raise InputError("per_recording names parameters of a joint fit: set joint=True (several recordings)")
+        object.__setattr__(self, "layers", detected.layers_request(self.layers, "layers"))
+        if self.layers is not None and not self.detect:
+            raise InputError("layers are read from the recordings: set detect=True")
+        object.__setattr__(self, "held", tuple(self.held))
         for name in ("noise_floor_factor", "restart_factor"):
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
@@ -536,6 +566,22 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
     return result
 
 
+def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
+    """The scene and identification configurations the recordings start from (``config.detect``), and what was
+    found in them for the result; the layers found are said on stderr when ``say``."""
+    held = config.held + (("contact_mm",) if scene_config.rig.contact_mm is not None else ())
+    setup = detected.from_recordings(refs, scene_config, config.fit, dict(config.bounds.items()), held, config.layers)
+    config = replace(config, fit=setup.fit, bounds=Bounds(**setup.bounds))
+    found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
+    if config.layers is not None:
+        found["layers_detected"] = [r.to_dict() for r in setup.layers]
+        if say:
+            drops = ", ".join(f"{r.depth_mm:.2f} mm ({r.force_N:.3g} N, drop {r.drop_N:.3g} N)" for r in setup.layers)
+            print(f"axial-jax: contact at x = {setup.contact_mm:.2f} mm; {len(setup.layers)} layer(s) found below "
+                  f"the surface: {drops or 'none'}", file=sys.stderr)
+    return setup.config, config, found
+
+
 def stack_signals(signals: list) -> Signals:
     """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
     n = max(len(s.t) for s in signals)
@@ -574,6 +620,9 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     refs = [references] if isinstance(references, Reference) else list(references)
     if not refs:
         raise InputError("identify needs at least one reference")
+    found = {}
+    if config.detect:
+        scene_config, config, found = _detected(refs, scene_config, config, progress)
     pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
     for ref in refs:
         check_reference(ref, scene, pset)
@@ -656,7 +705,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         unsupported=unsupported,
         context={"config": config, "device": sharding.device_name(), "engine": engine.name,
                  "scene": {"path": str(scene.path), "config": scene_config},
-                 "reference": described[0] if len(described) == 1 else described},
+                 "reference": described[0] if len(described) == 1 else described, **found},
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         started = time.perf_counter()
@@ -823,8 +872,10 @@ def identifiability(result: Result, row: int = 0) -> dict:
             ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
                 f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
         else:
-            ok, width = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i]), \
-                f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value"
+            ratio = hi / lo if lo > 0 else math.inf
+            ok = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i])
+            width = (f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value" if ratio <= 10 else
+                     f"spanning a factor {ratio:.3g}")
         why = []
         if not ok:
             why.append(f"95 % interval {width}")

@@ -118,8 +118,9 @@ def _check_name(name, config: Config):
             raise InputError(f"parameter {name!r} names layer {m.group(1)}, but the tissue has "
                              f"{len(config.tissue.layers)} layer(s) (add them as [[tissue.layers]])")
         fixed = ", ".join(n for n in known if not _LAYER.match(n))
-        raise InputError(f"unknown parameter {name!r} (known: {fixed}, and layerI_depth_mm, layerI_force_N for "
-                         f"each internal layer I = 1, 2, ... of [[tissue.layers]])")
+        layer = ", ".join(f"layerI_{what}" for what in LAYER_NAMES)
+        raise InputError(f"unknown parameter {name!r} (known: {fixed}, and {layer} for each internal layer "
+                         f"I = 1, 2, ... of [[tissue.layers]])")
 
 
 def values(config: Config, gap_mm: float) -> dict:
