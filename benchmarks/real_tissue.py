@@ -26,7 +26,6 @@ from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
-from axial_jax.identification import detected
 from axial_jax.identification import driver as identify_lib
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
@@ -49,22 +48,18 @@ def parser():
     return p
 
 
-def _config(args, fit, bounds, joint=False):
-    return identify_lib.IdentifyConfig(
+def _identify(refs, scene, cfg, args, layers=None, joint=False):
+    """(result, wall s) of one fit as the command line makes it on recordings (:meth:`IdentifyConfig.recording`:
+    the start read from the recordings, several swarms, restarts)."""
+    config = identify_lib.IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=fit, bounds=identify_lib.Bounds(**bounds), repeats=args.swarms, restart_factor=3.0, joint=joint)
-
-
-def _identify(refs, scene, cfg, args, layers=None, joint=False):
-    """(result, setup, wall s) of one fit as the command line makes it on recordings."""
+        fit=FREE, repeats=args.swarms, joint=joint, layers=layers)
     started = time.perf_counter()
-    setup = detected.from_recordings(refs, cfg, FREE, {}, (), layers)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's
-        result = identify_lib.identify(refs if joint else refs[0], scene, setup.config,
-                                       _config(args, setup.fit, setup.bounds, joint), progress=not args.quiet)
-    return result, setup, time.perf_counter() - started
+        result = identify_lib.identify(refs if joint else refs[0], scene, cfg, config, progress=not args.quiet)
+    return result, time.perf_counter() - started
 
 
 def _fit(result, row=0) -> dict:
@@ -75,15 +70,15 @@ def _fit(result, row=0) -> dict:
 def whole(seed, scene, cfg, args) -> dict:
     ins = generator.draw(seed, layers=2 + seed % 2)
     ref, truth = generator.record(ins, seed)
-    result, setup, wall = _identify([ref], scene, cfg, args, layers="auto")
+    result, wall = _identify([ref], scene, cfg, args, layers="auto")
     true_depths = [layer["depth_mm"] for layer in truth["layers"]]
-    found = [layer.depth_mm for layer in setup.layers]
+    found = [layer["depth_mm"] for layer in result.context["layers_detected"]]
     errors = [min((abs(f - t) for f in found), default=float("inf")) for t in true_depths]
     fit = _fit(result)
     return {"seed": seed, **fit, "rms_over_true_noise": fit["force_rms_N"] / truth["noise_std_N"],
             "noise_estimate_over_true": events.noise_std(ref) / truth["noise_std_N"],
             "true_depths_mm": true_depths, "detected_depths_mm": found, "depth_errors_mm": errors,
-            "contact_error_mm": abs(setup.contact_mm - truth["contact_mm"]), "wall_s": wall,
+            "contact_error_mm": abs(result.context["contact_detected_mm"] - truth["contact_mm"]), "wall_s": wall,
             "stop_reasons": result.stop_counts(), "agreement": result.agreement(0), "warnings": result.warnings}
 
 
@@ -93,9 +88,10 @@ def before(seed, scene, cfg, args) -> dict:
     first = min(layer.onset_mm for layer in ins.layers) + ins.contact_mm
     keep = ref.x_mm < first
     cut = Reference(ref.t_s[keep], ref.x_mm[keep], ref.force_N[keep])
-    result, setup, wall = _identify([cut], scene, cfg, args)
+    result, wall = _identify([cut], scene, cfg, args)
     return {"seed": seed, **_fit(result), "samples": int(keep.sum()), "cut_at_x_mm": first, "wall_s": wall,
-            "contact_error_mm": abs(setup.contact_mm - truth["contact_mm"]), "stop_reasons": result.stop_counts()}
+            "contact_error_mm": abs(result.context["contact_detected_mm"] - truth["contact_mm"]),
+            "stop_reasons": result.stop_counts()}
 
 
 def joint(seed, scene, cfg, args) -> dict:
@@ -104,7 +100,7 @@ def joint(seed, scene, cfg, args) -> dict:
     pairs = [generator.record(dataclasses.replace(base, contact_mm=c, tare_N=tare, velocity_mm_s=v), seed + i)
              for i, (c, tare, v) in enumerate(rigs)]
     refs = [ref for ref, _ in pairs]
-    result, _, wall = _identify(refs, scene, cfg, args, joint=True)
+    result, wall = _identify(refs, scene, cfg, args, joint=True)
     best = result.row_best(0)
     contacts = [float(best[result.names.index(f"contact_mm[{i + 1}]")]) for i in range(len(refs))]
     return {"seed": seed, "recordings": [dict(_fit(result, i), contact_error_mm=abs(contacts[i] - truth["contact_mm"]))

@@ -62,6 +62,7 @@ class Setup:
     contact_mm: float
     layers: tuple  # the Rupture of each detected layer, by depth
     contacts_mm: tuple = ()  # with several recordings, each one's detected contact
+    contact_boxes: tuple = ()  # … and each one's own box around it (a joint fit's copies search these)
 
 
 def layers_request(value, source: str):
@@ -111,18 +112,20 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
 
 def from_recordings(references, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
     """:func:`from_recording` of several recordings of one tissue: the layers from the first (they are the
-    tissue's), and one contact box that holds every recording's detected contact ± :data:`CONTACT_BOX_MM`
-    within every recording (each recording fits its own copy of ``contact_mm`` in it)."""
+    tissue's); ``contact_mm``'s box holds every recording's detected contact ± :data:`CONTACT_BOX_MM` within
+    every recording, and each recording's own copy searches its own contact's box (``contact_boxes``)."""
     setup = from_recording(references[0], config, fit, bounds, held, layers)
     if len(references) == 1:
         return setup
     contacts = tuple(events.contact_mm(r) for r in references)
-    out = dict(setup.bounds)
+    out, own = dict(setup.bounds), ()
     if "contact_mm" not in held and "contact_mm" not in bounds and "contact_mm" in setup.fit:
         lo = max(float(r.x_mm.min()) for r in references)
         hi = min(float(r.x_mm.max()) for r in references)
         out["contact_mm"] = (max(lo, min(contacts) - CONTACT_BOX_MM), min(hi, max(contacts) + CONTACT_BOX_MM))
-    return replace(setup, bounds=out, contacts_mm=contacts)
+        own = tuple((max(float(r.x_mm.min()), c - CONTACT_BOX_MM), min(float(r.x_mm.max()), c + CONTACT_BOX_MM))
+                    for r, c in zip(references, contacts))
+    return replace(setup, bounds=out, contacts_mm=contacts, contact_boxes=own)
 
 
 def _tare(reference, contact):

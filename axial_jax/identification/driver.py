@@ -508,11 +508,11 @@ _stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_re
                        static_argnums=1)
 
 
-def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base, lay=None):
+def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base, lay=None, search=None):
     """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time;
-    ``lay``: a joint fit's layout (the swarms search the joint vector)."""
+    ``lay``: a joint fit's layout (the swarms search ``search``, the joint vector)."""
     xs = engine.inputs(signals)
-    box = pset.box(xs[0].dtype)
+    box = joint_lib.row_boxes(search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
     one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
     fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if rows == 1 else RowFitness(one, rows)
     compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
@@ -573,6 +573,8 @@ def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
     setup = detected.from_recordings(refs, scene_config, config.fit, dict(config.bounds.items()), held, config.layers)
     config = replace(config, fit=setup.fit, bounds=Bounds(**setup.bounds))
     found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
+    if setup.contact_boxes:
+        found["contact_boxes"] = setup.contact_boxes  # each recording's own, for a joint fit's copies
     if config.layers is not None:
         found["layers_detected"] = [r.to_dict() for r in setup.layers]
         if say:
@@ -643,7 +645,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if lay and not isinstance(engine, rollout.TraceableEngine):
         raise InputError(f"a joint fit of several recordings needs a traceable engine (mjx or reduced), "
                          f"not {engine.name}")
-    search = joint_lib.joint_set(pset, lay) if lay else pset
+    own = {params_lib.recording_name("contact_mm", r): box for r, box in enumerate(found.pop("contact_boxes", ()))}
+    search = joint_lib.joint_set(pset, lay, own if lay and "contact_mm" in lay.own else None) if lay else pset
     signals_rows = [r.signals(dt) for r in refs]
     signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
     base = params_lib.base_params(scene_config, scene.gap_mm)
@@ -660,7 +663,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
               + (f" × {rows} recordings" if lay else ""))
     start = time.perf_counter()
     if isinstance(engine, rollout.TraceableEngine):
-        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base, lay)
+        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base, lay,
+                                          search)
         note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
     else:
         step, compile_s, note = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0, ""

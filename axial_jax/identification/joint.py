@@ -65,26 +65,35 @@ def layout(pset: params_lib.ParameterSet, per_recording, rows: int) -> Layout:
     return Layout(pset.free, own, rows)
 
 
-def joint_set(pset: params_lib.ParameterSet, lay: Layout) -> params_lib.ParameterSet:
-    """The joint vector as a parameter set: each copy with its parameter's box and scale."""
+def joint_set(pset: params_lib.ParameterSet, lay: Layout, own_boxes: dict = None) -> params_lib.ParameterSet:
+    """The joint vector as a parameter set: each copy with its parameter's box and scale, or the box
+    ``own_boxes`` gives that copy (a recording's own contact, read from it)."""
     where = {n: i for i, n in enumerate(pset.free)}
     base = [where[params_lib.base_name(n)] for n in lay.names]
     pick = lambda values: tuple(values[i] for i in base)
-    return params_lib.ParameterSet(lay.names, pick(pset.lower), pick(pset.upper), pick(pset.log), pset.values,
-                                   pset.gap_mm)
+    own = own_boxes or {}
+    lower = tuple(own[n][0] if n in own else lo for n, lo in zip(lay.names, pick(pset.lower)))
+    upper = tuple(own[n][1] if n in own else hi for n, hi in zip(lay.names, pick(pset.upper)))
+    return params_lib.ParameterSet(lay.names, lower, upper, pick(pset.log), pset.values, pset.gap_mm)
+
+
+def row_boxes(search: params_lib.ParameterSet, lay: Layout, dtype) -> params_lib.Box:
+    """Each recording's box (rows, S) in the joint vector's: its own copies' boxes and the shared ones."""
+    box, index = search.box(dtype), lay.index()
+    return params_lib.Box(*(field[index] for field in box))
 
 
 @dataclass(frozen=True)
 class JointFitness:
-    """Joint unit-cube candidates (N, J), every recording's scan inputs (rows, …), base params, one
-    recording's box -> (N,) the sum over the recordings of each one's fitness."""
+    """Joint unit-cube candidates (N, J), every recording's scan inputs (rows, …), base params, each
+    recording's box (:func:`row_boxes`) -> (N,) the sum over the recordings of each one's fitness."""
 
     one: rollout.CandidateFitness
     layout: Layout
 
     def __call__(self, candidates, xs, base, box):
         per = jnp.moveaxis(candidates[:, self.layout.index()], 1, 0)  # (rows, N, S)
-        return jax.vmap(self.one, in_axes=(0, 0, None, None))(per, xs, base, box).sum(axis=0)
+        return jax.vmap(self.one, in_axes=(0, 0, None, 0))(per, xs, base, box).sum(axis=0)
 
 
 def intervals(engine, references, pset: params_lib.ParameterSet, lay: Layout, base, objective, theta) -> dict:

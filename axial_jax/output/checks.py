@@ -22,8 +22,8 @@ INPUTS = ("reference", "config", "scene", "identified", "data")
 """Parsed arguments that name input files (a list where the flag repeats); ``report``'s result directory is
 guarded by the rule on a result's own files."""
 
-OWN = ("result.json", "report.html", "fit.csv", "*.png", "*.npz")
-"""Names of the files a result directory holds (its report among them); any other file there is the user's,
+OWN = ("result.json", "report.html", "fit.csv", "summary.md", "*.png", "*.npz")
+"""Names of the files a result directory holds (its report, a benchmark's summary.md among them); any other file there is the user's,
 and a new run, which replaces the directory whole, would delete it: refused."""
 
 
