@@ -285,3 +285,16 @@ def test_a_joint_fit_report_leads_with_each_recordings_rig_and_the_prediction(tm
     answer = _written(tmp_path, "joint", joint).split("Answer", 1)[1].split("Results", 1)[0]
     assert "run1: contact 9.201 [9.199, 9.203] mm" in answer and "run1: fit: force R² 0.9975" in answer
     assert "predicted held.csv: force R² 0.9973 RMS 0.0201 N, its offsets re-fitted" in answer
+
+
+def test_an_identification_against_its_twin_reports_its_error_as_a_number(tmp_path):
+    """The default identify writes k_error_percent as one number (a tissue study as a list): both are a report."""
+    from axial_jax.errors import InputError
+
+    for errors in (-0.0002, [0.1, -0.3]):
+        out = tmp_path / ("one" if isinstance(errors, float) else "trials")
+        results.write(out, {"command": "identify", "k_error_percent": errors, "c_error_percent": errors})
+        assert "<html" in report.render(out)
+    results.write(tmp_path / "bad", {"command": "identify", "k_error_percent": "large"})
+    with pytest.raises(InputError, match="k_error_percent must be a number or a list"):
+        report.render(tmp_path / "bad")

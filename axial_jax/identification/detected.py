@@ -2,9 +2,10 @@
 
 On a recording (not the twin's own reference) the scene's gap says nothing about where the tip
 met the tissue, and a tissue's layers are not known beforehand. :func:`from_recording` reads both
-from the recording (:mod:`axial_jax.data.events`): ``contact_mm`` (when the user neither set it
-nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
-recording; with ``layers`` ("auto", or N for the N largest drops) each force drop after the
+from the recording (:mod:`axial_jax.data.events`): a free ``contact_mm`` (when the user neither set
+it nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` clipped to the
+recording (one that is not free keeps the scene's: a rotating needle's inertial force can rise
+before contact); with ``layers`` ("auto", or N for the N largest drops) each force drop after the
 capsule becomes one internal layer with narrow boxes around its depth, force and own loading
 stiffness, freed, and the puncture force's and tip stiffness's boxes narrow around the capsule's peak
 and mean slope. A free ``friction_scale`` searches :data:`RECORDING_FRICTION_BOX` unless boxed.
@@ -82,11 +83,10 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
     contact = events.contact_mm(reference)
     fit, bounds = tuple(fit), dict(bounds)
     x = reference.x_mm
-    if "contact_mm" not in held and "contact_mm" not in bounds:
+    if "contact_mm" not in held and "contact_mm" not in bounds and "contact_mm" in fit:
         config = params_lib.with_values(config, {"contact_mm": contact})
-        if "contact_mm" in fit:
-            bounds["contact_mm"] = (max(float(x.min()), contact - CONTACT_BOX_MM),
-                                    min(float(x.max()), contact + CONTACT_BOX_MM))
+        bounds["contact_mm"] = (max(float(x.min()), contact - CONTACT_BOX_MM),
+                                min(float(x.max()), contact + CONTACT_BOX_MM))
     if "friction_scale" in fit and "friction_scale" not in bounds:
         bounds["friction_scale"] = RECORDING_FRICTION_BOX
     if layers is None:

@@ -73,15 +73,16 @@ MAX_RESULT_BYTES = 256 * inputs.MIB
 MAX_DEPTH = 64
 """Deepest nesting of objects and lists a result file may hold (a result's own is under 10)."""
 
-_TYPES = {"an object": dict, "a list": list, "text": str, "a number": numbers.Real, "true or false": bool}
+_TYPES = {"an object": dict, "a list": list, "text": str, "a number": numbers.Real, "true or false": bool,
+          "a number or a list": (numbers.Real, list)}
 
 FIELDS = {
     "command": "text", "created": "text", "device": "text", "versions": "an object", "warnings": "a list",
     "warnings.*": "text", "modes": "a list", "modes.*": "text", "stop_reason": "a list", "stop_reason.*": "text",
     "parameters": "an object", "parameters.*.identifiable": "true or false", "fit": "an object",
     "errors_percent": "an object", "stop_reasons": "an object", "polish": "an object", "repeats": "a list",
-    "k_summary_N_per_mm": "an object", "c_summary_Ns_per_mm": "an object", "k_error_percent": "a list",
-    "c_error_percent": "a list", "paper": "an object", "searches_velocity_mm_s": "a list",
+    "k_summary_N_per_mm": "an object", "c_summary_Ns_per_mm": "an object", "k_error_percent": "a number or a list",
+    "c_error_percent": "a number or a list", "paper": "an object", "searches_velocity_mm_s": "a list",
     "surface": "an object", "surface.optimal_velocity_mm_s": "a list", "surface.depth_mm": "a list",
     "positioning": "an object", "positioning.*_coincidence": "a number", "positioning.patients": "a list",
     "positioning.direct_mm": "a list", "positioning.compensated_mm": "a list",
@@ -399,7 +400,8 @@ def _tissue_headline(r) -> list:
     rows = [("tissue preset", str(r.get("tissue")), "", "", f"{r.get('trials')} trials, each its own drawn truth")]
     for key in ("k_N_per_mm", "c_Ns_per_mm"):
         s = r.get(key.replace("_N", "_summary_N")) or {}
-        errors = [abs(v) for v in r.get(key.split("_")[0] + "_error_percent") or [] if isinstance(v, numbers.Real)]
+        given = r.get(key.split("_")[0] + "_error_percent")
+        errors = [abs(v) for v in given if isinstance(v, numbers.Real)] if isinstance(given, list) else []
         note = f"mean |error| against each trial's truth {sum(errors) / len(errors):.2g} %" if errors else ""
         rows.append((f"{name(key)}, mean (min–max)", _number(s.get("mean")),
                      _interval([s.get("min"), s.get("max")]), unit(key), note))
