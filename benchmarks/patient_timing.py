@@ -23,7 +23,7 @@ from axial_jax.engines import rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.model import drive
 from axial_jax.model.scene import Scene
-from axial_jax.output import atomic, results
+from axial_jax.output import results
 
 
 def parser():
@@ -78,9 +78,7 @@ def run(args):
              + "".join(f"| {r['depth_mm']:g} | {r['call']} | {r['identification_s']:.2f} | {r['swarm_s']:.2f} | "
                        f"{r['compile_s']:.2f} | {r['iterations']} | {r['plan_s']:.2f} | {r['between_needles_s']:.2f} | "
                        f"{r['patient']['correction_velocity_mm_s']:g} |\n" for r in rows))
-    results.write(args.out, out)
-    with atomic.writing(f"{args.out}/summary.md") as f:
-        f.write(table)
+    results.write(args.out, out, texts={"summary.md": table})
     print(table, end="")
     return out
 

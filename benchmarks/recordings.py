@@ -19,7 +19,7 @@ import time
 import warnings
 
 import numpy as np
-from arguments import Parser, positive_int, positive_ints, run_script
+from arguments import Parser, cpu_estimate, positive_int, positive_ints, run_script
 from repeat_stats import peak_device_memory_bytes
 
 from axial_jax.data.reference import Reference
@@ -64,6 +64,11 @@ def parser():
     return p
 
 
+def protocol(args) -> drive.Protocol:
+    """Every recording's insertion: a direct puncture at --velocity-mm-s to --depth-mm, then --dwell-s."""
+    return drive.Protocol(args.depth_mm, args.velocity_mm_s, rotation=False, dwell_s=args.dwell_s)
+
+
 def draw(n, scene, cfg, args, rng):
     """(truth (n, 8) in the order TISSUE + RIG, the n recordings), simulated as one MJX batch."""
     values = parameters.values(cfg, scene.gap_mm)
@@ -72,8 +77,7 @@ def draw(n, scene, cfg, args, rng):
     tissue[:, 3] = np.minimum(tissue[:, 3], 0.8 * tissue[:, 2])  # cutting below puncture
     offset = rng.uniform(-args.offset_mm, args.offset_mm, n)
     tare = rng.uniform(-args.tare_N, args.tare_N, n)
-    protocol = drive.Protocol(args.depth_mm, args.velocity_mm_s, rotation=False, dwell_s=args.dwell_s)
-    signals = signals_from_command(drive.command(protocol, scene.gap_mm, scene.dt))
+    signals = signals_from_command(drive.command(protocol(args), scene.gap_mm, scene.dt))
     base = parameters.base_params(cfg, scene.gap_mm)
     params = parameters.apply(TISSUE, scene.gap_mm, base, tissue.astype(np.float32))
     tr = rollout.MjxEngine(scene, cfg.drive).traces(params, signals)
@@ -156,9 +160,13 @@ def run(args):
     cfg = scene.default_config()
     engine = choice.engine(args.engine, scene, cfg.drive)
     device = sharding.device_name()
-    if device.startswith("cpu") and max(args.recordings) * args.particles > 20_000:
-        print(f"recordings: sized for a GPU: on this CPU N = {max(args.recordings)} × {args.particles} particles "
-              "may take hours (try --recordings 4 --particles 16 --depth-mm 10)", file=sys.stderr)
+    steps = drive.steps(protocol(args), scene.gap_mm, scene.dt) * sum(args.recordings)
+    work = {"mjx": steps}  # the recordings' simulation, then at most every swarm's every iteration
+    work[engine.name] = work.get(engine.name, 0) + steps * args.particles * args.iterations
+    estimate = cpu_estimate("recordings", work,
+                            f"N = {', '.join(map(str, args.recordings))} recordings × {args.particles} particles")
+    if estimate:
+        print(estimate, file=sys.stderr)
     jobs = [one(n, scene, cfg, engine, args) for n in args.recordings]
     out = {"device": device, "engine": engine.name, "jobs": jobs, "config": vars(args), "command": " ".join(sys.argv)}
     table = summary_table(out)

@@ -26,7 +26,7 @@ from axial_jax.model import parameters
 from axial_jax.model.drive import Protocol
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
-from axial_jax.output import atomic, results
+from axial_jax.output import results
 
 TRUTH = {"k_N_per_mm": 2.0, "tip_stiffness_N_per_mm": 0.4, "tip_stiffening_per_mm": 0.15, "puncture_force_N": 1.4,
          "cutting_force_N": 0.5, "friction_scale": 1.2, "contact_mm": 10.0}
@@ -83,9 +83,7 @@ def run(args):
              + "".join(f"| {r['scheme']} | {r['seed']} | {r['force_r2']:.4f} | {r['fitness_over_noise_floor']:.2f} | "
                        f"{r['agree_agreed']}/{r['agree_swarms']} | {r['restarts']} | {r['iterations']} | "
                        f"{r['wall_s']:.1f} |\n" for r in rows))
-    results.write(args.out, out)
-    with atomic.writing(f"{args.out}/summary.md") as f:
-        f.write(table)
+    results.write(args.out, out, texts={"summary.md": table})
     print(table, end="")
     return out
 
