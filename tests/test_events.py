@@ -10,6 +10,8 @@ import pytest
 
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
+from axial_jax.identification import detected
+from axial_jax.model.scene import Scene
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 import generator  # noqa: E402
@@ -160,3 +162,28 @@ def test_generator_script_writes_recordings_and_their_truth(tmp_path):
     steps = np.diff(ref.t_s)
     assert 1 / 1000 - 1e-9 <= steps.min() and steps.max() <= 1 / 200 + 1e-9
     assert generator.main(["--seeds", "x"]) == 2
+
+
+FREE = ("k_N_per_mm", "tip_stiffness_N_per_mm", "puncture_force_N", "cutting_force_N", "contact_mm", "force_bias_N")
+
+
+def test_tare_and_cutting_force_searched_in_narrow_boxes_that_hold_the_truth():
+    config = Scene().default_config()
+    for seed in SEEDS:
+        ref, truth = generated(seed, 2)
+        bounds = detected.from_recording(ref, config, FREE, {}, (), "auto").bounds
+        lo, hi = bounds["force_bias_N"]
+        assert lo <= truth["tare_N"] <= hi and hi - lo <= 6 * truth["noise_std_N"], (seed, lo, hi, truth["tare_N"])
+        lo, hi = bounds["cutting_force_N"]
+        cutting = truth["insertion"]["cutting_force_N"]
+        assert lo <= cutting <= hi and hi / lo <= 25, (seed, lo, hi, cutting)
+        alone = detected.from_recording(from_contact(ref, truth["contact_mm"]), config, FREE, {}, (), None)
+        assert "force_bias_N" not in alone.bounds  # no pre-contact window: the default box
+
+
+def test_each_recording_of_a_joint_fit_searches_its_own_tare():
+    pairs = [generated(seed, 0, tare_N=tare) for seed, tare in ((0, 0.1), (1, -0.05), (2, 0.3))]
+    setup = detected.from_recordings([ref for ref, _ in pairs], Scene().default_config(), FREE, {}, ())
+    for (lo, hi), (_, truth) in zip(setup.own_boxes["force_bias_N"], pairs):
+        assert lo <= truth["tare_N"] <= hi
+    assert setup.bounds["force_bias_N"][0] <= -0.05 and setup.bounds["force_bias_N"][1] >= 0.3

@@ -7,8 +7,11 @@ it nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` 
 recording (one that is not free keeps the scene's: a rotating needle's inertial force can rise
 before contact); with ``layers`` ("auto", or N for the N largest drops) each force drop after the
 capsule becomes one internal layer with narrow boxes around its depth, force and own loading
-stiffness, freed, and the puncture force's and tip stiffness's boxes narrow around the capsule's peak
-and mean slope. A free ``friction_scale`` searches :data:`RECORDING_FRICTION_BOX` unless boxed.
+stiffness, freed, and the puncture force's, tip stiffness's and cutting force's boxes narrow around the
+capsule's peak, its mean slope and the level after its drop. A free ``force_bias_N`` (the sensor's tare)
+starts at the force before contact and searches within :data:`TARE_NOISE_FACTOR` noise standard deviations of
+it, where the recording has a pre-contact window. A free ``friction_scale`` searches
+:data:`RECORDING_FRICTION_BOX` unless boxed.
 """
 
 from dataclasses import dataclass, replace
@@ -31,6 +34,14 @@ PUNCTURE_FACTOR = 1.25
 RECORDING_FRICTION_BOX = (0.01, 10.0)
 """``friction_scale``'s box on a recording: a real tissue's friction may lie far below the scene's phantom (its
 default box reaches 0.1 of it)."""
+
+TARE_NOISE_FACTOR = 2.0
+"""``force_bias_N``'s box: the pre-contact median ± this × the recording's noise std (the median of a window of
+tens of samples or more, even of correlated noise, lies well within it)."""
+
+CUTTING_BELOW, CUTTING_ABOVE = 20.0, 1.1
+"""The cutting force is searched from the level after the capsule's drop (above the tare) ÷ the first to × the
+second: that level is the cutting force plus the friction along the inserted length, so it bounds it from above."""
 
 TIP_BELOW, TIP_ABOVE = 10.0, 4.0
 """The tip stiffness is searched from its capsule rise's mean slope ÷ the first to × the second (a convex
@@ -63,7 +74,7 @@ class Setup:
     contact_mm: float
     layers: tuple  # the Rupture of each detected layer, by depth
     contacts_mm: tuple = ()  # with several recordings, each one's detected contact
-    contact_boxes: tuple = ()  # … and each one's own box around it (a joint fit's copies search these)
+    own_boxes: dict = None  # {name: each recording's own box}: where a joint fit's copies of an offset search
 
 
 def layers_request(value, source: str):
@@ -89,6 +100,10 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                                 min(float(x.max()), contact + CONTACT_BOX_MM))
     if "friction_scale" in fit and "friction_scale" not in bounds:
         bounds["friction_scale"] = RECORDING_FRICTION_BOX
+    tare_box = _tare_box(reference, contact)
+    if "force_bias_N" in fit and "force_bias_N" not in bounds and "force_bias_N" not in held and tare_box:
+        config = params_lib.with_values(config, {"force_bias_N": float(np.mean(tare_box))})
+        bounds["force_bias_N"] = tare_box
     if layers is None:
         return Setup(config, fit, bounds, contact, ())
     if config.tissue.layers:
@@ -106,26 +121,42 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
     tare = _tare(reference, contact)
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
     config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
+    config, fit, bounds = _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare)
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
     return Setup(config, fit, bounds, contact, tuple(internal))
 
 
 def from_recordings(references, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
     """:func:`from_recording` of several recordings of one tissue: the layers from the first (they are the
-    tissue's); ``contact_mm``'s box holds every recording's detected contact ± :data:`CONTACT_BOX_MM` within
-    every recording, and each recording's own copy searches its own contact's box (``contact_boxes``)."""
+    tissue's); a detected offset's box (``contact_mm``: the detected contact ± :data:`CONTACT_BOX_MM` within the
+    recording; ``force_bias_N``: :func:`_tare_box`) holds every recording's, and each recording's own copy
+    searches its own (``own_boxes``)."""
     setup = from_recording(references[0], config, fit, bounds, held, layers)
     if len(references) == 1:
         return setup
     contacts = tuple(events.contact_mm(r) for r in references)
-    out, own = dict(setup.bounds), ()
-    if "contact_mm" not in held and "contact_mm" not in bounds and "contact_mm" in setup.fit:
-        lo = max(float(r.x_mm.min()) for r in references)
-        hi = min(float(r.x_mm.max()) for r in references)
-        out["contact_mm"] = (max(lo, min(contacts) - CONTACT_BOX_MM), min(hi, max(contacts) + CONTACT_BOX_MM))
-        own = tuple((max(float(r.x_mm.min()), c - CONTACT_BOX_MM), min(float(r.x_mm.max()), c + CONTACT_BOX_MM))
-                    for r, c in zip(references, contacts))
-    return replace(setup, bounds=out, contacts_mm=contacts, contact_boxes=own)
+    boxes = {"contact_mm": [(max(float(r.x_mm.min()), c - CONTACT_BOX_MM), min(float(r.x_mm.max()), c + CONTACT_BOX_MM))
+                            for r, c in zip(references, contacts)],
+             "force_bias_N": [_tare_box(r, c) for r, c in zip(references, contacts)]}
+    out, own, config = dict(setup.bounds), {}, setup.config
+    for name, each in boxes.items():
+        if name in held or name in bounds or name not in setup.fit or None in each:
+            continue
+        out[name] = (min(lo for lo, _ in each), max(hi for _, hi in each))
+        config = params_lib.with_values(config, {name: float(np.mean(out[name]))})
+        own[name] = tuple(each)
+    return replace(setup, config=config, bounds=out, contacts_mm=contacts, own_boxes=own)
+
+
+def _tare_box(reference, contact):
+    """The tare's box (:data:`TARE_NOISE_FACTOR`), or None where the recording has no pre-contact window of at
+    least :data:`axial_jax.data.events.MIN_WINDOW` samples."""
+    before = reference.force_N[np.maximum.accumulate(reference.x_mm) <= contact - events.PRE_CONTACT_MARGIN_MM]
+    if before.size < events.MIN_WINDOW:
+        return None
+    tare, half = float(np.median(before)), TARE_NOISE_FACTOR * events.noise_std(reference)
+    lo, hi = params_lib.PHYSICAL["force_bias_N"]
+    return (max(lo, tare - half), min(hi, tare + half))
 
 
 def _tare(reference, contact):
@@ -152,6 +183,16 @@ def _tip(config, fit, bounds, held, slope):
         return config, fit, bounds
     bounds[name] = (slope / TIP_BELOW, slope * TIP_ABOVE)
     return params_lib.with_values(config, {name: slope}), fit, bounds
+
+
+def _cutting(config, fit, bounds, held, level):
+    """The cutting force boxed below the level after the capsule's drop (:data:`CUTTING_BELOW`,
+    :data:`CUTTING_ABOVE`), starting at half of it."""
+    name = "cutting_force_N"
+    if name in held or name in bounds or name not in fit or level <= 0:
+        return config, fit, bounds
+    bounds[name] = (level / CUTTING_BELOW, level * CUTTING_ABOVE)
+    return params_lib.with_values(config, {name: level / 2}), fit, bounds
 
 
 def _layers(config, fit, bounds, capsule, internal, contact, tare):

@@ -573,8 +573,8 @@ def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
     setup = detected.from_recordings(refs, scene_config, config.fit, dict(config.bounds.items()), held, config.layers)
     config = replace(config, fit=setup.fit, bounds=Bounds(**setup.bounds))
     found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
-    if setup.contact_boxes:
-        found["contact_boxes"] = setup.contact_boxes  # each recording's own, for a joint fit's copies
+    if setup.own_boxes:
+        found["own_boxes"] = setup.own_boxes  # each recording's own, for a joint fit's copies
     if config.layers is not None:
         found["layers_detected"] = [r.to_dict() for r in setup.layers]
         if say:
@@ -645,8 +645,9 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if lay and not isinstance(engine, rollout.TraceableEngine):
         raise InputError(f"a joint fit of several recordings needs a traceable engine (mjx or reduced), "
                          f"not {engine.name}")
-    own = {params_lib.recording_name("contact_mm", r): box for r, box in enumerate(found.pop("contact_boxes", ()))}
-    search = joint_lib.joint_set(pset, lay, own if lay and "contact_mm" in lay.own else None) if lay else pset
+    own = {params_lib.recording_name(name, r): box for name, boxes in found.pop("own_boxes", {}).items()
+           if lay and name in lay.own for r, box in enumerate(boxes)}
+    search = joint_lib.joint_set(pset, lay, own) if lay else pset
     signals_rows = [r.signals(dt) for r in refs]
     signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
     base = params_lib.base_params(scene_config, scene.gap_mm)

@@ -67,7 +67,7 @@ def layout(pset: params_lib.ParameterSet, per_recording, rows: int) -> Layout:
 
 def joint_set(pset: params_lib.ParameterSet, lay: Layout, own_boxes: dict = None) -> params_lib.ParameterSet:
     """The joint vector as a parameter set: each copy with its parameter's box and scale, or the box
-    ``own_boxes`` gives that copy (a recording's own contact, read from it)."""
+    ``own_boxes`` gives that copy (a recording's own contact or tare, read from it)."""
     where = {n: i for i, n in enumerate(pset.free)}
     base = [where[params_lib.base_name(n)] for n in lay.names]
     pick = lambda values: tuple(values[i] for i in base)
