@@ -3,8 +3,8 @@
 The public API, in the order data flows: scene -> rollout -> fitness ->
 optimizer -> results -> reports. Units: mm·s·N at every user-facing surface,
 SI inside MJCF/MJX. Identification: ``axial_jax.identify(references, scene, scene_config,
-IdentifyConfig(...))`` returns a ``Result`` (the module :mod:`axial_jax.identification.driver`),
-with the command line's defaults. Quick start (the README's; ``tests/test_readme.py`` runs it)::
+IdentifyConfig(...))`` returns a ``Result`` (the modules :mod:`axial_jax.identification.driver`,
+``.config``, ``.result``), with the command line's defaults. Quick start (the README's; ``tests/test_readme.py`` runs it)::
 
     import dataclasses
 
@@ -42,8 +42,9 @@ _API = {
     "axial_jax.engines.rollout": ("Engine", "MjxEngine", "TraceableEngine"),
     "axial_jax.engines.twin": ("simulate",),
     "axial_jax.errors": ("InputError",),
-    "axial_jax.identification.driver": ("Bounds", "IdentifyConfig", "Result", "compile_ahead", "identify",
-                                        "identify_recording"),
+    "axial_jax.identification.config": ("Bounds", "IdentifyConfig"),
+    "axial_jax.identification.driver": ("compile_ahead", "identify", "identify_recording"),
+    "axial_jax.identification.result": ("Result",),
     "axial_jax.model.drive": ("Drive", "Protocol"),
     "axial_jax.model.fitness": ("Objective",),
     "axial_jax.model.friction": ("Friction",),

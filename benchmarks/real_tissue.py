@@ -27,6 +27,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
 from axial_jax.output import results
@@ -51,7 +52,7 @@ def parser():
 def _identify(refs, scene, cfg, args, layers=None, joint=False):
     """(result, wall s) of one fit as the command line makes it on recordings (:meth:`IdentifyConfig.recording`:
     the start read from the recordings, several swarms, restarts)."""
-    config = identify_lib.IdentifyConfig.recording(
+    config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
         fit=FREE, repeats=args.swarms, joint=joint, layers=layers)

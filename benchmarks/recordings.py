@@ -26,6 +26,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.data.signals import signals_from_command
 from axial_jax.engines import choice, rollout, sharding
 from axial_jax.identification import driver as identify_lib
+from axial_jax.identification.config import Bounds, IdentifyConfig
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
@@ -110,11 +111,11 @@ def one(n, scene, cfg, engine, args) -> dict:
     started = time.perf_counter()
     truth, refs = draw(n, scene, cfg, args, rng)
     simulate_s = time.perf_counter() - started
-    config = identify_lib.IdentifyConfig(
+    config = IdentifyConfig(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=args.stall),
         fit=TISSUE + RIG, seed=args.seed, diagnostics=False,
-        bounds=identify_lib.Bounds(contact_mm=(scene.gap_mm - args.offset_mm - 1.0,
+        bounds=Bounds(contact_mm=(scene.gap_mm - args.offset_mm - 1.0,
                                                scene.gap_mm + args.offset_mm + 1.0)))
     started = time.perf_counter()
     with warnings.catch_warnings():  # they are the result's, in result.json

@@ -24,6 +24,7 @@ from arguments import Parser, cpu_estimate, positive_int, run_script
 from axial_jax.engines import reduced, rollout, sharding, twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
@@ -107,7 +108,7 @@ def run(args):
         raise InputError(f"--fit-target must be a positive finite number, got {args.fit_target}")
     protocol = drive.Protocol(depth_mm=args.depth_mm, velocity_mm_s=args.velocity_mm_s, rotation=True,
                               dwell_s=args.dwell_s)
-    config = identify_lib.IdentifyConfig(
+    config = IdentifyConfig(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=args.fit_target,
                           stall_iterations=args.stall or None),
         fit=args.fit, repeats=args.repeats, seed=args.seed, diagnostics=False)

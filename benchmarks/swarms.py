@@ -22,6 +22,8 @@ from arguments import Parser, positive_int, run_script
 from axial_jax.data.reference import Reference
 from axial_jax.engines import reduced, sharding, twin
 from axial_jax.identification import driver
+from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.result import AGREE
 from axial_jax.model import parameters
 from axial_jax.model.drive import Protocol
 from axial_jax.model.scene import Scene
@@ -58,7 +60,7 @@ def run(args):
     config = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law="exponential"))
     ref = _recording(scene, config, args.depth_mm)
     engine = reduced.ReducedEngine(scene, config.drive)
-    search = driver.IdentifyConfig(pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations,
+    search = IdentifyConfig(pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations,
                                                      fit_target=0.0, stall_iterations=15),
                                    fit=tuple(TRUTH), bounds={"contact_mm": (3.0, 17.0)})
     rows = []
@@ -76,7 +78,7 @@ def run(args):
                          "wall_s": time.perf_counter() - start, "compile_s": r.compile_s})
             print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in rows[-1].items()}, flush=True)
     out = {"device": sharding.device_name(), "truth": TRUTH, "rows": rows, "command": " ".join(sys.argv),
-           "agree_tolerance": driver.AGREE}
+           "agree_tolerance": AGREE}
     table = (f"{out['device']}; {len(ref.t_s)} samples, {args.particles} particles, cap {args.iterations}\n\n"
              "| scheme | seed | force R² | J / noise floor | agree | restarts | iterations | wall (s) |\n"
              "|---|---|---|---|---|---|---|---|\n"

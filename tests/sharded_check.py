@@ -9,6 +9,7 @@ import numpy as np
 from axial_jax.data.signals import signals_from_command
 from axial_jax.engines import rollout, twin
 from axial_jax.identification import driver as identification
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, fitness, interaction
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
@@ -30,7 +31,7 @@ def main():
     cmd = drive.command(protocol, scene.gap_mm, scene.dt)
     t1 = one.traces(params, signals_from_command(cmd))
     t4 = four.traces(params, signals_from_command(cmd))
-    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
     r1 = identification.identify(ref, scene, cfg, config, engine=one, progress=False)
     r4 = identification.identify(ref, scene, cfg, config, engine=four, progress=False)
     json.dump({

@@ -234,12 +234,13 @@ def test_the_command_line_starts_without_jax_mujoco_or_matplotlib():
 
 def test_result_save_writes_what_identify_writes_but_the_command(reference_csv, tmp_path, capsys):
     from axial_jax.identification import driver as identification
+    from axial_jax.identification.config import IdentifyConfig
     from axial_jax.model.scene import Scene
     from axial_jax.optim import pso
 
     assert cli.main(["identify", "--reference", str(reference_csv), "--out", str(tmp_path / "cli"), *SMALL]) == 0
     scene = Scene()
-    config = identification.IdentifyConfig.recording(
+    config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=12, max_iterations=3, fit_target=0.0, stall_iterations=15), repeats=2)
     with pytest.warns(UserWarning, match="iteration cap"):
         result = identification.identify(read_csv(reference_csv), scene, scene.default_config(), config,

@@ -11,6 +11,7 @@ from axial_jax.engines import rollout, twin
 from axial_jax.engines.native import NativeEngine
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, interaction
 from axial_jax.model.fitness import Objective
 from axial_jax.optim import pso
@@ -100,7 +101,7 @@ def test_every_engine_has_what_its_protocol_states(name, engines, recording, sce
 
 @pytest.mark.parametrize("name", ENGINES)
 def test_identify_runs_on_every_engine(name, engines, recording, scene, scene_config):
-    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2), seed=4)
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2), seed=4)
     result = identification.identify(recording, scene, scene_config, config, engine=engines[name], progress=False)
     assert result.names == ("k_N_per_mm", "c_Ns_per_mm") and result.history_fitness.shape == (2, 1)
     assert np.all(np.isfinite(result.fitness))

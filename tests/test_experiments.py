@@ -10,7 +10,7 @@ from test_compensation import CONTROLLER, LOOP
 from axial_jax.cli import main as cli
 from axial_jax.control import experiments, trials
 from axial_jax.errors import InputError
-from axial_jax.identification.driver import IdentifyConfig
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, parameters
 from axial_jax.optim.pso import PSOConfig
 

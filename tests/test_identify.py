@@ -10,12 +10,14 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
+from axial_jax.identification.config import Bounds, IdentifyConfig
+from axial_jax.identification.diagnostics import identifiability, misfit_notes
 from axial_jax.model import drive
 from axial_jax.optim import pso
 
 TRUTH = dict(k_N_per_mm=2.165, c_Ns_per_mm=0.754)
 # One configuration for every identification here, so the swarm step compiles once.
-CONFIG = identification.IdentifyConfig(
+CONFIG = IdentifyConfig(
     pso=pso.PSOConfig(n_particles=30, max_iterations=15, fit_target=1e-3), repeats=2, seed=3)
 
 
@@ -38,7 +40,7 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
     assert np.all(np.diff(result.history_fitness, axis=0) <= 0)
     assert not result.force_only and result.rollout_steps > 0
     assert any(w.startswith("the best swarm stopped at its fit target") for w in result.warnings)
-    table = identification.identifiability(result)
+    table = identifiability(result)
     for name, truth in TRUTH.items():  # stopped short of the minimum, the intervals still reach the truth
         lo, hi = table[name]["ci95"]
         assert lo <= truth <= hi and table[name]["identifiable"]
@@ -87,7 +89,7 @@ def test_reference_beyond_the_limit_switch_is_rejected(scene, scene_config, engi
 ])
 def test_bad_bounds(bounds, message):
     with pytest.raises(InputError, match=message):
-        identification.Bounds(**bounds)
+        Bounds(**bounds)
 
 
 def _fake(names, values=(), uncertainty=None, rms=1.0):
@@ -107,12 +109,12 @@ def _fake(names, values=(), uncertainty=None, rms=1.0):
 
 def test_a_misfit_names_only_remedies_not_yet_taken():
     taken = ("k_N_per_mm", "friction_scale", "contact_mm", "force_bias_N", "cutting_force_N")
-    [note] = identification.misfit_notes(_fake(taken))
+    [note] = misfit_notes(_fake(taken))
     remedy = note.split("free more parameters (")[1]
     assert "puncture_force_N" in remedy and not any(n in remedy for n in taken[1:])
-    [note] = identification.misfit_notes(_fake(taken, values=("layer1_depth_mm", "layer1_force_N")))
+    [note] = misfit_notes(_fake(taken, values=("layer1_depth_mm", "layer1_force_N")))
     assert "layerI_depth_mm" in note
-    [note] = identification.misfit_notes(_fake((*taken, "puncture_force_N", "layer1_depth_mm"),
+    [note] = misfit_notes(_fake((*taken, "puncture_force_N", "layer1_depth_mm"),
                                                 values=("layer1_force_N",)))
     assert note.endswith("; check the model")
 
@@ -121,7 +123,7 @@ def test_a_parameter_of_an_ill_conditioned_combination_is_not_identifiable():
     names = ("k_N_per_mm", "c_Ns_per_mm", "force_bias_N")
     unc = {"std": np.full(3, 1e-4), "ci95": np.array([[0.9999, 1.0001]] * 3), "correlation": np.eye(3),
            "condition_number": 2.9e6, "weak": ["k_N_per_mm", "force_bias_N"], "to_minimum": np.zeros(3)}
-    table = identification.identifiability(_fake(names, uncertainty=unc))
+    table = identifiability(_fake(names, uncertainty=unc))
     assert table["c_Ns_per_mm"]["identifiable"] is True  # a narrow interval outside the weak combination
     for name, other in (("k_N_per_mm", "force_bias_N"), ("force_bias_N", "k_N_per_mm")):
         assert table[name]["identifiable"] is False and "condition number 2.9e+06" in table[name]["why"]

@@ -20,6 +20,8 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import twin
 from axial_jax.identification import driver as identification
 from axial_jax.identification import validation
+from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.diagnostics import information
 from axial_jax.model import parameters
 from axial_jax.model.drive import Protocol
 from axial_jax.model.fitness import Objective
@@ -31,7 +33,7 @@ RIGS = [dict(contact_mm=9.2, force_bias_N=0.04, velocity_mm_s=10.0),
         dict(contact_mm=10.4, force_bias_N=0.0, velocity_mm_s=15.0),
         dict(contact_mm=10.0, force_bias_N=0.02, velocity_mm_s=12.3)]  # the last is held out
 FIT = ("k_N_per_mm", "c_Ns_per_mm", "contact_mm", "force_bias_N")
-JOINT = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=50, fit_target=0.0,
+JOINT = IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=50, fit_target=0.0,
                                                         stall_iterations=15),
                                       fit=FIT, bounds=dict(contact_mm=(4.0, 16.0)), repeats=2, seed=0, joint=True)
 
@@ -87,7 +89,7 @@ def test_the_identified_tissue_predicts_a_held_out_recording(joint, recordings, 
 
 
 def test_a_swarm_stalled_far_above_the_noise_floor_is_restarted(scene, scene_config, reduced, recordings):
-    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=5, max_iterations=36, fit_target=0.0,
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=5, max_iterations=36, fit_target=0.0,
                                                              stall_iterations=4),
                                            fit=FIT, bounds=dict(contact_mm=(4.0, 16.0)), repeats=2, seed=2,
                                            diagnostics=False)
@@ -110,14 +112,14 @@ def test_information_criteria_are_the_gaussian_likelihood_of_the_residual():
     clean = np.sin(3 * t)
     ref = Reference(t, t, clean + rng.normal(0, 0.02, t.size))
     fit = {"force_fit_N": clean}
-    out = identification.information([ref], [fit], Objective(use_deformation=False), 3)
+    out = information([ref], [fit], Objective(use_deformation=False), 3)
     sigma = noise_std(ref)
     assert sigma == pytest.approx(0.02, rel=0.1)
     minus_two_log_l = t.size * math.log(2 * math.pi * sigma**2) + np.sum((ref.force_N - clean) ** 2) / sigma**2
     assert out == {"n_free": 3, "n_samples": t.size, "aic": pytest.approx(6 + minus_two_log_l),
                    "bic": pytest.approx(3 * math.log(t.size) + minus_two_log_l)}
-    worse = identification.information([ref], [{"force_fit_N": 0.9 * clean}], Objective(use_deformation=False), 3)
-    more = identification.information([ref], [fit], Objective(use_deformation=False), 5)
+    worse = information([ref], [{"force_fit_N": 0.9 * clean}], Objective(use_deformation=False), 3)
+    more = information([ref], [fit], Objective(use_deformation=False), 5)
     assert worse["aic"] > out["aic"] and more["aic"] - out["aic"] == pytest.approx(4)
 
 
@@ -164,4 +166,4 @@ def test_the_joint_vector_holds_the_shared_parameters_once_and_each_recordings_o
     with pytest.raises(InputError, match="not identified"):
         joint_lib.layout(pset, ("c_Ns_per_mm",), 2)
     with pytest.raises(InputError, match="joint=True"):
-        identification.IdentifyConfig(per_recording=("friction_scale",))
+        IdentifyConfig(per_recording=("friction_scale",))

@@ -10,7 +10,7 @@ from axial_jax.cli import main as cli
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
 from axial_jax.identification import landscape
-from axial_jax.identification.driver import Bounds
+from axial_jax.identification.config import Bounds
 from axial_jax.model import interaction
 from axial_jax.model.fitness import Objective
 from axial_jax.output import plots

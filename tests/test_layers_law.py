@@ -16,6 +16,7 @@ from axial_jax.data.signals import signals_from_command
 from axial_jax.engines.native import NativeEngine
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
+from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, interaction, parameters
 from axial_jax.model.fitness import Objective
 from axial_jax.model.friction import Friction
@@ -316,7 +317,7 @@ def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(
     assert stiffness["free"] is True and stiffness["value"] == pytest.approx(4.0, rel=0.02)
     assert result["fit"]["force_r2"] > 0.99
     config = replace(scene.default_config(), tissue=replace(tissue, layers=(Layer(5.0, 2.0),)))
-    settings = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=30, fit_target=0.0),
+    settings = IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=30, fit_target=0.0),
                                              fit=tuple(fit.split(",")), seed=2)
     with pytest.warns(UserWarning, match="no deformation"):
         python = identification.identify(ref, scene, config, settings, engine=reduced, progress=False)

@@ -17,6 +17,9 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
+from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.diagnostics import identifiability
+from axial_jax.identification.polish import polish_after_swarm
 from axial_jax.model import parameters
 from axial_jax.model.drive import Protocol
 from axial_jax.model.tissue import Layer
@@ -34,9 +37,9 @@ def _reference(scene, config, engine, truth, seed=5, force_only=False):
 
 def _identify(scene, config, reduced, ref, fit, bounds=None, steps=20):
     """Swarm, then the gradient polish: the polished estimate of each free parameter."""
-    settings = identification.IdentifyConfig(pso=SWARM, fit=tuple(fit), bounds=bounds or {}, seed=1)
+    settings = IdentifyConfig(pso=SWARM, fit=tuple(fit), bounds=bounds or {}, seed=1)
     swarm = identification.identify(ref, scene, config, settings, engine=reduced, progress=False)
-    _, polished = identification.polish_after_swarm(swarm, engine=reduced, reference=ref, scene_config=config,
+    _, polished = polish_after_swarm(swarm, engine=reduced, reference=ref, scene_config=config,
                                                     objective=settings.objective,
                                                     polish_config=polish.PolishConfig(steps=steps))
     return dict(zip(swarm.names, polished.estimates[0])), swarm, polished
@@ -59,7 +62,7 @@ def test_six_parameters_recovered_jointly_with_a_deformation_channel(scene, scen
     assert _relative(est, truth, "friction_scale") < 0.05 and _relative(est, truth, "cutting_force_N") < 0.05
     assert abs(est["contact_mm"] - truth["contact_mm"]) < 0.1 and abs(est["force_bias_N"] - truth["force_bias_N"]) < 0.01
     # against the scene's defaults the same recording biases c badly: the nuisances matter
-    wrong = identification.identify(ref, scene, scene_config, identification.IdentifyConfig(pso=SWARM, seed=1),
+    wrong = identification.identify(ref, scene, scene_config, IdentifyConfig(pso=SWARM, seed=1),
                               engine=reduced, progress=False)
     assert abs(wrong.c_mean / truth["c_Ns_per_mm"] - 1) > 0.10 or abs(wrong.k_mean / truth["k_N_per_mm"] - 1) > 0.03
     assert any("does not explain" in w for w in wrong.warnings)  # and it says so
@@ -82,13 +85,13 @@ def test_force_only_says_per_parameter_what_it_cannot_determine(scene, scene_con
     friction from the force, but not the Kelvin k and c: they need the deformation channel."""
     fit = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
     ref = twin.simulate(scene, scene_config, replace(PUNCTURE, dwell_s=0.0), seed=5, engine=engine, **NOISE)
-    config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=80, stall_iterations=15),
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=80, stall_iterations=15),
                                      fit=fit, seed=2)
     with_def = identification.identify(ref, scene, scene_config, config, engine=reduced, progress=False)
     with pytest.warns(UserWarning, match="force alone"):
         alone = identification.identify(Reference(ref.t_s, ref.x_mm, ref.force_N), scene, scene_config, config,
                                   engine=reduced, progress=False)
-    a, b = identification.identifiability(with_def), identification.identifiability(alone)
+    a, b = identifiability(with_def), identifiability(alone)
     assert all(a[n]["identifiable"] for n in fit)
     assert b["friction_scale"]["identifiable"]
     for name in ("k_N_per_mm", "c_Ns_per_mm"):
@@ -135,7 +138,7 @@ def test_stall_stops_a_noisy_run_well_before_the_cap_with_unchanged_accuracy(sce
     ref = _reference(scene, scene_config, engine, dict(k_N_per_mm=2.165, c_Ns_per_mm=0.754), seed=1)
     runs = {}
     for stall in (15, None):
-        config = identification.IdentifyConfig(pso=pso.PSOConfig(n_particles=20, max_iterations=100, stall_iterations=stall),
+        config = IdentifyConfig(pso=pso.PSOConfig(n_particles=20, max_iterations=100, stall_iterations=stall),
                                          repeats=2, seed=3, diagnostics=False)
         runs[stall] = identification.identify(ref, scene, scene_config, config, engine=reduced, progress=False)
     stalled, capped = runs[15], runs[None]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import axial_jax
 from axial_jax.cli.identify import configure
-from axial_jax.identification import driver as identification
+from axial_jax.identification.config import RECORDING_SWARMS, RESTART_FACTOR, IdentifyConfig
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -41,11 +41,11 @@ def test_the_quick_start_runs_as_written_and_saves_what_the_cli_writes(tmp_path,
 def test_the_library_defaults_are_the_command_lines():
     flags = dict(particles=None, iterations=None, fit_target=None, levy_beta=None, levy_alpha0=None, stall=None,
                  objective=None, repeats=None, seed=None, noise_floor_factor=None, fit=None, bounds=None)
-    assert configure(Namespace(reference=None, **flags), {}) == identification.IdentifyConfig()
-    recording = identification.IdentifyConfig.recording()
+    assert configure(Namespace(reference=None, **flags), {}) == IdentifyConfig()
+    recording = IdentifyConfig.recording()
     assert configure(Namespace(reference=["puncture.csv"], **flags), {}) == recording
-    assert (recording.repeats, recording.restart_factor) == (identification.RECORDING_SWARMS, identification.RESTART_FACTOR)
-    assert identification.IdentifyConfig().pso.fit_target == recording.pso.fit_target == 0.0
+    assert (recording.repeats, recording.restart_factor) == (RECORDING_SWARMS, RESTART_FACTOR)
+    assert IdentifyConfig().pso.fit_target == recording.pso.fit_target == 0.0
 
 
 def test_a_run_that_replaces_a_result_says_so_and_from_when(tmp_path, capsys):

@@ -392,7 +392,7 @@ def _fitted(deformation_offset_mm):
 
 
 def test_a_deformation_the_twin_misses_is_a_misfit_when_the_fit_used_it():
-    from axial_jax.identification.driver import misfit_notes
+    from axial_jax.identification.diagnostics import misfit_notes
     from axial_jax.model.fitness import Objective
 
     assert misfit_notes(_fitted(0.0)) == []  # both channels within their noise

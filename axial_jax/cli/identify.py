@@ -19,6 +19,8 @@ from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import detected, validation
 from axial_jax.identification import driver as identify_lib
+from axial_jax.identification.config import RECORDING_SWARMS, RESTART_FACTOR, Bounds, IdentifyConfig
+from axial_jax.identification.polish import polish_after_swarm
 from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -59,7 +61,7 @@ def register(p):
                    help="search box of a free parameter, in its name's units; repeatable or comma-separated")
     p.add_argument("--repeats", type=common.positive_int, default=None,
                    help="independent swarms, run as one batch; the best is reported (default 1 on the twin "
-                        f"reference, {identify_lib.RECORDING_SWARMS} with --reference; paper 150)")
+                        f"reference, {RECORDING_SWARMS} with --reference; paper 150)")
     p.add_argument("--particles", type=common.positive_int, default=None, help="swarm size m (default 100)")
     p.add_argument("--iterations", type=common.positive_int, default=None,
                    help=f"iteration cap Iter (default 100, at most {MAX_ITERATIONS})")
@@ -75,7 +77,7 @@ def register(p):
                         "noise alone gives at the truth); default off")
     p.add_argument("--restart-factor", type=float, default=None, metavar="F",
                    help="start afresh a swarm that stalls with J > F × the noise floor while iterations are "
-                        f"left (default {identify_lib.RESTART_FACTOR:g} with --reference, off on the twin reference; 0: never)")
+                        f"left (default {RESTART_FACTOR:g} with --reference, off on the twin reference; 0: never)")
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
@@ -141,10 +143,10 @@ def settings(args, toml):
     return fit, held, boxes
 
 
-def configure(args, toml) -> identify_lib.IdentifyConfig:
+def configure(args, toml) -> IdentifyConfig:
     """The identification configuration from TOML, then flags."""
     recorded = getattr(args, "reference", None) is not None
-    base = identify_lib.IdentifyConfig.recording() if recorded else identify_lib.IdentifyConfig()
+    base = IdentifyConfig.recording() if recorded else IdentifyConfig()
     pso_cfg = common.build(pso.PSOConfig, base.pso, toml.get("pso", {}), "pso")
     flags = common.overrides(args, PSO_FLAGS)
     if "stall_iterations" in flags:
@@ -166,8 +168,8 @@ def configure(args, toml) -> identify_lib.IdentifyConfig:
         top["joint"] = True
     elif top.get("per_recording"):
         raise InputError("--per-recording needs several recordings (--reference given more than once, or a glob)")
-    return common.build(identify_lib.IdentifyConfig, dataclasses.replace(
-        base, pso=pso_cfg, objective=objective, fit=fit, bounds=identify_lib.Bounds(**boxes)), top, "top level")
+    return common.build(IdentifyConfig, dataclasses.replace(
+        base, pso=pso_cfg, objective=objective, fit=fit, bounds=Bounds(**boxes)), top, "top level")
 
 
 def reference_files(items) -> list:
@@ -282,7 +284,7 @@ def run(args):
         with progress.Progress("polish", 1, "batch", enabled=not args.quiet) as bar:
             bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
                       "and the intervals")
-            section, result = identify_lib.polish_after_swarm(
+            section, result = polish_after_swarm(
                 result, engine=engine, reference=sources[0][0], scene_config=scene_cfg, objective=config.objective,
                 polish_config=polish_cfg, truth=truth)
             done = section["polish"]

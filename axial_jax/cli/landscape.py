@@ -8,7 +8,8 @@ from axial_jax.cli import common
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import landscape as landscape_lib
-from axial_jax.identification.driver import Bounds, check_reference
+from axial_jax.identification.config import Bounds
+from axial_jax.identification.driver import check_reference
 from axial_jax.model import interaction
 from axial_jax.model.fitness import Objective
 from axial_jax.output import plots, results

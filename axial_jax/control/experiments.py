@@ -39,7 +39,8 @@ from axial_jax.engines import rollout, sharding
 from axial_jax.engines.reduced import ReducedEngine
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
-from axial_jax.identification.driver import IdentifyConfig
+from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.diagnostics import identifiability
 from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.scene import Config, Scene
@@ -406,7 +407,7 @@ def identify_patients(engine, scene, scene_config, trial_config, cohort, needles
                         "iterations": result.iterations, "stop_reasons": result.stop_counts(),
                         "warnings": result.warnings})
         for p in range(p_n):
-            tables = [identify_lib.identifiability(result, r) for r in range(p * m, (p + 1) * m)]
+            tables = [identifiability(result, r) for r in range(p * m, (p + 1) * m)]
             identified = {name: _pooled([t[name] for t in tables]) for name in cohort.fit}
             kk, cc = identified["k_N_per_mm"], identified.get("c_Ns_per_mm", {"identifiable": False})
             fallback = not kk["identifiable"]
@@ -527,7 +528,7 @@ def _finite(value, default) -> float:
 
 
 def _pooled(entries) -> dict:
-    """A parameter over one patient's recordings (:func:`axial_jax.identification.driver.identifiability` entries).
+    """A parameter over one patient's recordings (:func:`axial_jax.identification.diagnostics.identifiability` entries).
 
     Each recording is an independent measurement of the same tissue, so the estimate is the
     inverse-variance mean of those that determine it (weights 1/half-width² of their 95 %

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from axial_jax.errors import InputError
-from axial_jax.identification.driver import Bounds
+from axial_jax.identification.config import Bounds
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
 

@@ -11,6 +11,8 @@ import warnings
 from dataclasses import replace
 
 from axial_jax.identification import driver
+from axial_jax.identification.config import Bounds, IdentifyConfig
+from axial_jax.identification.result import Result
 from axial_jax.model import parameters as params_lib
 from axial_jax.optim import pso as pso_lib
 
@@ -18,7 +20,7 @@ SWARM = pso_lib.PSOConfig(n_particles=30, max_iterations=40, fit_target=0.0, sta
 """The offsets' swarm: two parameters need few particles."""
 
 
-def tissue_values(result: driver.Result) -> dict:
+def tissue_values(result: Result) -> dict:
     """The identified values of every free parameter but the offsets (a joint fit's first recording's)."""
     names, theta = result.names, result.row_best(0)
     if result.layout:
@@ -26,7 +28,7 @@ def tissue_values(result: driver.Result) -> dict:
     return {n: float(v) for n, v in zip(names, theta) if n not in params_lib.OFFSETS}
 
 
-def validate(result: driver.Result, reference, scene, scene_config, config: driver.IdentifyConfig, engine=None,
+def validate(result: Result, reference, scene, scene_config, config: IdentifyConfig, engine=None,
              name: str | None = None) -> dict:
     """The identified tissue of ``result`` (made with ``scene_config`` and ``config``) predicting
     ``reference``: its rig offsets fitted, then its force R² and RMS (mm·s·N keys, for result.json)."""
@@ -34,7 +36,7 @@ def validate(result: driver.Result, reference, scene, scene_config, config: driv
     pset = result.parameters
     boxes = {params_lib.base_name(n): (lo, hi) for n, lo, hi in zip(pset.free, pset.lower, pset.upper)
              if params_lib.base_name(n) == "contact_mm"}  # the identification's contact box (each copy has it)
-    offsets = replace(config, fit=params_lib.OFFSETS, bounds=driver.Bounds(**boxes), pso=SWARM, joint=False,
+    offsets = replace(config, fit=params_lib.OFFSETS, bounds=Bounds(**boxes), pso=SWARM, joint=False,
                       per_recording=(), repeats=2, diagnostics=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -258,7 +258,7 @@ def landscape(land, truth=None, estimate=None, title="Fitness landscape"):
 
 
 def identification(result, truth=None, objective=None) -> dict:
-    """An identification's figures by file name (:class:`~axial_jax.identification.driver.Result`): Fig. 7's
+    """An identification's figures by file name (:class:`~axial_jax.identification.result.Result`): Fig. 7's
     convergence, trajectories and scatter (with one reference's Gauss–Newton interval) and, for one
     reference or a joint fit of several, the fit (a panel per recording); ``objective`` names J's unit."""
     one = int(result.row.max()) == 0

@@ -133,7 +133,7 @@ def earlier(out_dir):
 
 
 def save_identification(result, out_dir, context: dict = None, truth: dict = None):
-    """An identification's result directory (:class:`~axial_jax.identification.driver.Result`): result.json (with
+    """An identification's result directory (:class:`~axial_jax.identification.result.Result`): result.json (with
     ``context``: configuration, source, device), history.npz, fit.csv and the figures, as one whole result."""
     data = {**result.to_dict(truth), **(context or {})}
     history = {"best_fitness": result.history_fitness,

@@ -1,0 +1,131 @@
+"""What an identification is asked: the free parameters' search boxes and the identification's configuration."""
+
+import math
+from dataclasses import dataclass, field
+
+from axial_jax.errors import InputError
+from axial_jax.identification import detected
+from axial_jax.model import parameters as params_lib
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import pso as pso_lib
+
+
+class Bounds:
+    """Search boxes by parameter name, (low, high) in the name's units; unnamed ones keep their default."""
+
+    def __init__(self, **boxes):
+        self._boxes = tuple(sorted((name, params_lib.box_pair(name, box)) for name, box in boxes.items()))
+
+    def __iter__(self):
+        return iter(dict(self._boxes))
+
+    def __getitem__(self, name):
+        return dict(self._boxes)[name]
+
+    def __len__(self):
+        return len(self._boxes)
+
+    def items(self):
+        return self._boxes
+
+    def __eq__(self, other):
+        return isinstance(other, Bounds) and self._boxes == other._boxes
+
+    def __hash__(self):
+        return hash(self._boxes)
+
+    def __repr__(self):
+        return f"Bounds({', '.join(f'{n}={b}' for n, b in self._boxes)})"
+
+    def to_dict(self):
+        return {n: list(b) for n, b in self._boxes}
+
+
+RECORDING_SWARMS = 4
+"""Independent swarms of an identification from recordings, by default: the best is reported, and how many agree."""
+
+RESTART_FACTOR = 3.0
+"""On recordings, a swarm that stalls above this factor of its noise floor starts afresh (by default)."""
+
+
+@dataclass(frozen=True)
+class IdentifyConfig:
+    """Everything an identification needs besides the references and the scene.
+
+    Attributes:
+      pso: swarm hyperparameters (paper: m = 100, Iter = 100, Fit = 0.1, ω 1.2 → 0.2, α0 = 0.01,
+        β = 2), with the fit target 0 and the stall rule on (15 iterations below 0.1 % relative
+        progress): the paper's J <= 0.1 is an absolute number of its own twin setup and stops short of
+        the minimum, so the stall rule decides (the command line's defaults are these).
+      objective: fitness definition (ITAE over force and deformation by default).
+      fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
+      bounds: boxes that replace the free parameters' default boxes.
+      repeats: independent identifications per reference, run as one batch (paper: 150).
+      seed: PRNG seed; every swarm's stream is split from it.
+      noise_floor_factor: a swarm also stops once its fitness is within this factor of the
+        expected fitness at the truth given the recording's own noise
+        (:func:`axial_jax.identification.diagnostics.noise_floor`);
+        None: the config's fit target only.
+      diagnostics: each reference's fit (R², RMS, the fitted signals) and the Gauss–Newton intervals of
+        every free parameter at its estimate (one recorded rollout with a tangent per parameter).
+      joint: the references are recordings of one tissue, fitted together by ``repeats`` swarms: the
+        free parameters shared but for the offsets (contact_mm, force_bias_N) and ``per_recording``,
+        which each recording has its own.
+      per_recording: further free parameters each recording of a joint fit has its own.
+      restart_factor: a swarm stopped by the stall rule with its fitness above this factor of its
+        noise floor starts afresh while at least the stall window of iterations is left; None: never.
+      detect: read the start from the recordings themselves before the search
+        (:func:`axial_jax.identification.detected.from_recordings`): ``contact_mm``'s value and box (unless the
+        scene's rig sets it), the capsule's puncture force and tip stiffness boxes, and with ``layers`` one
+        internal layer per rupture after the capsule; what was found goes into the result
+        (``contact_detected_mm``, ``layers_detected``).
+      layers: with ``detect``: "auto" (every rupture after the capsule), N (the N largest) or None.
+      held: with ``detect``: names whose configured values detection keeps (the command line's ``--set``).
+    """
+
+    pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
+    objective: Objective = field(default_factory=Objective)
+    fit: tuple = params_lib.DEFAULT_FIT
+    bounds: Bounds = field(default_factory=Bounds)
+    repeats: int = 1
+    seed: int = 0
+    noise_floor_factor: float | None = None
+    diagnostics: bool = True
+    joint: bool = False
+    per_recording: tuple = ()
+    restart_factor: float | None = None
+    detect: bool = False
+    layers: str | int | None = None
+    held: tuple = ()
+
+    @classmethod
+    def recording(cls, **fields) -> "IdentifyConfig":
+        """The defaults of an identification from recordings (the command line's with ``--reference``): the
+        start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
+        restart above :data:`RESTART_FACTOR` × the noise floor; ``fields`` as the constructor's."""
+        return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True, **fields})
+
+    def __post_init__(self):
+        if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
+            raise InputError(f"repeats must be a positive integer, got {self.repeats!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or not 0 <= self.seed < 2**32:
+            raise InputError(f"seed must be an integer in [0, 2**32), got {self.seed!r}")
+        if isinstance(self.fit, str):
+            object.__setattr__(self, "fit", tuple(n.strip() for n in self.fit.split(",") if n.strip()))
+        object.__setattr__(self, "fit", tuple(self.fit))
+        if isinstance(self.bounds, dict):
+            object.__setattr__(self, "bounds", Bounds(**self.bounds))
+        if isinstance(self.per_recording, str):
+            object.__setattr__(self, "per_recording",
+                               tuple(n.strip() for n in self.per_recording.split(",") if n.strip()))
+        object.__setattr__(self, "per_recording", tuple(self.per_recording))
+        if self.per_recording and not self.joint:
+            raise InputError("per_recording names parameters of a joint fit: set joint=True (several recordings)")
+        object.__setattr__(self, "layers", detected.layers_request(self.layers, "layers"))
+        if self.layers is not None and not self.detect:
+            raise InputError("layers are read from the recordings: set detect=True")
+        object.__setattr__(self, "held", tuple(self.held))
+        for name in ("noise_floor_factor", "restart_factor"):
+            f = getattr(self, name)
+            if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
+                raise InputError(f"{name} must be a number >= 1 (or none), got {f!r}")

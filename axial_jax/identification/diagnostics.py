@@ -1,0 +1,256 @@
+"""What an identification's data say about its estimate: the noise floor of the fitness, the fit to each
+recording (R², RMS, information criteria), the Gauss–Newton intervals and which parameters the recording
+determines, and the warnings when it does not (a misfit, an undetermined parameter, an early stop).
+
+The functions take an identification's :class:`~axial_jax.identification.result.Result` (which uses them for
+its ``result.json`` and summary)."""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax import units
+from axial_jax.data import events
+from axial_jax.data.reference import Reference
+from axial_jax.data.signals import Signals
+from axial_jax.engines import rollout
+from axial_jax.identification import joint as joint_lib
+from axial_jax.model import parameters as params_lib
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import uncertainty
+
+IDENTIFIABLE_RELATIVE = 0.1
+"""A magnitude is identifiable when its 95 % interval's half-width is below this fraction of its value."""
+
+IDENTIFIABLE_BOX = 0.05
+"""An offset (contact, tare) is identifiable when its 95 % half-width is below this fraction of its box."""
+
+REMEDIES = ("friction_scale", "contact_mm", "force_bias_N", "cutting_force_N", "puncture_force_N")
+"""The nuisance parameters a misfit warning suggests freeing (those not free already)."""
+
+CORRELATED = 0.95
+"""|correlation| above which two parameters are reported as traded against each other."""
+
+MISFIT = 2.0
+"""A fitted force deviating by more than this many times the recording's own noise (RMS against σ, and
+above 1 % of the force's range) means the twin does not explain the recording."""
+
+
+def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
+    """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
+
+    Each channel's per-sample noise σ is the recording's own (:func:`axial_jax.data.events.noise_std`);
+    a step averaging n samples then
+    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE). ``signals``
+    is the recording on the simulation grid (:meth:`Reference.signals`), whose step weights are
+    n × the sample interval.
+    """
+    n = np.rint(signals.weight / reference.sample_interval_s)
+    has = n > 0
+    floor = np.zeros_like(n)
+    channels = ((objective.use_force, "force_N", objective.force_scale_N),
+                (objective.use_deformation and reference.has_deformation, "deformation_mm",
+                 objective.deformation_scale_mm))
+    for on, channel, scale in channels:
+        if not on:
+            continue
+        sigma = events.noise_std(reference, channel) / scale
+        if objective.kind == "ise":
+            floor[has] += sigma**2 / n[has]
+        else:
+            floor[has] += sigma * math.sqrt(2 / math.pi) / np.sqrt(n[has])
+    time_weight = signals.t if objective.kind == "itae" else 1.0
+    return float(np.sum(time_weight * floor * signals.weight))
+
+
+def recorded_noise(reference: Reference) -> dict:
+    """The recording's own per-sample noise of each channel it has (``noise_std`` in result.json)."""
+    channels = ("force_N", "deformation_mm") if reference.has_deformation else ("force_N",)
+    return {channel: events.noise_std(reference, channel) for channel in channels}
+
+
+def _r2(recorded, fitted):
+    total = float(np.sum(np.square(recorded - recorded.mean())))
+    return 1.0 - float(np.sum(np.square(recorded - fitted))) / total if total > 0 else float("nan")
+
+
+@functools.lru_cache(maxsize=32)
+def _recorded(engine, objective):
+    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows), compiled
+    quickly: it runs once per estimate."""
+    return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True),
+                   compiler_options=rollout.quick_compile_options())
+
+
+def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:
+    """How well the fitted twin reproduces a recording: R² and RMS per channel, and the fitted
+    signals on the recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
+    signals = reference.signals(engine.scene.dt)
+    xs = engine.inputs(signals)
+    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype)[None])
+    _, out = _recorded(engine, objective)(params, xs)
+    force = reference.resample(np.asarray(out[1][0], float), engine.scene.dt)
+    fit = {"force_r2": _r2(reference.force_N, force),
+           "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
+           "force_fit_N": force}
+    if reference.has_deformation:
+        deformation = reference.resample(units.m_to_mm(np.asarray(out[2][0], float)), engine.scene.dt)
+        fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
+                   deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
+                   deformation_fit_mm=deformation)
+    return fit
+
+
+def information(references, fits, objective: Objective, n_free: int) -> dict:
+    """Akaike's and Schwarz's criteria of a fit to ``references`` (their ``fits``) with ``n_free`` parameters.
+
+    Each channel the objective uses is Gaussian with the recording's own noise σ
+    (:func:`axial_jax.data.events.noise_std`): ``−2 ln L = Σ [ln(2πσ²) + e²/σ²]`` over the n
+    samples used, AIC = 2p − 2 ln L, BIC = p ln n − 2 ln L (lower is better; None when a σ is 0).
+    """
+    n, minus_two_log_l = 0, 0.0
+    for ref, fit in zip(references, fits):
+        channels = [("force_N", fit["force_fit_N"])] if objective.use_force else []
+        if objective.use_deformation and ref.has_deformation:
+            channels.append(("deformation_mm", fit["deformation_fit_mm"]))
+        for channel, fitted in channels:
+            recorded, sigma = getattr(ref, channel), events.noise_std(ref, channel)
+            n += len(recorded)
+            minus_two_log_l += (len(recorded) * math.log(2 * math.pi * sigma**2)
+                                + float(np.sum(np.square(recorded - fitted))) / sigma**2) if sigma > 0 else math.nan
+    ok = math.isfinite(minus_two_log_l)
+    return {"n_free": int(n_free), "n_samples": n,
+            "aic": 2 * n_free + minus_two_log_l if ok else None,
+            "bic": n_free * math.log(n) + minus_two_log_l if ok else None}
+
+
+def diagnose(result, engine, pset, base, objective, stage):
+    """A :class:`~axial_jax.identification.result.Result`'s fit to each recording, its information criteria, and the Gauss–Newton intervals at the best estimate
+    (a joint fit's over every recording at once)."""
+    refs, lay = result.references, result.layout
+    if lay:
+        theta = result.row_best(0)
+        per = lay.split(theta)
+        result.fits = [fit_quality(engine, ref, pset, base, objective, per[r]) for r, ref in enumerate(refs)]
+        result.information = information(refs, result.fits, objective, result.parameters.size)
+        stage.update(1, "fit done")
+        result.uncertainty = [joint_lib.intervals(engine, refs, pset, lay, base, objective, theta)]
+    else:
+        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                       for r, ref in enumerate(refs)]
+        for ref, fit in zip(refs, result.fits):
+            fit.update(information([ref], [fit], objective, pset.size))
+        stage.update(1, "fit done")
+        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                              for r, ref in enumerate(refs)]
+    stage.update(1)
+
+
+def identifiability(result, row: int = 0) -> dict:
+    """Per parameter: its value (the best swarm's estimate, for a free one), std, 95 % interval (widened to
+    cover ``to_minimum``, the Gauss–Newton step to the least-squares minimum), and whether the recording
+    determines it (and why not: a wide interval, a correlation, or a share of an ill-conditioned
+    combination)."""
+    pset, unc = result.parameters, (result.uncertainty or [None] * (row + 1))[row]
+    estimate = result.row_best(row)
+    out = {}
+    for i, name in enumerate(pset.free):
+        entry = {"value": float(estimate[i]), "free": True}
+        if unc is None:
+            out[name] = dict(entry, std=None, ci95=None, identifiable=None)
+            continue
+        std, (lo, hi) = float(unc["std"][i]), unc["ci95"][i]
+        if not math.isfinite(std):
+            out[name] = dict(entry, std=None, ci95=None, identifiable=False,
+                             why="the recording does not depend on it (zero sensitivity)")
+            continue
+        half = (hi - lo) / 2
+        if params_lib.base_name(name) in params_lib.OFFSETS:
+            ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
+                f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
+        else:
+            ratio = hi / lo if lo > 0 else math.inf
+            ok = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i])
+            width = (f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value" if ratio <= 10 else
+                     f"spanning a factor {ratio:.3g}")
+        why = []
+        if not ok:
+            why.append(f"95 % interval {width}")
+        corr = unc["correlation"]
+        for j, other in enumerate(pset.free):
+            if j != i and abs(corr[i][j]) > CORRELATED:
+                why.append(f"correlated {corr[i][j]:+.3f} with {other}")
+        weak = unc.get("weak", ())
+        if name in weak:
+            ok = False
+            others = ", ".join(n for n in weak if n != name)
+            why.append(f"condition number {unc['condition_number']:.3g}: the data fix only "
+                       + (f"its combination with {others}" if others else "it relative to the others, poorly"))
+        entry.update(std=std, ci95=[float(lo), float(hi)], identifiable=bool(ok))
+        if "to_minimum" in unc and math.isfinite(unc["to_minimum"][i]):
+            entry["to_minimum"] = float(unc["to_minimum"][i])
+        if why:
+            entry["why"] = "; ".join(why)
+        out[name] = entry
+    for name, value in pset.values:
+        if name not in out:
+            out[name] = {"value": value, "free": False, "std": None, "ci95": None, "identifiable": None}
+    return out
+
+
+CHANNELS = (("force", "force_N", "force_rms_N", "N"), ("deformation", "deformation_mm", "deformation_rms_mm", "mm"))
+"""(channel, recording column, fit RMS key, unit) of the signals a fit can use."""
+
+
+def misfit_notes(result, objective: Objective = None) -> list:
+    """One line when the fitted twin misses a recording, on a channel the fit used (``objective``; None: every
+    recorded one), by more than its noise explains."""
+    used = {"force": objective is None or objective.use_force,
+            "deformation": objective is None or objective.use_deformation}
+    missed = []
+    for ref, fit in zip(result.references, result.fits):
+        misses = []
+        for channel, column, key, unit in CHANNELS:
+            if not used[channel] or fit.get(key) is None:
+                continue
+            recorded = getattr(ref, column)
+            sigma, rms = events.noise_std(ref, column), fit[key]
+            if rms > MISFIT * sigma and rms > 0.01 * float(np.ptp(recorded)):
+                misses.append(f"its {channel} misses by {rms:.3g} {unit} RMS where the sensor noise is "
+                              f"{sigma:.3g} {unit}")
+        if misses:
+            missed.append(misses)
+    if not missed:
+        return []
+    free = {params_lib.base_name(n) for n in result.names}
+    untried = [n for n in REMEDIES if n not in free]
+    layers = [n for n, _ in result.parameters.values if n.startswith("layer")]
+    if not layers:
+        untried.append("internal layers (--layers auto, or [[tissue.layers]])")
+    elif not set(layers) & free:
+        untried.append("layerI_depth_mm, layerI_force_N, layerI_stiffness_N_per_mm")
+    remedy = f"free more parameters ({', '.join(untried)}) or check the model" if untried else "check the model"
+    return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
+            f"{remedy}"]
+
+
+def identifiability_notes(result) -> list:
+    """One line per undetermined parameter of the first reference."""
+    table = identifiability(result, 0)
+    return [f"{name} is not determined by this recording: {entry['why']}" for name, entry in table.items()
+            if entry.get("identifiable") is False]
+
+
+def early_stop_notes(result) -> list:
+    """A line when the first reference's best swarm stopped at its fit target, above the fitness minimum:
+    its intervals are widened to cover the estimate's distance from the minimum."""
+    best = result.best_swarm(0)
+    if result.stop_reason[best] != "fit_target":
+        return []
+    j, target = result.fitness[best], result.target[best]
+    return [f"the best swarm stopped at its fit target (J = {j:.3g} <= {target:.3g}) before the fitness minimum: "
+            "its 95 % intervals are widened to cover the Gauss–Newton step to the minimum ('to_minimum'); "
+            "--polish goes on to the minimum"]

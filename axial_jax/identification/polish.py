@@ -1,0 +1,85 @@
+"""The gradient polish after an identification's swarm: every repeat refined to the least-squares minimum
+(:mod:`axial_jax.optim.polish`), then the intervals and identifiability at the polished estimate."""
+
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from axial_jax.engines import rollout
+from axial_jax.errors import InputError
+from axial_jax.identification.diagnostics import identifiability, identifiability_notes, recorded_noise
+from axial_jax.identification.result import Result
+from axial_jax.model import parameters as params_lib
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import polish as polish_lib
+from axial_jax.optim import uncertainty
+
+
+def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
+                       polish_config: polish_lib.PolishConfig = None, truth: dict = None):
+    """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
+
+    ``swarm`` is the identification's result against ``reference`` on ``engine`` (traceable) with
+    ``scene_config`` and ``objective``; ``truth`` (a twin's, by parameter name) adds the errors.
+
+    Returns the ``result.json`` entries: ``parameters`` (every free parameter's polished value,
+    std, 95 % interval and identifiability), the legacy ``k_N_per_mm``/``c_Ns_per_mm`` with
+    ``k_ci95_N_per_mm``, ``c_ci95_Ns_per_mm``, ``kc_correlation`` where they were identified,
+    ``condition_number``, ``noise_std``, and a ``polish`` section with the before/after values,
+    least-squares (ISE) and paper (ITAE-kind) fitness, and costs; and the polished swarm result.
+    """
+    polish_config = polish_config or polish_lib.PolishConfig()
+    if not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"the gradient polish needs a traceable engine (mjx or reduced), not {engine.name}")
+    if engine.mesh.devices.size > 1:  # each row's objective is a batch of one: keep it on one device
+        engine = type(engine)(engine.scene, engine.drive, devices=1)
+    if swarm.force_only:
+        objective = replace(objective, use_deformation=False)
+    pset = swarm.parameters
+    xs = engine.inputs(reference.signals(engine.scene.dt))
+    base = params_lib.base_params(scene_config, engine.scene.gap_mm)
+    res = polish_lib.polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
+    box = pset.box(xs[0].dtype)
+    fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
+    fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
+    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
+    unc = polished.uncertainty[0]
+    table = identifiability(polished)
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference)}
+    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
+        if name in pset.free:
+            out[name] = table[name]["value"]
+            out[legacy] = table[name]["ci95"]
+    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(pset.free):
+        out["kc_correlation"] = float(unc["correlation"][pset.free.index("k_N_per_mm"),
+                                                         pset.free.index("c_Ns_per_mm")])
+    out["polish"] = {
+        "config": polish_config,
+        "objective": polish_lib.least_squares(objective),
+        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_before,
+                   "fitness": swarm.fitness},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_after,
+                  "fitness": fitness_after},
+        "gradient_passes": res.gradient_passes,
+        "converged": res.converged,
+        "linesearch_rollouts": res.linesearch_rollouts,
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
+    }
+    notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
+    if not res.converged:
+        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
+                     "intervals assume the least-squares optimum")
+    if any(notes):
+        out["uncertainty_warning"] = "; ".join(n for n in notes if n)
+    if truth:
+        for name in pset.free:
+            if name in truth and truth[name]:
+                out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
+        for name in ("k_N_per_mm", "c_Ns_per_mm"):
+            if name in pset.free and name in truth:
+                out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+    return out, polished
