@@ -7,8 +7,10 @@ it nor boxed it) takes the detected onset and a box of ±:data:`CONTACT_BOX_MM` 
 recording (one that is not free keeps the scene's: a rotating needle's inertial force can rise
 before contact); with ``layers`` ("auto", or N for the N largest drops) each force drop after the
 capsule becomes one internal layer with narrow boxes around its depth, force and own loading
-stiffness, freed, and the puncture force's, tip stiffness's and cutting force's boxes narrow around the
-capsule's peak, its mean slope and the level after its drop. A free ``force_bias_N`` (the sensor's tare)
+stiffness, freed. Where the recording shows the capsule's rupture, the puncture force's, tip stiffness's
+and cutting force's boxes narrow around its peak, its rise's mean slope and the level after its drop
+(without ``layers``, only those that are free: a swarm otherwise readily takes a capsule that ruptures
+at contact). A free ``force_bias_N`` (the sensor's tare)
 starts at the force before contact and searches within :data:`TARE_NOISE_FACTOR` noise standard deviations of
 it, where the recording has a pre-contact window. A free ``friction_scale`` searches
 :data:`RECORDING_FRICTION_BOX` unless boxed.
@@ -104,12 +106,15 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
     if "force_bias_N" in fit and "force_bias_N" not in bounds and "force_bias_N" not in held and tare_box:
         config = params_lib.with_values(config, {"force_bias_N": float(np.mean(tare_box))})
         bounds["force_bias_N"] = tare_box
-    if layers is None:
-        return Setup(config, fit, bounds, contact, ())
-    if config.tissue.layers:
+    if layers is not None and config.tissue.layers:
         raise InputError(f"--layers detects the tissue's layers, but its [tissue] already lists "
                          f"{len(config.tissue.layers)}: give one or the other")
     found = events.ruptures(reference, contact)
+    if layers is None:
+        if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
+            config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
+                                           found[0], _tare(reference, contact))
+        return Setup(config, fit, bounds, contact, ())
     if not found:
         raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
     capsule, internal = found[0], found[1:]
@@ -119,9 +124,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                              f"capsule (force drops above its noise)")
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
     tare = _tare(reference, contact)
-    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
-    config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
-    config, fit, bounds = _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare)
+    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare)
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
     return Setup(config, fit, bounds, contact, tuple(internal))
 
@@ -163,6 +166,17 @@ def _tare(reference, contact):
     """The force before contact (the sensor's tare), or the first sample's without a pre-contact window."""
     before = reference.force_N[reference.x_mm <= contact]
     return float(np.median(before)) if before.size else float(reference.force_N[0])
+
+
+CAPSULE = ("puncture_force_N", "tip_stiffness_N_per_mm", "cutting_force_N")
+"""What the capsule's rupture boxes: its peak, its rise's mean slope, the level after its drop."""
+
+
+def _capsule(config, fit, bounds, held, capsule, tare):
+    """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture."""
+    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
+    config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
+    return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare)
 
 
 def _puncture(config, fit, bounds, held, peak):
