@@ -221,3 +221,24 @@ def test_bad_identification_input_is_one_line_and_writes_nothing(tmp_path, capsy
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("axial-jax: error:") and message in err, err
     assert not out.exists()
+
+
+def test_a_detected_contact_moves_only_a_free_contact(scene, scene_config):
+    """The README's results/ref miss (c 0.9036 [0.9007, 0.9062], truth 0.9): its recording's force rose at a
+    detected 19.975 mm, and the detection overwrote the held contact (the twin's truth, the scene's 20 mm),
+    biasing the least-squares minimum itself by 2.8 σ. A held contact keeps the scene's; a free one starts at
+    the detected onset with a box around it."""
+    from axial_jax.identification import detected
+
+    x = np.linspace(10.0, 40.0, 3001)
+    rng = np.random.default_rng(0)
+    force = np.where(x > 19.6, 2.0 * (x - 19.6), 0.0) + rng.normal(0.0, 0.01, x.size)
+    ref = Reference(x / 12.3, x, force)
+    gap = scene.contact_mm(scene_config.rig)
+    held = detected.from_recording(ref, scene_config, ("k_N_per_mm", "c_Ns_per_mm"), {})
+    assert abs(held.contact_mm - 19.6) < 0.1  # detected, and reported
+    assert scene.contact_mm(held.config.rig) == gap and "contact_mm" not in held.bounds
+    free = detected.from_recording(ref, scene_config, ("k_N_per_mm", "contact_mm"), {})
+    assert scene.contact_mm(free.config.rig) == pytest.approx(held.contact_mm)
+    lo, hi = free.bounds["contact_mm"]
+    assert lo < held.contact_mm < hi

@@ -57,3 +57,39 @@ def test_a_run_that_replaces_a_result_says_so_and_from_when(tmp_path, capsys):
     created = json.loads((out / "result.json").read_text())["created"]
     results.write(out, {"answer": 2})
     assert capsys.readouterr().err == f"axial-jax: replacing {out} (written {created})\n"
+
+
+def _readme_examples():
+    import importlib.util
+
+    path = README.parent / "scripts" / "readme_examples.py"
+    spec = importlib.util.spec_from_file_location("readme_examples", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_readme_examples_fails_a_miss_beyond_chance_not_one_calibrated_interval_in_twenty(tmp_path, monkeypatch):
+    """The nuisance example's friction_scale (its least-squares minimum 2.83 σ from the truth on the README's
+    noise draw, as one of 16 calibrated 95 % intervals is on about half of all draws) is a note; a truth
+    beyond the simultaneous intervals of the README's 16 (a stop short of the minimum left unwidened, a bias)
+    is a failure."""
+    examples = _readme_examples()
+    assert examples.MARGIN == examples.allowed_sigma(16)
+    assert 0.98 < examples.allowed_sigma(16) < 1.0 and examples.allowed_sigma(1) == 0.0
+    monkeypatch.setattr(examples, "ROOT", tmp_path)
+    (tmp_path / "results" / "nuisance").mkdir(parents=True)
+
+    def check(lo, hi, std):
+        table = {n: {"value": t, "std": 1e-3, "ci95": [t - 2e-3, t + 2e-3], "free": True, "identifiable": True}
+                 for n, t in examples.TRUTHS["results/nuisance"].items()}
+        table["friction_scale"].update(value=1.001047, std=std, ci95=[lo, hi])
+        (tmp_path / "results" / "nuisance" / "result.json").write_text(json.dumps({"parameters": table}))
+        notes = []
+        return examples.check("results/nuisance", "", notes), notes
+
+    problems, notes = check(1.00024374, 1.00159419, 2.7913e-4)  # the README's run
+    assert problems == [] and "misses the truth 1 by 0.87 σ" in notes[0]
+    problems, notes = check(1.00040, 1.00159, 2.7913e-4)  # 1.43 σ beyond its end
+    assert "by 1.43 σ" in problems[0] and notes == []
+    assert check(0.9996, 1.0016, 2.7913e-4) == ([], [])

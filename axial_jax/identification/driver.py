@@ -1014,8 +1014,9 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     }
     notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
-        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
-                     "intervals assume the least-squares optimum")
+        notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: its 95 % "
+                     "intervals are widened to cover the Gauss–Newton step still left to the least-squares "
+                     "minimum ('to_minimum'); --polish-steps goes further")
     if any(notes):
         out["uncertainty_warning"] = "; ".join(n for n in notes if n)
     if truth:
