@@ -51,8 +51,10 @@ class Measurement(NamedTuple):
     deformation: jnp.ndarray  # tissue deformation, m
 
 
-def trace_from_si(t, x, force, deformation, target, theta, ruptured, inserted, controller=None) -> Trace:
-    """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) outputs in SI."""
+def trace_from_si(t, outputs, controller=None) -> Trace:
+    """A :class:`Trace` in mm·s·N from an engine's per-step (B, T) ``outputs`` in SI, in the order a recorded
+    rollout gives them: x, force, deformation, target, theta, ruptured, inserted."""
+    x, force, deformation, target, theta, ruptured, inserted = outputs
     t = np.broadcast_to(np.asarray(t), x.shape)
     return Trace(t, units.m_to_mm(x), force, units.m_to_mm(deformation), units.m_to_mm(target), np.rad2deg(theta),
                  ruptured, units.m_to_mm(inserted), controller)

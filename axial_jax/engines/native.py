@@ -100,12 +100,7 @@ class NativeEngine:
         lo, hi = s.feed_range
         sens = s.sensor
 
-        arrays = step_inputs(signals, dt)
-        shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
-        n = max(interaction.batch_size(params), shape[0] if len(shape) == 2 else 1)
-        xs = [np.broadcast_to(np.asarray(a, np.float64), (n, shape[-1])) for a in arrays]
-        p = interaction.broadcast(interaction.Params(*(np.asarray(v, np.float64) for v in params)), n, np)
-        p = interaction.Params(*(v.copy() for v in p))
+        n, p, xs = _batch_inputs(params, signals, dt)
 
         b = self._batch(n)
         qpos, qvel, ctrl, xfrc = b.bind("qpos"), b.bind("qvel"), b.bind("ctrl"), b.bind("xfrc_applied")
@@ -114,21 +109,11 @@ class NativeEngine:
         damping = b.expand("dof_damping")
         warnings0 = b.warning.copy()
 
-        zero = np.zeros(n)
-        ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32),
-                                zero, zero)
-        pid = drive_lib.PID(zero, zero, zero)
-        meas = Measurement(zero, zero, zero)
-        cst = None
-        if controller is not None:
-            command = self._controller(controller)
-            cst = controller_state
-            if cst is None:
-                cst = jax.tree_util.tree_map(lambda a: np.broadcast_to(a, (n, *np.shape(a))),
-                                             controller.init(np.float32))
+        ist, pid, meas, cst = _initial(n, controller, controller_state)
+        command = self._controller(controller) if controller is not None else None
         j = np.zeros(n)
         outs = []
-        for i in range(shape[-1]):
+        for i in range(xs[0].shape[-1]):
             t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = (a[:, i] for a in xs)
             if prescribed:
                 x_prev, x, x_next = (v + p.contact_shift for v in (x_prev, x, x_next))
@@ -177,4 +162,27 @@ class NativeEngine:
             cst = jax.tree_util.tree_map(lambda *a: np.stack([np.asarray(v) for v in a], axis=1), *cst)
         else:
             cst = None
-        return trace_from_si(signals.t, *(np.stack(a, axis=1) for a in arrays), cst)
+        return trace_from_si(signals.t, [np.stack(a, axis=1) for a in arrays], cst)
+
+
+def _batch_inputs(params, signals, dt):
+    """(batch size, float64 parameters per rollout, per-step inputs (n, T) each) of a host batch: the
+    parameters and the signals broadcast against each other."""
+    arrays = step_inputs(signals, dt)
+    shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
+    n = max(interaction.batch_size(params), shape[0] if len(shape) == 2 else 1)
+    xs = [np.broadcast_to(np.asarray(a, np.float64), (n, shape[-1])) for a in arrays]
+    p = interaction.broadcast(interaction.Params(*(np.asarray(v, np.float64) for v in params)), n, np)
+    return n, interaction.Params(*(v.copy() for v in p)), xs
+
+
+def _initial(n, controller, controller_state):
+    """The interaction, PID, sensor and controller states of ``n`` rollouts before the first step (the
+    controller's: ``controller_state``, else its own initial state for every rollout; None without one)."""
+    zero = np.zeros(n)
+    ist = interaction.State(np.zeros(n, bool), zero, np.zeros((n, 2)), zero, np.zeros(n, np.int32), zero, zero)
+    cst = None
+    if controller is not None:
+        cst = controller_state if controller_state is not None else jax.tree_util.tree_map(
+            lambda a: np.broadcast_to(a, (n, *np.shape(a))), controller.init(np.float32))
+    return ist, drive_lib.PID(zero, zero, zero), Measurement(zero, zero, zero), cst

@@ -31,7 +31,7 @@ import numpy as np
 
 from axial_jax.data.signals import Measurement
 from axial_jax.engines import sharding
-from axial_jax.engines.rollout import Batched, constant_inertia, interact
+from axial_jax.engines.rollout import Batched, Joints, constant_inertia, interact
 from axial_jax.errors import InputError
 from axial_jax.model import fitness as fitness_lib
 from axial_jax.model import interaction
@@ -153,7 +153,7 @@ class ReducedEngine(Batched):
             ist, q, v, j = carry
             t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = inp
             x_prev, x, x_next = (u + p.contact_shift for u in (x_prev, x, x_next))
-            ist, frc, tissue_force = interact(s, p, ist, x, (x - x_prev) / dt, (th - th_prev) / dt, q, v)
+            ist, frc, tissue_force = interact(s, p, ist, Joints(x, (x - x_prev) / dt, (th - th_prev) / dt, q, v))
             damping = p.c + frc.damping
             a = (-p.k * (q - self._spring) - damping * v + tissue_force) / (self._mass + dt * damping)
             a_feed, a_rot = (x_next - 2 * x + x_prev) / dt**2, (th_next - 2 * th + th_prev) / dt**2

@@ -19,7 +19,7 @@ which the swarm step, the polish and the intervals compile around.
 
 import functools
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -116,14 +116,23 @@ class CandidateFitness:
         return j
 
 
-def interact(scene: Scene, p: interaction.Params, state: interaction.State, feed, feed_velocity, omega, tissue,
-             tissue_velocity):
-    """One interaction step from the feed, rotation and tissue joints' state (m, m/s, rad/s), shared by
-    the JAX engines: (new state, :class:`~axial_jax.model.interaction.Force` on the needle, force on the tissue)."""
-    depth = scene.tip0 + feed - scene.surface0 - tissue
-    state, frc = interaction.step(p, state, depth, feed_velocity - tissue_velocity, omega, scene.needle_radius,
-                                  scene.dt)
-    return state, frc, interaction.tissue_force(frc, tissue_velocity)
+class Joints(NamedTuple):
+    """The feed, rotation and tissue joints' state an interaction step reads (m, m/s, rad/s)."""
+
+    feed: jnp.ndarray
+    feed_velocity: jnp.ndarray
+    omega: jnp.ndarray
+    tissue: jnp.ndarray
+    tissue_velocity: jnp.ndarray
+
+
+def interact(scene: Scene, p: interaction.Params, state: interaction.State, joints: Joints):
+    """One interaction step from the joints' state, shared by the JAX engines: (new state,
+    :class:`~axial_jax.model.interaction.Force` on the needle, force on the tissue)."""
+    depth = scene.tip0 + joints.feed - scene.surface0 - joints.tissue
+    state, frc = interaction.step(p, state, depth, joints.feed_velocity - joints.tissue_velocity, joints.omega,
+                                  scene.needle_radius, scene.dt)
+    return state, frc, interaction.tissue_force(frc, joints.tissue_velocity)
 
 
 def full_inertia(model, data) -> np.ndarray:
@@ -307,7 +316,7 @@ class Batched:
         _, out = self._run(params, signals, fitness_lib.Objective(), prescribed, True, controller,
                            controller_state)
         *arrays, cst = out
-        return trace_from_si(signals.t, *(np.asarray(a) for a in arrays),
+        return trace_from_si(signals.t, [np.asarray(a) for a in arrays],
                              jax.tree_util.tree_map(np.asarray, cst) if controller is not None else None)
 
 
@@ -397,8 +406,8 @@ class MjxEngine(Batched):
                 pid = drive_lib.pid_step(self.drive, pid, x - d.qpos[fq])
                 target = drive_lib.motor_target(self.drive, jnp.clip(x + pid.u, lo, hi), p.lead_error)
             with jax.named_scope("interaction"):
-                ist, frc, tissue_force = interact(s, p, ist, d.qpos[fq], d.qvel[fv], d.qvel[rv], d.qpos[tq],
-                                                  d.qvel[tv])
+                ist, frc, tissue_force = interact(s, p, ist, Joints(d.qpos[fq], d.qvel[fv], d.qvel[rv], d.qpos[tq],
+                                                                    d.qvel[tv]))
             xfrc = jnp.zeros_like(d.xfrc_applied)
             xfrc = xfrc.at[needle, 0].set(frc.axial).at[needle, 3].set(frc.torque)
             xfrc = xfrc.at[tissue, 0].set(tissue_force)
@@ -426,11 +435,14 @@ class MjxEngine(Batched):
 
         return step
 
-    def _rollouts(self, m, m_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed, record, controller):
+    def _rollouts(self, pieces, axes, objective, prescribed, record, controller):
         """A batch of punctures as one scan over time of the batched step (tracing the step once,
         where a vmap of per-rollout scans batches its traced body again until its carry settles);
         returns each rollout's objective and (if record) its per-step outputs, batch-major. A batch
-        of one (a twin's reference) scans the step itself: no batching to trace, the same numbers."""
+        of one (a twin's reference) scans the step itself: no batching to trace, the same numbers.
+        ``pieces``: (model, params, scan inputs, controller states), batched along ``axes``."""
+        m, p, xs, cst = pieces
+        m_axes, _, xs_axis, cst_axis = axes
         dtype, n = self.dtype, p.k.shape[0]
         zero = jnp.zeros((), dtype)
 
@@ -465,7 +477,6 @@ class MjxEngine(Batched):
         model, in_axes = self._model(params.k, params.c)
         xs_axis = 0 if xs[0].ndim == 2 else None
         cst_axis = None if controller_state is None else 0
-        run = lambda m, p, xs, cst: self._rollouts(m, in_axes, p, xs, xs_axis, cst, cst_axis, objective, prescribed,
-                                                   record, controller)
         axes = (in_axes, 0, xs_axis, cst_axis)
+        run = lambda *pieces: self._rollouts(pieces, axes, objective, prescribed, record, controller)
         return sharding.over_batch(self.mesh, run, (model, params, xs, controller_state), axes, params.k.shape[0])

@@ -110,12 +110,15 @@ def positive(pset: params_lib.ParameterSet) -> np.ndarray:
     return np.array([params_lib.base_name(n) not in params_lib.OFFSETS for n in pset.free], bool)
 
 
-def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, estimate):
-    """Scaled residual channels (R, n) and their tangents (p, R, n)."""
+def _channels(candidate: rollout.CandidateFitness, xs, recorded, base, estimate):
+    """Scaled residual channels (R, n) and their tangents (p, R, n) of the rollouts ``candidate`` names
+    (engine, objective, free parameters) against ``recorded`` (force, deformation, each step's scale)."""
+    f_ref, e_ref, scale = recorded
+    objective = candidate.objective
 
     def channels(theta):
-        _, out = engine.batch(params_lib.apply(free, gap_mm, base, theta), xs, objective, prescribed=True,
-                              record=True)
+        _, out = candidate.engine.batch(params_lib.apply(candidate.free, candidate.gap_mm, base, theta), xs,
+                                        objective, prescribed=True, record=True)
         force = (out[1] - f_ref) * scale / objective.force_scale_N
         deformation = units.m_to_mm(out[2] - e_ref) * scale / objective.deformation_scale_mm
         used = [a for a, on in ((force, objective.use_force), (deformation, objective.use_deformation)) if on]
@@ -130,7 +133,7 @@ def _channels(engine, objective, free, gap_mm, xs, f_ref, e_ref, scale, base, es
 def _compiled_channels():
     """:func:`_channels` jitted (compiled once per engine and shape), compiled quickly: it runs once per
     estimate."""
-    return jax.jit(_channels, static_argnums=(0, 1, 2, 3), compiler_options=rollout.quick_compile_options())
+    return jax.jit(_channels, static_argnums=0, compiler_options=rollout.quick_compile_options())
 
 
 def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
@@ -148,8 +151,8 @@ def residuals(engine, signals, estimate, objective, base, pset: params_lib.Param
     base = type(base)(*(jnp.asarray(v, dtype) for v in base))
     positive = np.asarray(weight)[np.asarray(weight) > 0]
     scale = jnp.sqrt(weight / float(np.median(positive)))
-    r, tangents = _compiled_channels()(engine, objective, free, gap, xs, f_ref, e_ref, scale, base,
-                                       jnp.asarray(estimate, dtype))
+    r, tangents = _compiled_channels()(rollout.CandidateFitness(engine, objective, free, gap), xs,
+                                       (f_ref, e_ref, scale), base, jnp.asarray(estimate, dtype))
     keep = np.asarray(weight) > 0
     used = [g for g, on in enumerate((objective.use_force, objective.use_deformation)) if on]
     mask = np.concatenate([keep] * len(used))
