@@ -31,6 +31,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -126,15 +127,30 @@ _stop_reason = jax.jit(lambda states, config: jax.vmap(lambda s: pso_lib.stop_re
                        static_argnums=1)
 
 
-def _traceable_step(engine, objective, pset, pso_config, rows, signals, states, base, lay=None, search=None):
-    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time;
-    ``lay``: a joint fit's layout (the swarms search ``search``, the joint vector)."""
-    xs = engine.inputs(signals)
-    box = joint_lib.row_boxes(search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
-    one = rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm)
+class _Problem(NamedTuple):
+    """What the swarms of one identification search: the rollouts' ``engine`` and ``objective``, the model's
+    free parameters ``pset`` and the swarms' ``search`` (a joint fit's vector over its layout ``lay``, else
+    ``pset``), the ``rows`` references' ``signals`` on one grid, and the fixed parameters ``base``."""
+
+    engine: object
+    objective: Objective
+    pset: params_lib.ParameterSet
+    search: params_lib.ParameterSet
+    lay: joint_lib.Layout | None
+    rows: int
+    signals: Signals
+    base: object
+
+
+def _traceable_step(problem: _Problem, pso_config, states):
+    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time."""
+    engine, pset, lay, rows = problem.engine, problem.pset, problem.lay, problem.rows
+    xs = engine.inputs(problem.signals)
+    box = joint_lib.row_boxes(problem.search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
+    one = rollout.CandidateFitness(engine, problem.objective, pset.free, pset.gap_mm)
     fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if rows == 1 else RowFitness(one, rows)
-    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
-    return (lambda s: compiled(s, xs, base, box)), compile_s
+    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, problem.base, box))
+    return (lambda s: compiled(s, xs, problem.base, box)), compile_s
 
 
 def _objective(objective: Objective, force_only: bool) -> Objective:
@@ -146,13 +162,13 @@ def _objective(objective: Objective, force_only: bool) -> Objective:
     return objective
 
 
-def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, rows: int = 1,
+def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, engine, steps: int, *, rows: int = 1,
                   force_only: bool = False) -> float:
     """Compile the swarm step (and stop test) of an identification of ``rows`` recordings ``steps``
     simulation steps long before they exist (e.g. while the twin records one,
     :func:`identify_recording`); :func:`identify` of such recordings with this engine then reuses it.
-    Returns the compile time (0: compiled already, or an engine without a traceable batch). A wrong
-    guess costs only time: identify compiles its own."""
+    ``force_only``: the recordings will have no deformation channel. Returns the compile time (0: compiled
+    already, or an engine without a traceable batch). A wrong guess costs only time: identify compiles its own."""
     pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
     n = rows * config.repeats
     states = _start(config.seed, n, pset.size, config.pso, np.zeros(n, np.float32))
@@ -163,9 +179,9 @@ def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, en
     t = np.arange(steps) * scene.dt
     zeros = np.zeros((rows, steps) if rows > 1 else steps)
     signals = Signals(t, zeros, zeros, zeros, zeros, zeros)
-    _, compile_s = _traceable_step(engine, _objective(config.objective, force_only), pset, config.pso, rows, signals,
-                                   states, params_lib.base_params(scene_config, scene.gap_mm))
-    return compile_s
+    problem = _Problem(engine, _objective(config.objective, force_only), pset, pset, None, rows, signals,
+                       params_lib.base_params(scene_config, scene.gap_mm))
+    return _traceable_step(problem, config.pso, states)[1]
 
 
 def identify_recording(record, steps: int, scene: Scene, scene_config: Config, config: IdentifyConfig,
@@ -212,8 +228,10 @@ def stack_signals(signals: list) -> Signals:
                    np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
 
 
-def _host_step(engine, objective, pset, config, base, signals_rows):
-    """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native)."""
+def _host_step(problem: _Problem, config, signals_rows):
+    """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native); each row's
+    candidates against its own ``signals_rows``."""
+    engine, objective, pset, base = problem.engine, problem.objective, problem.pset, problem.base
     ask = jax.jit(jax.vmap(lambda s: pso_lib.ask(s, config)))
     tell = jax.jit(jax.vmap(lambda s, c, f: pso_lib.tell(s, c, f, config)))
     box = pset.box(jnp.float64 if jax.config.jax_enable_x64 else jnp.float32)
@@ -244,67 +262,25 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
     pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
-    for ref in refs:
-        check_reference(ref, scene, pset)
-    force_only = not refs[0].has_deformation
-    if any(r.has_deformation != refs[0].has_deformation for r in refs):
-        raise InputError("the references of one identification must all have, or all lack, a deformation channel")
+    force_only = _force_only(refs, scene, pset)
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
-    unsupported = []
-    if config.pso.n_particles <= pset.size:
-        unsupported.append(f"{config.pso.n_particles} particle(s) for {pset.size} free parameters")
-        notes.append(f"a swarm of {config.pso.n_particles} particle(s) cannot span {pset.size} free parameters (it "
-                     f"needs at least {pset.size + 1}): its estimate is where its particles happened to go; give "
-                     f"--particles {max(10 * pset.size, 20)} or more")
+    unsupported, spanned = _too_few_particles(config.pso.n_particles, pset.size)
+    notes += spanned
     engine = engine or choice.engine("auto", scene, scene_config.drive)
-    dt = scene.dt
-    rows, repeats = len(refs), config.repeats
-    lay = joint_lib.layout(pset, config.per_recording, rows) if config.joint and rows > 1 else None
-    if lay and not isinstance(engine, rollout.TraceableEngine):
-        raise InputError(f"a joint fit of several recordings needs a traceable engine (mjx or reduced), "
-                         f"not {engine.name}")
-    own = {params_lib.recording_name("contact_mm", r): box for r, box in enumerate(found.pop("contact_boxes", ()))}
-    search = joint_lib.joint_set(pset, lay, own if lay and "contact_mm" in lay.own else None) if lay else pset
-    signals_rows = [r.signals(dt) for r in refs]
-    signals = signals_rows[0] if rows == 1 else stack_signals(signals_rows)
-    base = params_lib.base_params(scene_config, scene.gap_mm)
-    floors = np.array([noise_floor(r, objective, s) for r, s in zip(refs, signals_rows)])
-    runs = np.array([floors.sum()]) if lay else floors  # a joint fit's fitness is the sum of its recordings'
-    target = np.full(len(runs), config.pso.fit_target)
-    if config.noise_floor_factor is not None:
-        target = np.maximum(target, config.noise_floor_factor * runs)
-    n = len(runs) * repeats
-    states = _start(config.seed, n, search.size, config.pso, np.repeat(target, repeats).astype(np.float32))
-
-    bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
-    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
-              + (f" × {rows} recordings" if lay else ""))
+    lay, search = _joint(pset, config, len(refs), engine, found.pop("contact_boxes", ()))
+    signals_rows = [r.signals(scene.dt) for r in refs]
+    problem = _Problem(engine, objective, pset, search, lay, len(refs),
+                       signals_rows[0] if len(refs) == 1 else stack_signals(signals_rows),
+                       params_lib.base_params(scene_config, scene.gap_mm))
+    runs, target = _targets(refs, signals_rows, objective, config, lay is not None)
+    repeats = config.repeats
     start = time.perf_counter()
-    if isinstance(engine, rollout.TraceableEngine):
-        step, compile_s = _traceable_step(engine, objective, pset, config.pso, rows, signals, states, base, lay,
-                                          search)
-        note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
-    else:
-        step, compile_s, note = _host_step(engine, objective, pset, config.pso, base, signals_rows), 0.0, ""
-    bar.running(note)
-    search_run = _Search(config, np.repeat(runs, repeats), search.size)
-    while not np.asarray(_done(states, config.pso)).all():
-        states = search_run.restart(step(states))
-        bar.update(1, f"best J {float(search_run.history[-1][0].min()):.4g}")
-    reasons = np.asarray(_stop_reason(states, config.pso))
-    stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
-    bar.close(f"stopped at {len(search_run.history)}/{config.pso.max_iterations}: "
-              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop)
-              + (f"; {int(search_run.restarts.sum())} restart(s)" if search_run.restarts.any() else ""))
-
+    states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
+                                                  np.repeat(runs, repeats), signals_rows, progress)
     history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
-    capped = sum(1 for r, k in zip(stop, search_run.restarts) if r == "max_iterations" and not k)
-    if capped:
-        notes.append(f"{capped} of {n} swarm(s) ran to the iteration cap ({config.pso.max_iterations}) without "
-                     f"reaching the fit target or stalling: raise --iterations or check the model")
-    described = [{"samples": len(r.t_s), "columns": list(r.columns)} for r in refs]
+    notes += _capped(stop, search_run.restarts, config.pso.max_iterations)
     result = Result(
         parameters=search,
         estimates=best_x[-1],
@@ -325,26 +301,116 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         layout=lay,
         restarts=search_run.restarts,
         unsupported=unsupported,
-        context={"config": config, "device": sharding.device_name(), "engine": engine.name,
-                 "scene": {"path": str(scene.path), "config": scene_config},
-                 "reference": described[0] if len(described) == 1 else described, **found},
+        context=_context(config, engine, scene, scene_config, refs, found),
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
-        started = time.perf_counter()
-        with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
-            stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
-            diagnose(result, engine, pset, base, objective, stage)
-            stage.close("done")
-        notes.extend(identifiability_notes(result))
-        missed = misfit_notes(result, objective)
-        notes.extend(missed)
-        if missed:
-            unsupported.append("the fitted twin misses the recording beyond its noise")
-        notes.extend(early_stop_notes(result))
-        result.diagnostics_s = time.perf_counter() - started
+        _diagnosed(result, problem, progress)
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
+
+
+def _force_only(refs, scene: Scene, pset) -> bool:
+    """Whether the references lack the deformation channel, once each is checked (:func:`check_reference`)
+    and they all have, or all lack, it."""
+    for ref in refs:
+        check_reference(ref, scene, pset)
+    if any(r.has_deformation != refs[0].has_deformation for r in refs):
+        raise InputError("the references of one identification must all have, or all lack, a deformation channel")
+    return not refs[0].has_deformation
+
+
+def _too_few_particles(particles: int, dims: int) -> tuple:
+    """(what the data cannot support, the warnings) of a swarm too small to span its free parameters."""
+    if particles > dims:
+        return [], []
+    return ([f"{particles} particle(s) for {dims} free parameters"],
+            [(f"a swarm of {particles} particle(s) cannot span {dims} free parameters (it needs at least {dims + 1}): "
+              f"its estimate is where its particles happened to go; give --particles {max(10 * dims, 20)} or more")])
+
+
+def _joint(pset, config: IdentifyConfig, rows: int, engine, contact_boxes) -> tuple:
+    """(layout, the swarms' parameter set) of a joint fit of ``rows`` recordings (``contact_boxes``: each
+    recording's detected contact box), or (None, ``pset``) where the references are fitted one by one."""
+    lay = joint_lib.layout(pset, config.per_recording, rows) if config.joint and rows > 1 else None
+    if not lay:
+        return None, pset
+    if not isinstance(engine, rollout.TraceableEngine):
+        raise InputError(f"a joint fit of several recordings needs a traceable engine (mjx or reduced), "
+                         f"not {engine.name}")
+    own = {params_lib.recording_name("contact_mm", r): box for r, box in enumerate(contact_boxes)}
+    return lay, joint_lib.joint_set(pset, lay, own if "contact_mm" in lay.own else None)
+
+
+def _targets(refs, signals_rows, objective: Objective, config: IdentifyConfig, joint: bool) -> tuple:
+    """(noise floor, fit target) of each run: a reference's, or a joint fit's one (the sum of its recordings'
+    floors); the target is the config's, raised to ``noise_floor_factor`` × the floor where that is set."""
+    floors = np.array([noise_floor(r, objective, s) for r, s in zip(refs, signals_rows)])
+    runs = np.array([floors.sum()]) if joint else floors
+    target = np.full(len(runs), config.pso.fit_target)
+    if config.noise_floor_factor is not None:
+        target = np.maximum(target, config.noise_floor_factor * runs)
+    return runs, target
+
+
+def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_rows, progress) -> tuple:
+    """Run one swarm per ``target`` (n,) to its stop, restarting the stalled ones far above their ``floors``:
+    (final states, the :class:`_Search` with its history and restarts, each stop reason, the compile time)."""
+    n = len(target)
+    states = _start(config.seed, n, problem.search.size, config.pso, target.astype(np.float32))
+    bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
+    bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
+              + (f" × {problem.rows} recordings" if problem.lay else ""))
+    if isinstance(problem.engine, rollout.TraceableEngine):
+        step, compile_s = _traceable_step(problem, config.pso, states)
+        note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
+    else:
+        step, compile_s, note = _host_step(problem, config.pso, signals_rows), 0.0, ""
+    bar.running(note)
+    search_run = _Search(config, floors, problem.search.size)
+    while not np.asarray(_done(states, config.pso)).all():
+        states = search_run.restart(step(states))
+        bar.update(1, f"best J {float(search_run.history[-1][0].min()):.4g}")
+    reasons = np.asarray(_stop_reason(states, config.pso))
+    stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
+    bar.close(f"stopped at {len(search_run.history)}/{config.pso.max_iterations}: "
+              + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop)
+              + (f"; {int(search_run.restarts.sum())} restart(s)" if search_run.restarts.any() else ""))
+    return states, search_run, stop, compile_s
+
+
+def _capped(stop, restarts, iterations: int) -> list:
+    """The warning when swarms ran to the iteration cap without a restart, reaching neither target nor stall."""
+    capped = sum(1 for r, k in zip(stop, restarts) if r == "max_iterations" and not k)
+    if not capped:
+        return []
+    return [(f"{capped} of {len(stop)} swarm(s) ran to the iteration cap ({iterations}) without "
+             f"reaching the fit target or stalling: raise --iterations or check the model")]
+
+
+def _context(config: IdentifyConfig, engine, scene: Scene, scene_config: Config, refs, found: dict) -> dict:
+    """What result.json records of the run: its configurations, device, engine, references and detection."""
+    described = [{"samples": len(r.t_s), "columns": list(r.columns)} for r in refs]
+    return {"config": config, "device": sharding.device_name(), "engine": engine.name,
+            "scene": {"path": str(scene.path), "config": scene_config},
+            "reference": described[0] if len(described) == 1 else described, **found}
+
+
+def _diagnosed(result: Result, problem: _Problem, progress):
+    """The result's fits and intervals (:func:`~axial_jax.identification.diagnostics.diagnose`), and its
+    warnings of what the data do not determine or explain."""
+    started = time.perf_counter()
+    with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
+        stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
+        diagnose(result, problem.engine, problem.pset, problem.base, problem.objective, stage)
+        stage.close("done")
+    result.warnings.extend(identifiability_notes(result))
+    missed = misfit_notes(result, problem.objective)
+    result.warnings.extend(missed)
+    if missed:
+        result.unsupported.append("the fitted twin misses the recording beyond its noise")
+    result.warnings.extend(early_stop_notes(result))
+    result.diagnostics_s = time.perf_counter() - started
 
 
 class _Search:

@@ -48,27 +48,8 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
     unc = polished.uncertainty[0]
     table = identifiability(polished)
-    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference)}
-    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
-        if name in pset.free:
-            out[name] = table[name]["value"]
-            out[legacy] = table[name]["ci95"]
-    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(pset.free):
-        out["kc_correlation"] = float(unc["correlation"][pset.free.index("k_N_per_mm"),
-                                                         pset.free.index("c_Ns_per_mm")])
-    out["polish"] = {
-        "config": polish_config,
-        "objective": polish_lib.least_squares(objective),
-        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_before,
-                   "fitness": swarm.fitness},
-        "after": {**{n: res.estimates[:, i] for i, n in enumerate(pset.free)}, "ise": res.ise_after,
-                  "fitness": fitness_after},
-        "gradient_passes": res.gradient_passes,
-        "converged": res.converged,
-        "linesearch_rollouts": res.linesearch_rollouts,
-        "wall_s": res.wall_s,
-        "compile_s": res.compile_s,
-    }
+    out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference),
+           **_legacy(table, unc, pset.free), "polish": _section(swarm, res, fitness_after, objective, polish_config)}
     notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: the "
@@ -76,10 +57,48 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     if any(notes):
         out["uncertainty_warning"] = "; ".join(n for n in notes if n)
     if truth:
-        for name in pset.free:
-            if name in truth and truth[name]:
-                out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
-        for name in ("k_N_per_mm", "c_Ns_per_mm"):
-            if name in pset.free and name in truth:
-                out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+        out.update(_errors(table, pset.free, truth))
     return out, polished
+
+
+def _legacy(table: dict, unc: dict, free: tuple) -> dict:
+    """The paper's k and c entries of result.json (value, 95 % interval, their correlation) where identified."""
+    out = {}
+    for name, legacy in (("k_N_per_mm", "k_ci95_N_per_mm"), ("c_Ns_per_mm", "c_ci95_Ns_per_mm")):
+        if name in free:
+            out[name] = table[name]["value"]
+            out[legacy] = table[name]["ci95"]
+    if {"k_N_per_mm", "c_Ns_per_mm"} <= set(free):
+        out["kc_correlation"] = float(unc["correlation"][free.index("k_N_per_mm"), free.index("c_Ns_per_mm")])
+    return out
+
+
+def _section(swarm: Result, res: polish_lib.Result, fitness_after, objective: Objective,
+             polish_config: polish_lib.PolishConfig) -> dict:
+    """result.json's ``polish`` section: the values, least-squares and paper fitness before and after, and costs."""
+    free = swarm.parameters.free
+    return {
+        "config": polish_config,
+        "objective": polish_lib.least_squares(objective),
+        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(free)}, "ise": res.ise_before,
+                   "fitness": swarm.fitness},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(free)}, "ise": res.ise_after,
+                  "fitness": fitness_after},
+        "gradient_passes": res.gradient_passes,
+        "converged": res.converged,
+        "linesearch_rollouts": res.linesearch_rollouts,
+        "wall_s": res.wall_s,
+        "compile_s": res.compile_s,
+    }
+
+
+def _errors(table: dict, free: tuple, truth: dict) -> dict:
+    """The polished values' errors against a twin's ``truth``, in percent."""
+    out = {}
+    for name in free:
+        if name in truth and truth[name]:
+            out.setdefault("errors_percent", {})[name] = 100 * (table[name]["value"] / truth[name] - 1)
+    for name in ("k_N_per_mm", "c_Ns_per_mm"):
+        if name in free and name in truth:
+            out[name.split("_")[0] + "_error_percent"] = 100 * (table[name]["value"] / truth[name] - 1)
+    return out
