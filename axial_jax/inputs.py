@@ -1,4 +1,5 @@
-"""Input files opened safely: regular files only, opened without blocking, within a size bound.
+"""What a user hands in, checked: input files opened safely (regular files only, opened without blocking, within
+a size bound), and the counts of a command line (:func:`positive_int`).
 
 A FIFO with no writer would block ``open`` forever and ``/dev/zero`` never ends, so a path that
 is not a regular file is refused in one line (:class:`~axial_jax.errors.InputError`), as is a
@@ -6,6 +7,7 @@ file larger than the bound its reader sets. Other ``OSError`` (not found, no per
 through to the reader, which names them in its own words.
 """
 
+import argparse
 import os
 import stat
 
@@ -48,3 +50,14 @@ def read_bytes(path, what: str, limit_bytes: int) -> bytes:
     if len(data) > limit_bytes:
         raise InputError(f"{what} {path} holds more than the {limit_bytes / MIB:g} MiB a {what} may hold")
     return data
+
+
+def positive_int(text):
+    """argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value < 2**31:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value

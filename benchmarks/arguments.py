@@ -1,5 +1,6 @@
-"""What the benchmark scripts' command lines share: bad input is an InputError (one line, exit 2),
-counts are positive, and a job sized for a GPU says up front how long it takes on a CPU."""
+"""What the benchmark scripts share: bad input is an InputError (one line, exit 2), counts are positive, a
+job sized for a GPU says up front how long it takes on a CPU, and a run ends in one result directory with its
+summary table."""
 
 import argparse
 import sys
@@ -35,17 +36,6 @@ def cpu_estimate(name: str, steps_by_engine: dict, what: str) -> str | None:
             f"plus the compiles")
 
 
-def positive_int(text):
-    """argparse type: an integer >= 1 and below 2**31 (batch sizes, counts)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
 def positive_ints(text):
     """argparse type: comma-separated integers >= 1 (batch sizes, unrolls)."""
     try:
@@ -71,3 +61,20 @@ def run_script(name: str, parser, run, argv=None, compile_cache=False) -> int:
     except InputError as e:
         print(f"{name}: error: {e}", file=sys.stderr)
         return 2
+
+
+def markdown_table(header, rows) -> str:
+    """A Markdown table: ``header`` the column titles, ``rows`` each row's cells as text."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "".join(f"{line}\n" for line in lines + ["| " + " | ".join(cells) + " |" for cells in rows])
+
+
+def finish(args, out: dict, table: str, arrays: dict | None = None, figures: dict | None = None) -> dict:
+    """Write ``out`` with its ``table`` (summary.md) as one result in ``args.out``, print the table and where
+    it went, and return ``out``."""
+    from axial_jax.output import results
+
+    results.write(args.out, out, arrays, figures, {"summary.md": table})
+    print(table, end="")
+    print(f"-> {args.out}/result.json")
+    return out

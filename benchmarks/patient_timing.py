@@ -15,15 +15,15 @@ import sys
 import time
 
 import numpy as np
-from arguments import Parser, positive_int, run_script
+from arguments import Parser, finish, markdown_table, run_script
 
 from axial_jax.control import compensation, experiments
 from axial_jax.control import trials as trials_lib
 from axial_jax.engines import rollout, sharding
 from axial_jax.errors import InputError
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive
 from axial_jax.model.scene import Scene
-from axial_jax.output import results
 
 
 def parser():
@@ -72,15 +72,13 @@ def run(args):
             rows.append(row)
     out = {"device": sharding.device_name(), "tissue": args.tissue, "seed": args.seed, "rows": rows,
            "command": " ".join(sys.argv)}
-    table = (f"{out['device']}; {args.tissue}, seed {args.seed}\n\n| depth (mm) | call | identification (s) | "
-             "swarm + compile (s) | compile (s) | iterations | plan (s) | between needles (s) | planned velocity "
-             "(mm/s) |\n|---|---|---|---|---|---|---|---|---|\n"
-             + "".join(f"| {r['depth_mm']:g} | {r['call']} | {r['identification_s']:.2f} | {r['swarm_s']:.2f} | "
-                       f"{r['compile_s']:.2f} | {r['iterations']} | {r['plan_s']:.2f} | {r['between_needles_s']:.2f} | "
-                       f"{r['patient']['correction_velocity_mm_s']:g} |\n" for r in rows))
-    results.write(args.out, out, texts={"summary.md": table})
-    print(table, end="")
-    return out
+    table = f"{out['device']}; {args.tissue}, seed {args.seed}\n\n" + markdown_table(
+        ["depth (mm)", "call", "identification (s)", "swarm + compile (s)", "compile (s)", "iterations", "plan (s)",
+         "between needles (s)", "planned velocity (mm/s)"],
+        [[f"{r['depth_mm']:g}", str(r["call"]), f"{r['identification_s']:.2f}", f"{r['swarm_s']:.2f}",
+          f"{r['compile_s']:.2f}", str(r["iterations"]), f"{r['plan_s']:.2f}", f"{r['between_needles_s']:.2f}",
+          f"{r['patient']['correction_velocity_mm_s']:g}"] for r in rows])
+    return finish(args, out, table)
 
 
 def main(argv=None) -> int:

@@ -37,13 +37,13 @@ from axial_jax.data.signals import Signals, signals_from_command
 from axial_jax.engines import rollout, sharding
 from axial_jax.engines.native import NativeEngine
 from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive, interaction
 from axial_jax.model.fitness import Objective
-from axial_jax.output import atomic, results
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from arguments import Parser, positive_int, positive_ints, run_script  # noqa: E402
-from throughput import candidates, workload  # noqa: E402
+from arguments import Parser, finish, positive_ints, run_script  # noqa: E402
+from throughput import candidates, time_jax, workload  # noqa: E402
 
 TRIVIAL = {"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "copy-start", "copy-done",
            "after-all", "partition-id", "replica-id"}
@@ -157,15 +157,7 @@ def loop_kernels(hlo: str, unroll: int) -> float:
 
 def time_fitness(engine, params, signals, reps, unroll=1):
     """(compile s, best run s, kernels per step, fitness) of one engine's fitness call."""
-    objective = Objective()
-    start = time.perf_counter()
-    j = np.asarray(engine.fitness(params, signals, objective))
-    first = time.perf_counter() - start
-    best = float("inf")
-    for _ in range(reps):
-        start = time.perf_counter()
-        j = np.asarray(engine.fitness(params, signals, objective))
-        best = min(best, time.perf_counter() - start)
+    first, best, j = time_jax(engine, params, signals, Objective(), reps)
     compiled = next(iter(engine._compiled.values()))
     n = interaction.batch_size(params)
     hlo = compiled.lower(interaction.broadcast(params, n), engine.inputs(signals), None).compile().as_text()
@@ -265,13 +257,7 @@ def run(args):
     out = {"device": sharding.device_name(), "batch": args.batch, "steps": len(signals.t), "stages": variants,
            "fitness_diffs": diffs, "trace_steps": len(short.t), "profile": prof,
            "reference": [] if args.no_reference else reference_rows(scene, cfg), "command": " ".join(sys.argv)}
-    table = summary_table(out)
-    results.write(args.out, out)
-    with atomic.writing(f"{args.out}/summary.md") as f:
-        f.write(table)
-    print(table, end="")
-    print(f"-> {args.out}/result.json")
-    return out
+    return finish(args, out, summary_table(out))
 
 
 def main(argv=None) -> int:

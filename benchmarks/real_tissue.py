@@ -20,7 +20,7 @@ import time
 import warnings
 
 import generator
-from arguments import Parser, positive_int, run_script
+from arguments import Parser, finish, run_script
 
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
@@ -28,9 +28,9 @@ from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import IdentifyConfig
+from axial_jax.inputs import positive_int
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
-from axial_jax.output import results
 
 FREE = ("k_N_per_mm", "tip_stiffness_N_per_mm", "tip_stiffening_per_mm", "puncture_force_N", "cutting_force_N",
         "friction_scale", "contact_mm", "force_bias_N")
@@ -138,11 +138,7 @@ def run(args):
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:
         out[part] = [PARTS[part](seed, scene, cfg, args) for seed in seeds]
-    table = summary_table(out)
-    results.write(args.out, out, texts={"summary.md": table})
-    print(table, end="")
-    print(f"-> {args.out}/result.json")
-    return out
+    return finish(args, out, summary_table(out))
 
 
 def main(argv=None) -> int:

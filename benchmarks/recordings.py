@@ -19,7 +19,7 @@ import time
 import warnings
 
 import numpy as np
-from arguments import Parser, cpu_estimate, positive_int, positive_ints, run_script
+from arguments import Parser, cpu_estimate, finish, positive_ints, run_script
 from repeat_stats import peak_device_memory_bytes
 
 from axial_jax.data.reference import Reference
@@ -27,10 +27,10 @@ from axial_jax.data.signals import signals_from_command
 from axial_jax.engines import choice, rollout, sharding
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import Bounds, IdentifyConfig
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
-from axial_jax.output import results
 
 TISSUE = ("k_N_per_mm", "c_Ns_per_mm", "puncture_force_N", "cutting_force_N", "tip_stiffness_N_per_mm",
           "friction_scale")
@@ -170,11 +170,7 @@ def run(args):
         print(estimate, file=sys.stderr)
     jobs = [one(n, scene, cfg, engine, args) for n in args.recordings]
     out = {"device": device, "engine": engine.name, "jobs": jobs, "config": vars(args), "command": " ".join(sys.argv)}
-    table = summary_table(out)
-    results.write(args.out, out, texts={"summary.md": table})
-    print(table, end="")
-    print(f"-> {args.out}/result.json")
-    return out
+    return finish(args, out, summary_table(out))
 
 
 def main(argv=None) -> int:

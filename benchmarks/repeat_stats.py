@@ -19,16 +19,17 @@ import sys
 import time
 
 import numpy as np
-from arguments import Parser, cpu_estimate, positive_int, run_script
+from arguments import Parser, cpu_estimate, finish, run_script
 
 from axial_jax.engines import reduced, rollout, sharding, twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import IdentifyConfig
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
-from axial_jax.output import plots, results
+from axial_jax.output import plots
 
 
 def parser():
@@ -176,10 +177,7 @@ def run(args):
                "scatter.png": plots.scatter(result.k_N_per_mm, result.c_Ns_per_mm, parameters.PAPER_TRUTH)}
     history = {"history.npz": {"best_fitness": result.history_fitness, "best_k_N_per_mm": result.history_k,
                                "best_c_Ns_per_mm": result.history_c}}
-    results.write(args.out, out, history, figures, {"summary.md": table})
-    print(table, end="")
-    print(f"-> {args.out}/result.json")
-    return out
+    return finish(args, out, table, history, figures)
 
 
 def main(argv=None) -> int:

@@ -17,18 +17,18 @@ import sys
 import time
 import warnings
 
-from arguments import Parser, positive_int, run_script
+from arguments import Parser, finish, markdown_table, run_script
 
 from axial_jax.data.reference import Reference
 from axial_jax.engines import reduced, sharding, twin
 from axial_jax.identification import driver
 from axial_jax.identification.config import IdentifyConfig
 from axial_jax.identification.result import AGREE
+from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
 from axial_jax.model.drive import Protocol
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
-from axial_jax.output import results
 
 TRUTH = {"k_N_per_mm": 2.0, "tip_stiffness_N_per_mm": 0.4, "tip_stiffening_per_mm": 0.15, "puncture_force_N": 1.4,
          "cutting_force_N": 0.5, "friction_scale": 1.2, "contact_mm": 10.0}
@@ -79,15 +79,12 @@ def run(args):
             print({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in rows[-1].items()}, flush=True)
     out = {"device": sharding.device_name(), "truth": TRUTH, "rows": rows, "command": " ".join(sys.argv),
            "agree_tolerance": AGREE}
-    table = (f"{out['device']}; {len(ref.t_s)} samples, {args.particles} particles, cap {args.iterations}\n\n"
-             "| scheme | seed | force R² | J / noise floor | agree | restarts | iterations | wall (s) |\n"
-             "|---|---|---|---|---|---|---|---|\n"
-             + "".join(f"| {r['scheme']} | {r['seed']} | {r['force_r2']:.4f} | {r['fitness_over_noise_floor']:.2f} | "
-                       f"{r['agree_agreed']}/{r['agree_swarms']} | {r['restarts']} | {r['iterations']} | "
-                       f"{r['wall_s']:.1f} |\n" for r in rows))
-    results.write(args.out, out, texts={"summary.md": table})
-    print(table, end="")
-    return out
+    table = f"{out['device']}; {len(ref.t_s)} samples, {args.particles} particles, cap {args.iterations}\n\n" + \
+        markdown_table(["scheme", "seed", "force R²", "J / noise floor", "agree", "restarts", "iterations", "wall (s)"],
+                       [[str(r["scheme"]), str(r["seed"]), f"{r['force_r2']:.4f}", f"{r['fitness_over_noise_floor']:.2f}",
+                         f"{r['agree_agreed']}/{r['agree_swarms']}", str(r["restarts"]), str(r["iterations"]),
+                         f"{r['wall_s']:.1f}"] for r in rows])
+    return finish(args, out, table)
 
 
 def main(argv=None) -> int:

@@ -21,7 +21,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import jax
 import numpy as np
-from arguments import Parser, cpu_estimate, positive_int, positive_ints, run_script
+from arguments import Parser, cpu_estimate, finish, positive_ints, run_script
 
 from axial_jax import progress, units
 from axial_jax.data.signals import Signals, signals_from_command
@@ -29,11 +29,11 @@ from axial_jax.engines import rollout, sharding
 from axial_jax.engines.native import NativeEngine
 from axial_jax.engines.reduced import ReducedEngine
 from axial_jax.errors import InputError
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive, interaction
 from axial_jax.model.fitness import Objective
 from axial_jax.model.parameters import FIXED_BOXES
 from axial_jax.model.scene import Scene
-from axial_jax.output import atomic, results
 
 ENGINES = ("mjx", "reduced", "native")
 JAX_ENGINES = {"mjx": rollout.MjxEngine, "reduced": ReducedEngine}
@@ -190,13 +190,7 @@ def run(args):
         "command": " ".join(sys.argv),
     }
     bar.close("done")
-    table = summary_table(out)
-    results.write(args.out, out)
-    with atomic.writing(f"{args.out}/summary.md") as f:
-        f.write(table)
-    print(table, end="")
-    print(f"-> {args.out}/result.json")
-    return out
+    return finish(args, out, summary_table(out))
 
 
 def main(argv=None) -> int:

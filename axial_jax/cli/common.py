@@ -14,6 +14,7 @@ from axial_jax import inputs, progress
 from axial_jax.data.reference import read_csv
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
+from axial_jax.inputs import positive_int
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 
@@ -141,6 +142,16 @@ def add_quiet(parser):
                              "the summary line and the warnings still print")
 
 
+def add_result_options(parser, command: str):
+    """A study command's scene (:func:`add_scene`), devices, result directory (default results/COMMAND) and
+    ``--quiet``."""
+    add_scene(parser)
+    add_devices(parser)
+    parser.add_argument("--out", metavar="DIR", default=f"results/{command}",
+                        help=f"result directory (default results/{command})")
+    add_quiet(parser)
+
+
 def add_protocol(p):
     """The puncture protocol flags of the twin reference (simulate, identify, landscape)."""
     p.add_argument("--depth", type=float, default=None, metavar="MM",
@@ -161,18 +172,34 @@ def protocol(args, toml):
     return build(drive.Protocol, base, overrides(args, PROTOCOL_FLAGS), "protocol")
 
 
-def twin_puncture(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=None, quiet=False):
+class TwinNoise(typing.NamedTuple):
+    """A twin reference's sensor noise (standard deviations, N and mm) and its seed; none by default."""
+
+    force_N: float = 0.0
+    deformation_mm: float = 0.0
+    seed: int = 0
+
+    @classmethod
+    def of(cls, args) -> "TwinNoise":
+        """``--noise``, ``--deformation-noise`` and ``--seed`` (default 0)."""
+        return cls(args.noise, args.deformation_noise, args.seed or 0)
+
+
+NOISELESS = TwinNoise()
+
+
+def twin_puncture(scene, cfg, prot, noise: TwinNoise, engine=None, quiet=False):
     """One twin puncture, with its compile and run shown on stderr unless ``quiet``."""
     with progress.Progress("twin", 1, "puncture", enabled=not quiet) as bar:
         bar.phase(f"compiling and simulating {prot.depth_mm:g} mm at {prot.velocity_mm_s:g} mm/s")
-        ref = twin.simulate(scene, cfg, prot, force_noise_N, deformation_noise_mm, seed, engine=engine)
+        ref = twin.simulate(scene, cfg, prot, *noise, engine=engine)
         bar.update(1)
         bar.close(f"{len(ref.t_s)} samples")
     return ref
 
 
-def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, deformation_noise_mm=0.0, seed=0):
-    """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's).
+def reference(args, toml, scene, scene_cfg, engine=None, noise: TwinNoise = NOISELESS):
+    """``--reference FILE.csv``, or a twin reference with the [truth] tissue (default: the paper's) and ``noise``.
 
     Returns (reference, its source for result.json, the truth or None).
     """
@@ -181,9 +208,9 @@ def reference(args, toml, scene, scene_cfg, engine=None, force_noise_N=0.0, defo
     truth = dict(parameters.PAPER_TRUTH, **settings_table(toml, "truth"))
     truth_cfg = with_settings(scene_cfg, truth, "truth")
     prot = protocol(args, toml)
-    ref = twin_puncture(scene, truth_cfg, prot, force_noise_N, deformation_noise_mm, seed, engine, args.quiet)
-    source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": force_noise_N,
-                       "deformation_noise_mm": deformation_noise_mm, "seed": seed}}
+    ref = twin_puncture(scene, truth_cfg, prot, noise, engine, args.quiet)
+    source = {"twin": {"protocol": prot, "truth": truth, "force_noise_N": noise.force_N,
+                       "deformation_noise_mm": noise.deformation_mm, "seed": noise.seed}}
     return ref, source, truth
 
 
@@ -274,15 +301,4 @@ def number(flag, name, text):
         raise InputError(f"{flag} {name}: {text!r} is not a number") from None
     if not math.isfinite(value):
         raise InputError(f"{flag} {name}: {text!r} is not finite")
-    return value
-
-
-def positive_int(text):
-    """argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value

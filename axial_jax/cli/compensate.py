@@ -66,11 +66,7 @@ def register(p):
     p.add_argument("--force-noise", type=float, default=None, metavar="N",
                    help="standard deviation of the six-axis sensor's axial force noise, N (default 0.02)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials, 0 to 2**32 - 1 (default 0)")
-    common.add_scene(p)
-    common.add_devices(p)
-    p.add_argument("--out", metavar="DIR", default="results/compensate",
-                   help="result directory (default results/compensate)")
-    common.add_quiet(p)
+    common.add_result_options(p, "compensate")
     p.set_defaults(func=run)
 
 

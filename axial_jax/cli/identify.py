@@ -39,6 +39,37 @@ def register(p):
     p.description = ("Identify the tissue's Kelvin coefficients k (N/mm) and c (N·s/mm), and any other "
                      "named parameter (--fit), from a recorded puncture. Without --reference, against a twin "
                      "reference made with the paper's values (k = 2.165 N/mm, c = 0.754 N·s/mm).")
+    _add_fit_arguments(p)
+    _add_swarm_arguments(p)
+    common.add_engine(p, "the swarm and the diagnostics (the twin reference always runs on MJX)")
+    common.add_protocol(p)
+    formats.add_arguments(p)
+    p.add_argument("--layers", metavar="auto|N", default=None,
+                   help="with --reference: read the internal layers from the recording: auto, one layer per "
+                        "force drop after the capsule that stands above the noise; N, the N largest drops (N); "
+                        "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
+                        "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
+                        "capsule's; TOML [tissue] layers = \"auto\"")
+    p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
+                   help="identify against N references drawn from this tissue preset (paper Fig. 14) "
+                        "instead of one reference")
+    p.add_argument("--trials", type=common.positive_int, default=20,
+                   help="with --tissue: identifications, each against its own reference (default 20)")
+    p.add_argument("--tissue-friction", action="store_true",
+                   help="with --tissue: the references also draw the preset's friction factor, which the "
+                        "identification does not know (default: the scene's friction)")
+    common.add_result_options(p, "identify")
+    p.add_argument("--polish", action="store_true",
+                   help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
+                        "and give the 95%% intervals at the polished estimate (default off: the intervals are at "
+                        "the swarm's estimate, widened to cover its Gauss–Newton step to the minimum)")
+    p.add_argument("--polish-steps", type=common.positive_int, default=None,
+                   help="L-BFGS iterations of --polish (default 10)")
+    p.set_defaults(func=run)
+
+
+def _add_fit_arguments(p):
+    """The recordings and what is fitted to them: references, validations, free, held and boxed parameters."""
     p.add_argument("--reference", metavar="FILE.csv", action="append", default=None,
                    help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg] (other layouts "
                         "and units: the recording format flags); default: a noise-free twin reference. Repeatable, "
@@ -59,6 +90,10 @@ def register(p):
                         "exponential; repeatable or comma-separated")
     p.add_argument("--bounds", metavar="NAME=LO:HI", action="append", default=None,
                    help="search box of a free parameter, in its name's units; repeatable or comma-separated")
+
+
+def _add_swarm_arguments(p):
+    """The swarms: how many, their size, stop and restart rules, Levy flight, objective and seed."""
     p.add_argument("--repeats", type=common.positive_int, default=None,
                    help="independent swarms, run as one batch; the best is reported (default 1 on the twin "
                         f"reference, {RECORDING_SWARMS} with --reference; paper 150)")
@@ -83,35 +118,6 @@ def register(p):
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
                    help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
-    common.add_engine(p, "the swarm and the diagnostics (the twin reference always runs on MJX)")
-    common.add_protocol(p)
-    formats.add_arguments(p)
-    p.add_argument("--layers", metavar="auto|N", default=None,
-                   help="with --reference: read the internal layers from the recording: auto, one layer per "
-                        "force drop after the capsule that stands above the noise; N, the N largest drops (N); "
-                        "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
-                        "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
-                        "capsule's; TOML [tissue] layers = \"auto\"")
-    p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
-                   help="identify against N references drawn from this tissue preset (paper Fig. 14) "
-                        "instead of one reference")
-    p.add_argument("--trials", type=common.positive_int, default=20,
-                   help="with --tissue: identifications, each against its own reference (default 20)")
-    p.add_argument("--tissue-friction", action="store_true",
-                   help="with --tissue: the references also draw the preset's friction factor, which the "
-                        "identification does not know (default: the scene's friction)")
-    common.add_scene(p)
-    common.add_devices(p)
-    p.add_argument("--out", metavar="DIR", default="results/identify",
-                   help="result directory (default results/identify)")
-    common.add_quiet(p)
-    p.add_argument("--polish", action="store_true",
-                   help="after the swarm, polish each repeat with optax L-BFGS on the least-squares objective "
-                        "and give the 95%% intervals at the polished estimate (default off: the intervals are at "
-                        "the swarm's estimate, widened to cover its Gauss–Newton step to the minimum)")
-    p.add_argument("--polish-steps", type=common.positive_int, default=None,
-                   help="L-BFGS iterations of --polish (default 10)")
-    p.set_defaults(func=run)
 
 
 def _box(name, text):
@@ -274,25 +280,12 @@ def run(args):
     result.warnings[:0] = notes
     if len(sources) > 1:
         result.recording_files = [source["file"] for _, source in sources]
-    seen = result.context["reference"]
-    reference = (dict(sources[0][1], **seen) if len(sources) == 1 else
-                 [dict(source, **one) for (_, source), one in zip(sources, seen)])
-    context = {"command": "identify", "reference": reference}
+    context = {"command": "identify", "reference": _described(sources, result.context["reference"])}
     polished = ""
     if args.polish:
-        polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))
-        with progress.Progress("polish", 1, "batch", enabled=not args.quiet) as bar:
-            bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
-                      "and the intervals")
-            section, result = polish_after_swarm(
-                result, engine=engine, reference=sources[0][0], scene_config=scene_cfg, objective=config.objective,
-                polish_config=polish_cfg, truth=truth)
-            done = section["polish"]
-            bar.update(1)
-            bar.close(f"{done['gradient_passes']} L-BFGS steps, " + ("converged" if done["converged"] else "at the cap"))
+        section, result = _polish(args, result, engine, sources[0][0], scene_cfg, config, truth)
         context.update(section)
-        result.warnings.extend(n for n in [section.get("uncertainty_warning")] if n)
-        polished = f" + polish {done['wall_s']:.1f} s"
+        polished = f" + polish {section['polish']['wall_s']:.1f} s"
     predicted = _validate(args, result, validations, scene, scene_cfg, config, engine)
     if predicted:
         context["validation"] = predicted
@@ -302,6 +295,30 @@ def run(args):
     print(f"{result.summary()}{polished}{said} -> {args.out}/result.json")
     common.warn(result.warnings)
     return 0
+
+
+def _described(sources, seen):
+    """result.json's ``reference``: each recording's source beside what the identification saw of it."""
+    if len(sources) == 1:
+        return dict(sources[0][1], **seen)
+    return [dict(source, **one) for (_, source), one in zip(sources, seen)]
+
+
+def _polish(args, result, engine, reference, scene_cfg, config, truth):
+    """``--polish``: the swarm's repeats refined by L-BFGS, with its progress on stderr; (result.json's
+    entries, the polished result, its warnings added)."""
+    polish_cfg = polish.PolishConfig(**({"steps": args.polish_steps} if args.polish_steps else {}))
+    with progress.Progress("polish", 1, "batch", enabled=not args.quiet) as bar:
+        bar.phase(f"compiling, then up to {polish_cfg.steps} L-BFGS steps of {config.repeats} repeat(s) "
+                  "and the intervals")
+        section, result = polish_after_swarm(
+            result, engine=engine, reference=reference, scene_config=scene_cfg, objective=config.objective,
+            polish_config=polish_cfg, truth=truth)
+        done = section["polish"]
+        bar.update(1)
+        bar.close(f"{done['gradient_passes']} L-BFGS steps, " + ("converged" if done["converged"] else "at the cap"))
+    result.warnings.extend(n for n in [section.get("uncertainty_warning")] if n)
+    return section, result
 
 
 def _validate(args, result, validations, scene, scene_cfg, config, engine) -> list:

@@ -81,8 +81,7 @@ def run(args):
         check_twin_only(args, toml)
     scene, scene_cfg = common.scene_and_config(args, toml)
     sharding.check_batch(args.grid_k * args.grid_c, sharding.rollout_bytes(scene.model))
-    reference, source, truth = common.reference(args, toml, scene, scene_cfg, force_noise_N=args.noise,
-                                                deformation_noise_mm=args.deformation_noise, seed=args.seed or 0)
+    reference, source, truth = common.reference(args, toml, scene, scene_cfg, noise=common.TwinNoise.of(args))
     check_reference(reference, scene)
     if not reference.has_deformation:
         objective = dataclasses.replace(objective, use_deformation=False)

@@ -43,7 +43,7 @@ def run(args):
     truth.update(common.pairs(args.set, "--set"))
     cfg = common.with_settings(cfg, truth, "--set")
     prot = common.protocol(args, toml)
-    ref = common.twin_puncture(scene, cfg, prot, args.noise, args.deformation_noise, args.seed, quiet=args.quiet)
+    ref = common.twin_puncture(scene, cfg, prot, common.TwinNoise.of(args), quiet=args.quiet)
     with atomic.writing(Path(args.out)) as f:
         f.write(ref.to_csv())
     print(f"wrote {args.out}: {len(ref.t_s)} samples, final deformation {ref.deformation_mm[-1]:.3f} mm, "

@@ -39,11 +39,7 @@ def register(p):
                    help="the depth-velocity surface over 54-60 mm (default on; --no-surface skips it)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the trials and the searches, 0 to 2**32 - 1 (default 0)")
-    common.add_scene(p)
-    common.add_devices(p)
-    p.add_argument("--out", metavar="DIR", default="results/velocity",
-                   help="result directory (default results/velocity)")
-    common.add_quiet(p)
+    common.add_result_options(p, "velocity")
     p.set_defaults(func=run)
 
 
