@@ -3,7 +3,8 @@
 For each seed: an insertion with 2-3 internal layers (Okamura's quadratic capsule, cutting and Karnopp friction,
 layers of their own stiffness, coloured noise, irregular sampling, quantisation, tare, unknown contact):
 
-* ``whole``: the whole curve identified as a user would (``--set tip_law=exponential --layers auto``, the
+* ``whole``: the whole curve identified as a user would (``--set tip_law=exponential --layers auto``; ``--tip-law``
+  quadratic for Okamura's law), the
   free set k, tip stiffness and stiffening, puncture and cutting forces, friction scale, contact and tare, no
   ``--bounds``, the command line's recording defaults): force R², RMS against the true noise, each detected
   rupture's depth against the truth, the noise estimate against the true noise, wall time;
@@ -43,6 +44,8 @@ def parser():
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
     p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
+    p.add_argument("--tip-law", choices=("exponential", "quadratic"), default="exponential",
+                   help="the capsule's and layers' loading law fitted (default exponential, the issue's)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -134,7 +137,7 @@ def run(args):
         raise InputError(f"--parts: unknown {', '.join(unknown)} (known: {', '.join(PARTS)})")
     scene = Scene()
     base = scene.default_config()
-    cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law="exponential"))
+    cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law))
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:
         out[part] = [PARTS[part](seed, scene, cfg, args) for seed in seeds]

@@ -189,7 +189,7 @@ def test_a_stiff_layer_after_a_soft_capsule_peaks_at_its_force_over_its_own_trav
 
 def _own_law_layers():
     return _stack(Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(5.0, 1.6, 1.5, 0.6),)),
-                  Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(4.0, 1.2, 12.0),)))
+                  Tissue(cutting_force_N=0.25, tip_law="quadratic", layers=(Layer(4.0, 1.2, 12.0),)))
 
 
 def test_native_and_reduced_agree_on_layers_of_their_own_law(reduced, scene, scene_config, command):
@@ -220,7 +220,7 @@ def _law_sum(p, depths):
 _law_gradient = jax.jit(jax.grad(_law_sum))
 
 
-@pytest.mark.parametrize("tip_law", ["linear", "exponential"])
+@pytest.mark.parametrize("tip_law", ["linear", "exponential", "quadratic"])
 def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differences(tip_law):
     """Into a layer of its own law (loading it, not rupturing it), back out past its depth, in again;
     finite on a path that steps on the layer's depth exactly, and b = 0 under the linear law."""
@@ -235,7 +235,7 @@ def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differ
         assert all(np.all(np.isfinite(g)) for g in _law_gradient(p, tie))
         grads = _law_gradient(p, depths)
         assert all(np.all(np.isfinite(g)) for g in grads)
-        names = ["layer_stiffness", "layer_depth"] + (["layer_stiffening"] if tip_law == "exponential" else [])
+        names = ["layer_stiffness", "layer_depth"] + (["layer_stiffening"] if tip_law != "linear" else [])
         for name in names:
             v = getattr(p, name)
             h = 1e-6 * v
@@ -283,7 +283,7 @@ def test_a_layers_law_is_named_parameters_with_values_boxes_and_apply(scene, sce
     assert fitted.layers == (Layer(5.0, 1.2, 1.5), Layer(8.0, 2.0, 3.0, 0.25)) and fitted.tip_stiffness_N_per_mm == 0.7
     linear = replace(config, tissue=replace(config.tissue, tip_law="linear"))
     for cfg, fit, message in [
-        (linear, ("layer1_stiffening_per_mm",), "layer1_stiffening_per_mm is the exponential tip law's"),
+        (linear, ("layer1_stiffening_per_mm",), "layer1_stiffening_per_mm is the exponential and quadratic tip laws'"),
         (config, ("layer3_stiffness_N_per_mm",), "names layer 3, but the tissue has 2 layer"),
         (config, ("layer1_stiffnes_N_per_mm",), "known: .*layerI_stiffness_N_per_mm"),
     ]:
@@ -323,3 +323,18 @@ def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(
         python = identification.identify(ref, scene, config, settings, engine=reduced, progress=False)
     assert python.names == tuple(fit.split(","))
     assert python.estimates[0][1] == pytest.approx(4.0, rel=0.02)
+
+
+def test_the_quadratic_law_is_okamuras_polynomial_with_the_exponentials_slope_and_curvature_at_contact():
+    k, b = 0.4, 0.8  # N/mm, 1/mm: the units cancel in u·b
+    u = np.linspace(0.0, 6.0, 61)
+    quadratic = interaction.tip_force(u, k, b, np, quadratic=1.0)
+    np.testing.assert_allclose(quadratic, k * u + k * b / 2 * u**2, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(interaction.tip_compression(quadratic, k, b, np, quadratic=1.0), u, rtol=0, atol=1e-12)
+    exponential = interaction.tip_force(u, k, b, np)
+    assert np.all(exponential[1:] > quadratic[1:])  # the exponential's higher terms, all positive
+    h = 1e-4
+    for law in (0.0, 1.0):
+        f = lambda x: interaction.tip_force(x, k, b, np, quadratic=law)
+        assert (f(h) - f(0.0)) / h == pytest.approx(k, rel=1e-3)  # slope k_tip at contact
+        assert (f(2 * h) - 2 * f(h) + f(0.0)) / h**2 == pytest.approx(k * b, rel=1e-3)  # curvature k_tip·b

@@ -30,14 +30,15 @@ def recorded(engine, scene, scene_config):
 
 def case(name, scene_config, recorded, dtype=jnp.float32):
     """(params at the (k, c) corners, signals): "plain" (the scene's tissue, rotating needle), "layered"
-    (an internal layer, exponential tip law, contact shift and force tare, no rotation, uneven weights) or
-    "own law" (the same with the layer on a tip law of its own)."""
+    (an internal layer, exponential tip law, contact shift and force tare, no rotation, uneven weights),
+    "own law" (the same with the layer on a tip law of its own) or "quadratic" (that on the quadratic law)."""
     if name == "plain":
         base = interaction.make_params(scene_config.tissue, scene_config.friction, dtype=dtype)
         signals = recorded
     else:
         layer = Layer(5.0, 1.2) if name == "layered" else Layer(5.0, 1.6, 1.5, 0.6)
-        tissue = Tissue(cutting_force_N=0.25, layers=(layer,), tip_law="exponential")
+        law = "quadratic" if name == "quadratic" else "exponential"
+        tissue = Tissue(cutting_force_N=0.25, layers=(layer,), tip_law=law)
         base = interaction.make_params(tissue, scene_config.friction, dtype=dtype, contact_shift_mm=0.1,
                                        force_bias_N=0.02)
         weight = np.random.default_rng(0).uniform(0.5e-3, 1.5e-3, len(recorded.t))
@@ -56,7 +57,7 @@ def phases(tr, gap_mm, i):
                     (slice(a, b) for a, b in zip(bounds, bounds[1:]))))
 
 
-@pytest.mark.parametrize("name", ["plain", "layered", "own law"])
+@pytest.mark.parametrize("name", ["plain", "layered", "own law", "quadratic"])
 def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scene, scene_config, recorded):
     params, signals = case(name, scene_config, recorded)
     want = engine.traces(params, signals, prescribed=True)

@@ -13,7 +13,9 @@ Computed in the simulation loop each step from the needle's and tissue's state:
    ``Fs·l``; the tissue relaxes only as far as they let it.
 
 The tip element is ``F_tip = k_tip·u·φ(b·u)`` with ``φ(x) = (eˣ − 1)/x`` (the
-exponential law ``k_tip/b·(e^(b·u) − 1)``; b = 0 is the linear law ``k_tip·u``),
+exponential law ``k_tip/b·(e^(b·u) − 1)``; b = 0 is the linear law ``k_tip·u``) or, for
+the quadratic law, ``φ(x) = 1 + x/2`` (``k_tip·u + k_tip·b/2·u²``, Okamura's polynomial:
+the exponential's first two terms, the same slope k_tip and curvature k_tip·b at contact),
 with compression u clipped to ``[0, u(F_yield)]`` (F_yield = puncture force before
 rupture, cutting force after): one mechanism for the extrusion force ramp, the
 force drop at rupture, steady cutting and the static hold at the stop.
@@ -57,7 +59,8 @@ class Params(NamedTuple):
     sigma1: jnp.ndarray  # bristle damping, N·s/m²
     sigma2: jnp.ndarray  # viscous friction, N·s/m²
     lead_error: jnp.ndarray  # fractional lead-screw pitch error of the feed, 1
-    tip_stiffening: jnp.ndarray  # b of the exponential tip law, 1/m (0: linear)
+    tip_stiffening: jnp.ndarray  # b of the exponential or quadratic tip law, 1/m (0: linear)
+    tip_quadratic: jnp.ndarray  # 1: the quadratic tip law, 0: the exponential (linear at b = 0)
     layer_depth: jnp.ndarray  # (L,) depth of each internal layer below the surface, m
     layer_force: jnp.ndarray  # (L,) rupture force of each internal layer, N
     layer_stiffness: jnp.ndarray  # (L,) each internal layer's own k_tip, N/m (0: tip_stiffness)
@@ -74,7 +77,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
     an identification frees the tip's."""
     fc, fs, vs, s0, s1, s2 = fric.si()
     own = lambda v: 0.0 if v is None else units.per_mm_to_per_m_divided(v)
-    exponential = tissue.tip_law == "exponential"
+    curved = tissue.tip_law != "linear"
     values = (
         units.per_mm_to_per_m_divided(tissue.k_N_per_mm),
         units.per_mm_to_per_m_divided(tissue.c_Ns_per_mm),
@@ -89,10 +92,11 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         s2,
         lead_error,
         units.per_mm_to_per_m_divided(tissue.stiffening_per_mm),
+        float(tissue.tip_law == "quadratic"),
         [units.mm_to_m(layer.depth_mm) for layer in tissue.layers],
         [layer.force_N for layer in tissue.layers],
         [own(layer.stiffness_N_per_mm) for layer in tissue.layers],
-        [own(layer.stiffening_per_mm if exponential else None) for layer in tissue.layers],
+        [own(layer.stiffening_per_mm if curved else None) for layer in tissue.layers],
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
@@ -131,22 +135,24 @@ def init(dtype=jnp.float32) -> State:
     return State(jnp.zeros((), bool), zero, jnp.zeros((2,), dtype), zero, jnp.zeros((), jnp.int32), zero, zero)
 
 
-def tip_force(u, k_tip, b, xp=jnp):
-    """Tip force ``k_tip·u·φ(b·u)``, φ(x) = (eˣ − 1)/x: linear at b = 0, exponential above."""
+def tip_force(u, k_tip, b, xp=jnp, quadratic=0.0):
+    """Tip force ``k_tip·u·φ(b·u)``: φ(x) = (eˣ − 1)/x (linear at b = 0, exponential above), or
+    φ(x) = 1 + x/2 where ``quadratic``."""
     x = b * u
     small = xp.abs(x) < 1e-4
     safe = xp.where(small, 1.0, x)
     phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
-    return k_tip * u * phi
+    return k_tip * u * xp.where(quadratic > 0, 1 + x / 2, phi)
 
 
-def tip_compression(force, k_tip, b, xp=jnp):
+def tip_compression(force, k_tip, b, xp=jnp, quadratic=0.0):
     """The compression at which the tip force reaches ``force``: the inverse of :func:`tip_force`."""
     y = b * force / k_tip
     small = y < 1e-4
     safe = xp.where(small, 1.0, y)
     psi = xp.where(small, 1 - y / 2 + y * y / 3, xp.log1p(safe) / safe)
-    return force / k_tip * psi
+    root = 2 / (1 + xp.sqrt(1 + 2 * xp.maximum(y, 0.0)))  # the quadratic's positive root, without cancellation
+    return force / k_tip * xp.where(quadratic > 0, root, psi)
 
 
 NO_LAYER_FORCE = 1e6
@@ -171,7 +177,7 @@ def _next_layer(p: Params, layer, xp):
             xp.where(stiffening > 0, stiffening, p.tip_stiffening))
 
 
-def _moved(s: State, depth, boundary, k_tip, b, xp):
+def _moved(s: State, depth, boundary, k_tip, b, quadratic, xp):
     """The carried compression moved to ``depth``, measured along the tip law (k_tip, b) of this step.
 
     On the law it was carried along (or none yet, at the start) it moves by the change in depth. Where
@@ -182,8 +188,8 @@ def _moved(s: State, depth, boundary, k_tip, b, xp):
     same = ((s.law_stiffness == k_tip) & (s.law_stiffening == b)) | (s.law_stiffness == 0)
     mid = xp.clip(boundary, xp.minimum(s.depth, depth), xp.maximum(s.depth, depth))
     before = xp.maximum(s.compression + (mid - s.depth), 0.0)
-    force = tip_force(before, s.law_stiffness, s.law_stiffening, xp)
-    carried = tip_compression(force, k_tip, b, xp) + (depth - mid)
+    force = tip_force(before, s.law_stiffness, s.law_stiffening, xp, quadratic)
+    carried = tip_compression(force, k_tip, b, xp, quadratic) + (depth - mid)
     return xp.where(same, s.compression + (depth - s.depth), carried)
 
 
@@ -225,12 +231,13 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     loading = s.ruptured & (depth >= layer_depth)  # the tip indents the next layer, along its law
     k_tip = xp.where(loading, layer_stiffness, p.tip_stiffness)
     b = xp.where(loading, layer_stiffening, p.tip_stiffening)
-    compression = lambda force: tip_compression(force, k_tip, b, xp)
+    compression = lambda force: tip_compression(force, k_tip, b, xp, p.tip_quadratic)
     u_layer = xp.minimum(compression(layer_force),
                          compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
     u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
-    u = xp.clip(_moved(s, depth, layer_depth, k_tip, b, xp), 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
-    f_tip = tip_force(u, k_tip, b, xp)
+    u = xp.clip(_moved(s, depth, layer_depth, k_tip, b, p.tip_quadratic, xp), 0.0,
+                xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    f_tip = tip_force(u, k_tip, b, xp, p.tip_quadratic)
     ruptured = s.ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
     broke = s.ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
     layer = s.layer + broke.astype(s.layer.dtype)

@@ -12,14 +12,14 @@ name                           what it is                                      d
 ``puncture_force_N``           tip force at which the surface ruptures         [0.1, 10] (log)
 ``cutting_force_N``            tip force while cutting                         [0.01, 3] (log)
 ``tip_stiffness_N_per_mm``     k_tip of the tissue ahead of the tip            [0.05, 50] (log)
-``tip_stiffening_per_mm``      b of the exponential tip law                    [0.01, 2] (log)
+``tip_stiffening_per_mm``      b of the exponential (quadratic) tip law        [0.01, 2] ([0.01, 20]) (log)
 ``friction_scale``             factor on the friction levels (Fc, Fs, σ2)      [0.1, 10] (log)
 ``contact_mm``                 recorded x at which the tip meets the surface   value ± 10 mm
 ``force_bias_N``               force-sensor tare added to the simulated force  [−0.5, 0.5]
 ``layerI_depth_mm``            depth of internal layer I (1-based)             value ± 5 mm
 ``layerI_force_N``             rupture force of internal layer I               value ÷ 2 … value × 2
 ``layerI_stiffness_N_per_mm``  k_tip of layer I's own tip law                  [0.05, 50] (log)
-``layerI_stiffening_per_mm``   b of layer I's own exponential tip law          [0.01, 2] (log)
+``layerI_stiffening_per_mm``   b of layer I's own exponential (quadratic) law  as the tip's (log)
 =============================  ==============================================  =====================
 
 A layer's stiffness and stiffening are the tip's unless the layer has its own.
@@ -55,6 +55,10 @@ FIXED_BOXES = {
     "force_bias_N": (-0.5, 0.5),
 }
 """Default boxes that do not depend on the value."""
+
+QUADRATIC_STIFFENING_BOX = (0.01, 20.0)
+"""``tip_stiffening_per_mm``'s default box under the quadratic law: its force grows only as u², so a capsule that
+starts nearly flat (slope k_tip, curvature k_tip·b) needs a larger b than the exponential's e^(b·u) allows."""
 
 PHYSICAL = {
     "k_N_per_mm": (1e-3, 1e3),
@@ -175,15 +179,17 @@ def with_values(config: Config, new: dict) -> Config:
     return replace(config, tissue=tissue, friction=f, rig=rig)
 
 
-def default_box(name: str, value: float) -> tuple:
-    """The documented default box of a parameter at this value."""
+def default_box(name: str, value: float, tip_law: str = "linear") -> tuple:
+    """The documented default box of a parameter at this value (a stiffening's depends on the tip law)."""
+    law = _LAYER.match(name)
+    if law and law.group(2) in _LAYER_LAW:
+        name = _LAYER_LAW[law.group(2)]
+    if name == "tip_stiffening_per_mm" and tip_law == "quadratic":
+        return QUADRATIC_STIFFENING_BOX
     if name in FIXED_BOXES:
         return FIXED_BOXES[name]
     if name == "contact_mm":
         return (value - CONTACT_SPAN_MM, value + CONTACT_SPAN_MM)
-    law = _LAYER.match(name)
-    if law and law.group(2) in _LAYER_LAW:
-        return FIXED_BOXES[_LAYER_LAW[law.group(2)]]
     if name.endswith("_depth_mm"):
         return (max(0.1, value - LAYER_DEPTH_SPAN_MM), value + LAYER_DEPTH_SPAN_MM)
     return (value / LAYER_FORCE_FACTOR, value * LAYER_FORCE_FACTOR)
@@ -338,12 +344,14 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         if name not in fit:
             raise InputError(f"bounds given for {name!r}, which is not identified (add it to --fit)")
     for name in fit:
-        if name.endswith("stiffening_per_mm") and config.tissue.tip_law != "exponential":
-            raise InputError(f"{name} is the exponential tip law's; set tip_law=exponential to fit it")
+        if name.endswith("stiffening_per_mm") and config.tissue.tip_law == "linear":
+            raise InputError(f"{name} is the exponential and quadratic tip laws'; set tip_law=exponential "
+                             f"or tip_law=quadratic to fit it")
     vals = values(config, gap_mm)
     lower, upper, log = [], [], []
     for name in fit:
-        lo, hi = box_pair(name, bounds[name]) if name in bounds else default_box(name, vals[name])
+        lo, hi = box_pair(name, bounds[name]) if name in bounds else default_box(name, vals[name],
+                                                                                 config.tissue.tip_law)
         if name in bounds:
             _plausible(name, lo, "box low")
             _plausible(name, hi, "box high")

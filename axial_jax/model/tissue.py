@@ -13,7 +13,7 @@ import jax.numpy as jnp
 
 from axial_jax.errors import InputError
 
-TIP_LAWS = ("linear", "exponential")
+TIP_LAWS = ("linear", "exponential", "quadratic")
 """Pre-puncture force laws of the tissue ahead of the tip."""
 
 
@@ -99,8 +99,10 @@ class Tissue:
         (ours): the tip force builds up over force/stiffness of travel.
       tip_law: the tip force against tip compression u: "linear" (F = k_tip·u) or
         "exponential" (F = k_tip/b·(e^(b·u) − 1), stiffening with indentation as real
-        tissue does before it ruptures; Okamura et al. 2004 fit such a convex law).
-      tip_stiffening_per_mm: b of the exponential law (ignored by the linear one).
+        tissue does before it ruptures) or "quadratic" (F = k_tip·u + k_tip·b/2·u², the
+        polynomial Okamura, Simone & O'Leary 2004 fit to liver: the exponential's first two
+        terms, so the same k_tip and b give the same slope and curvature at contact).
+      tip_stiffening_per_mm: b of the exponential or quadratic law (ignored by the linear one).
       layers: internal structures below the surface, each rupturing at its own depth and
         force (:class:`Layer`); empty for a homogeneous block.
     """
@@ -134,7 +136,7 @@ class Tissue:
     @property
     def stiffening_per_mm(self) -> float:
         """The tip law's b: 0 for the linear law."""
-        return self.tip_stiffening_per_mm if self.tip_law == "exponential" else 0.0
+        return 0.0 if self.tip_law == "linear" else self.tip_stiffening_per_mm
 
     @property
     def time_constant_s(self) -> float:
