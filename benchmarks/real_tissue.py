@@ -46,6 +46,9 @@ def parser():
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
     p.add_argument("--tip-law", choices=("exponential", "quadratic"), default="exponential",
                    help="the capsule's and layers' loading law fitted (default exponential, the issue's)")
+    p.add_argument("--friction", choices=("lugre", "coulomb"), default="lugre",
+                   help="the friction law fitted (default lugre, the scene's: velocity-dependent; coulomb: Fs = Fc "
+                        "= the scene's Fc, no viscous term, as the generator's)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -137,7 +140,9 @@ def run(args):
         raise InputError(f"--parts: unknown {', '.join(unknown)} (known: {', '.join(PARTS)})")
     scene = Scene()
     base = scene.default_config()
-    cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law))
+    friction = base.friction if args.friction == "lugre" else dataclasses.replace(
+        base.friction, model="coulomb", static_N_per_mm=base.friction.coulomb_N_per_mm)
+    cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law), friction=friction)
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:
         out[part] = [PARTS[part](seed, scene, cfg, args) for seed in seeds]

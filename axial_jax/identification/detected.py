@@ -49,6 +49,10 @@ TIP_BELOW, TIP_ABOVE = 10.0, 4.0
 """The tip stiffness is searched from its capsule rise's mean slope ÷ the first to × the second (a convex
 law starts below its mean slope; the tissue's yield lowers the slope)."""
 
+QUADRATIC_TIP_BELOW = 100.0
+"""… ÷ this under the quadratic law: a capsule that rises as u² starts nearly flat (its stiffening's box,
+:data:`axial_jax.model.parameters.QUADRATIC_STIFFENING_BOX`, then gives the curvature)."""
+
 LAYER_BEFORE_MM = 2.0
 """A layer's depth box reaches this far before the onset of its rise (the tissue yields ahead of the tip), mm."""
 
@@ -191,11 +195,13 @@ def _puncture(config, fit, bounds, held, peak):
 
 
 def _tip(config, fit, bounds, held, slope):
-    """The tip stiffness boxed around the capsule rise's mean slope (:data:`TIP_BELOW`, :data:`TIP_ABOVE`)."""
+    """The tip stiffness boxed around the capsule rise's mean slope (:data:`TIP_BELOW` or
+    :data:`QUADRATIC_TIP_BELOW`, :data:`TIP_ABOVE`)."""
     name = "tip_stiffness_N_per_mm"
     if name in held or name in bounds or name not in fit or slope <= 0:
         return config, fit, bounds
-    bounds[name] = (slope / TIP_BELOW, slope * TIP_ABOVE)
+    below = QUADRATIC_TIP_BELOW if config.tissue.tip_law == "quadratic" else TIP_BELOW
+    bounds[name] = (max(slope / below, params_lib.PHYSICAL[name][0]), slope * TIP_ABOVE)
     return params_lib.with_values(config, {name: slope}), fit, bounds
 
 
