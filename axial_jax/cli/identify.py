@@ -87,7 +87,7 @@ def _add_fit_arguments(p):
                         + ", ".join(f"layerI_{what}" for what in params_lib.LAYER_NAMES))
     p.add_argument("--set", metavar="NAME=VALUE", action="append", default=None,
                    help="hold a parameter at VALUE, in the units its name gives (mm, s, N); also tip_law=linear|"
-                        "exponential; repeatable or comma-separated")
+                        "exponential|quadratic; repeatable or comma-separated")
     p.add_argument("--bounds", metavar="NAME=LO:HI", action="append", default=None,
                    help="search box of a free parameter, in its name's units; repeatable or comma-separated")
 
