@@ -172,7 +172,7 @@ def identifiability(result, row: int = 0) -> dict:
             ok, width = half <= IDENTIFIABLE_BOX * (pset.upper[i] - pset.lower[i]), \
                 f"±{half:.3g} ({100 * half / (pset.upper[i] - pset.lower[i]):.0f} % of its box)"
         else:
-            ratio = hi / lo if lo > 0 else math.inf
+            ratio = float(hi) / float(lo) if lo > 0 else math.inf  # Python floats: a huge ratio is inf, no warning
             ok = half <= IDENTIFIABLE_RELATIVE * abs(estimate[i])
             width = (f"±{100 * half / max(abs(estimate[i]), 1e-300):.1f} % of its value" if ratio <= 10 else
                      f"spanning a factor {ratio:.3g}")
