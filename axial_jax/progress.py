@@ -143,7 +143,7 @@ def _count(n, unit):
 
 
 class Counting:
-    """An engine whose ``traces`` calls advance a :class:`Progress` by one batch each.
+    """An engine whose ``traces`` and ``summaries`` calls advance a :class:`Progress` by one batch each.
 
     For studies that run their batches one after another without reporting (the
     velocity sweeps): everything else is the wrapped engine's.
@@ -156,6 +156,11 @@ class Counting:
         out = self._engine.traces(params, signals, *args, **kwargs)
         rollouts, steps = out.x_mm.shape
         self._progress.update(1, f"{rollouts} punctures × {steps} steps done")
+        return out
+
+    def summaries(self, params, signals, summary, index, **kwargs):
+        out = self._engine.summaries(params, signals, summary, index, **kwargs)
+        self._progress.update(1, f"{len(index)} punctures × {len(signals.t)} steps done")
         return out
 
     def __getattr__(self, name):

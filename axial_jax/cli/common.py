@@ -130,6 +130,13 @@ def add_engine(parser, what: str, names=("auto", "mjx", "reduced", "native")):
                              f"mjx, saying why), " + ", ".join(ENGINE_HELP[n] for n in names if n != "auto"))
 
 
+def add_servo_engine(parser, what: str):
+    """``--engine``: the engine of a command's servo rollouts (``what`` says which)."""
+    parser.add_argument("--engine", choices=("auto", "mjx"), default="auto",
+                        help=f"rollout engine of {what}: auto (default: the exact servo engine, verified against "
+                             f"MJX, where the scene admits it, else mjx, saying why), mjx (MuJoCo MJX, the reference)")
+
+
 def add_devices(parser):
     parser.add_argument("--devices", type=positive_int, default=None, metavar="N",
                         help="lay the rollout batch over the first N devices (default: all visible devices)")
@@ -246,11 +253,17 @@ def with_settings(cfg, values: dict, source: str):
 
 
 def engine(args, scene, scene_cfg):
-    """The rollout engine ``--engine`` names (MJX, the servo engine, for a command without the flag), over
-    ``--devices``."""
+    """The rollout engine ``--engine`` names (MJX for a command without the flag), over ``--devices``."""
     from axial_jax.engines import choice
 
     return choice.engine(getattr(args, "engine", "mjx"), scene, scene_cfg.drive, getattr(args, "devices", None))
+
+
+def servo_engine(args, scene, scene_cfg):
+    """The servo rollouts' engine ``--engine`` names (:func:`add_servo_engine`), over ``--devices``."""
+    from axial_jax.engines import choice
+
+    return choice.servo_engine(args.engine, scene, scene_cfg.drive, getattr(args, "devices", None))
 
 
 def pairs(items, flag, split_value=None):

@@ -67,6 +67,7 @@ def register(p):
                    help="standard deviation of the six-axis sensor's axial force noise, N (default 0.02)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the trials, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
+    common.add_servo_engine(p, "the punctures (a patient's identification runs on the reduced engine)")
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/compensate",
                    help="result directory (default results/compensate)")
@@ -175,7 +176,7 @@ def run(args):
         deepest = setup.depth_mm if isinstance(setup, experiments.Positioning) else max(setup.depths_mm)
         experiments.check_reach(scene, deepest)
         check_batch(scene, setup, deepest, experiments.rollouts(setup, selected, patients))
-    engine = common.engine(args, scene, scene_cfg)
+    engine = common.servo_engine(args, scene, scene_cfg)
     result = experiments.compensate(engine, scene, scene_cfg, controller, trial_config, setups, selected, patients,
                                     known, progress=not args.quiet)
     result.save(args.out)

@@ -40,6 +40,7 @@ def register(p):
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the trials and the searches, 0 to 2**32 - 1 (default 0)")
     common.add_scene(p)
+    common.add_servo_engine(p, "the sweeps")
     common.add_devices(p)
     p.add_argument("--out", metavar="DIR", default="results/velocity",
                    help="result directory (default results/velocity)")
@@ -89,7 +90,7 @@ def run(args):
     else:
         scene, scene_cfg = common.scene_and_config(args, toml)
         check_study(scene, study)
-        result = velocity_lib.study_twin(common.engine(args, scene, scene_cfg), scene, scene_cfg, study,
+        result = velocity_lib.study_twin(common.servo_engine(args, scene, scene_cfg), scene, scene_cfg, study,
                                          progress=not args.quiet)
     result.save(args.out)
     print(f"{result.summary()} -> {args.out}/result.json")

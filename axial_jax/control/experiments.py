@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from axial_jax import progress as progress_lib
+from axial_jax import units
 from axial_jax.control import compensation
 from axial_jax.control import trials as trials_lib
 from axial_jax.data.reference import Reference
@@ -220,6 +221,13 @@ class Mode(NamedTuple):
 DIRECT, NOMINAL = Mode(False), Mode(True)
 
 
+def _summary(out, read):
+    """Per rollout: the tip and target (m) at its read step, its peak |force| (N) and its last controller state."""
+    x, force, _, target, *_, state = out
+    rows = jnp.arange(x.shape[0])
+    return x[rows, read], target[rows, read], jnp.abs(force).max(1), jax.tree_util.tree_map(lambda a: a[:, -1], state)
+
+
 def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
          trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s, modes: dict, params=None) -> dict:
     """Every mode's punctures of each trial, one batch of (modes·n), and their axial deviations (mm).
@@ -227,7 +235,8 @@ def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Co
     ``modes`` maps a mode name to its :class:`Mode`. ``cmd`` holds the planned commands (x, theta
     (T,) or (n, T)); ``depths_mm`` (n,) the planned depths; ``read_s`` (n,) when each deviation is
     read; ``params`` the physics punctured ((n,) leaves; default the trials' truth). Returns per
-    mode a dict of (n,) arrays, and ``trace``.
+    mode a dict of (n,) arrays, reduced from each rollout's steps inside the engine's program
+    (:meth:`~axial_jax.engines.rollout.Batched.summaries`), and ``batch``: what :func:`punctures` traces.
     """
     n, m = len(trials.k_N_per_mm), len(modes)
     repeat = lambda a: np.concatenate([np.asarray(a)] * m)
@@ -242,33 +251,30 @@ def runs(engine, scene: Scene, scene_config: Config, controller: compensation.Co
         k_N_per_mm=np.concatenate([per_trial(mode.k_N_per_mm, 0.0) for mode in spec]),
         settle_s=np.concatenate([per_trial(mode.settle_s, -1.0) for mode in spec]),
         correction_velocity_mm_s=np.concatenate([per_trial(mode.correction_velocity_mm_s, 0.0) for mode in spec]))
-    params = trials_lib.params(trials, scene_config) if params is None else params
-    tr = engine.traces(jax.tree_util.tree_map(repeat, params), signals, controller=controller,
-                       controller_state=states)
-    planned = scene.gap_mm + repeat(np.asarray(depths_mm, float))
+    params = jax.tree_util.tree_map(repeat, trials_lib.params(trials, scene_config) if params is None else params)
     read = np.minimum(np.round(repeat(np.asarray(read_s, float)) / scene.dt).astype(int), len(cmd.t) - 1)
-    rows = np.arange(m * n)
-    deviation = tr.x_mm[rows, read].astype(float) - planned - tr.target_mm[rows, read].astype(float)
-    st = tr.controller
-    out = {"trace": tr}
+    x_read, target_read, peak, st = engine.summaries(params, signals, _summary, read, controller=controller,
+                                                     controller_state=states)
+    planned = scene.gap_mm + repeat(np.asarray(depths_mm, float))
+    deviation = units.m_to_mm(x_read).astype(float) - planned - units.m_to_mm(target_read).astype(float)
+    out = {"batch": (params, signals, controller, states)}
     for i, mode in enumerate(modes):
         part = slice(i * n, (i + 1) * n)
-        out[mode] = {"deviation_mm": deviation[part], "stopped": np.asarray(st.stopped[part, -1]),
-                     "reason": np.asarray(st.reason[part, -1]), "stop_time_s": np.asarray(st.stop_time[part, -1]),
-                     "stop_force_N": np.asarray(st.stop_force[part, -1]),
-                     "corrections": np.asarray(st.corrections[part, -1]), "converged": np.asarray(st.done[part, -1]),
-                     "peak_force_N": np.abs(tr.force_N[part]).max(1)}
+        out[mode] = {"deviation_mm": deviation[part], "stopped": st.stopped[part], "reason": st.reason[part],
+                     "stop_time_s": st.stop_time[part], "stop_force_N": st.stop_force[part],
+                     "corrections": st.corrections[part], "converged": st.done[part], "peak_force_N": peak[part]}
     return out
 
 
 def punctures(engine, scene: Scene, scene_config: Config, controller: compensation.Compensation,
               trials: trials_lib.Trials, cmd: drive.Command, depths_mm, read_s) -> dict:
     """Direct and compensated (nominal) punctures of each trial, one batch of 2n (:func:`runs`):
-    each quantity as a (direct, compensated) pair, and the batch's ``trace``."""
+    each quantity as a (direct, compensated) pair, and the batch's every step, ``trace`` (for plots)."""
     out = runs(engine, scene, scene_config, controller, trials, cmd, depths_mm, read_s,
                {"direct": DIRECT, "nominal": NOMINAL})
     pairs = {key: (out["direct"][key], out["nominal"][key]) for key in out["direct"]}
-    return dict(pairs, trace=out["trace"])
+    params, signals, controller, states = out["batch"]
+    return dict(pairs, trace=engine.traces(params, signals, controller=controller, controller_state=states))
 
 
 def positioning(engine, scene, scene_config, controller, experiment: Positioning,

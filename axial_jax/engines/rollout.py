@@ -262,6 +262,21 @@ def quick_compile_options():
     return QUICK_COMPILE
 
 
+SUMMARY_CHUNK = 32
+"""Rollouts whose per-step outputs :meth:`Batched.summaries` holds at once."""
+
+
+def _chunked(tree, chunk: int):
+    """Leaves (B, ...) padded (by their first row) to whole chunks and split, (B / chunk, chunk, ...)."""
+    def split(a):
+        a = np.asarray(a)
+        pad = -a.shape[0] % chunk
+        a = np.concatenate([a, np.repeat(a[:1], pad, axis=0)]) if pad else a
+        return a.reshape((a.shape[0] // chunk, chunk) + a.shape[1:])
+
+    return jax.tree_util.tree_map(split, tree)
+
+
 class Batched:
     """``inputs``, ``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted
     program per kind of call (objective, mode, recording, controller), reused across calls of the same
@@ -301,6 +316,29 @@ class Batched:
         """The objective of each rollout of the batch, (B,)."""
         j, _ = self._run(params, signals, objective, prescribed, record=False)
         return j
+
+    def summaries(self, params, signals, summary, index, controller=None, controller_state=None):
+        """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
+        :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
+        time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
+        :meth:`traces` holds the whole batch's). ``summary`` is hashable (a module's function)."""
+        self.check_mode(False)
+        xs = self.inputs(signals)
+        n = max(interaction.batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
+        chunk = min(SUMMARY_CHUNK, n)
+        key = ("summaries", summary, chunk, controller, controller_state is None)
+        if key not in self._compiled:
+            def one(args):
+                p, xs, cst, index = args
+                _, out = self.batch(p, xs, fitness_lib.Objective(), False, True, controller, cst)
+                return summary(out, index)
+
+            self._compiled[key] = jax.jit(lambda args: jax.tree_util.tree_map(
+                lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), jax.lax.map(one, args)))
+        xs = tuple(np.broadcast_to(a, (n, a.shape[-1])) for a in xs)
+        args = (interaction.broadcast(params, n, xp=np), xs, controller_state, np.asarray(index))
+        out = self._compiled[key](_chunked(args, chunk))
+        return jax.tree_util.tree_map(lambda a: np.asarray(a[:n]), out)
 
     def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
         """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""

@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import inputs
+from axial_jax import inputs, units
 from axial_jax import progress as progress_lib
 from axial_jax.data.signals import Signals
 from axial_jax.engines import sharding
@@ -185,6 +185,12 @@ def trial_params(scene_config: Config, variability: Variability, rng, n) -> tupl
     return params, variability.lead_error_std * rng.standard_normal(n)
 
 
+def _end_target(out, end):
+    """Each rollout's target displacement (m) at its own end of dwell."""
+    target = out[3]
+    return target[jnp.arange(target.shape[0]), end]
+
+
 def sweep(engine, scene: Scene, scene_config: Config, velocities_mm_s, depth_mm, variability: Variability,
           rng, dwell_s=1.5, n_steps=None) -> np.ndarray:
     """The measured axial deviation (mm) of one direct puncture per velocity given, as one batch.
@@ -198,8 +204,8 @@ def sweep(engine, scene: Scene, scene_config: Config, velocities_mm_s, depth_mm,
     v = np.asarray(velocities_mm_s, float)
     params, lead = trial_params(scene_config, variability, rng, len(v))
     signals, ends = commands(scene, v, depth_mm, dwell_s, n_steps, 1.0 + lead)
-    trace = engine.traces(params, signals)
-    deviation = trace.target_mm[np.arange(len(v)), ends].astype(float)
+    target = engine.summaries(params, signals, _end_target, ends)
+    deviation = units.m_to_mm(target).astype(float)
     return deviation + variability.deviation_noise_mm * rng.standard_normal(len(v))
 
 
