@@ -33,6 +33,7 @@ GOALS = {"compensate_phantom": (60.0, 2.0), "compensate_pig_kidney": (60.0, 2.0)
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--baseline", required=True, metavar="DIR", help="the baseline tree (its axial_jax runs there)")
+    p.add_argument("--tree", metavar="DIR", default=str(HERE), help="the tree measured (default this checkout)")
     p.add_argument("--jobs", default=",".join(JOBS), help=f"comma-separated jobs (default {','.join(JOBS)})")
     p.add_argument("--python", default=sys.executable, help="the interpreter of both trees (default this one)")
     p.add_argument("--work", metavar="DIR", default="results/experiment_goals.work",
@@ -63,7 +64,7 @@ def run(args):
     if unknown or not jobs:
         raise InputError(f"--jobs must name some of {', '.join(JOBS)}, got {args.jobs!r}")
     work = Path(args.work).resolve()
-    trees = {"baseline": baseline, "this": HERE}
+    trees = {"baseline": baseline, "this": Path(args.tree).resolve()}
     rows = []
     for job in jobs:
         for passed in ("cold", "warm"):
@@ -81,7 +82,7 @@ def run(args):
         goal = f"≤ {wall:g} s" + (f", ≤ {rss:g} GiB" if rss else "")
         table += (f"| {job} | {b['wall_s']:.1f} | {t['wall_s']:.1f} | {t['wall_s'] / b['wall_s']:.2f} | "
                   f"{b['peak_rss_gib']:.2f} | {t['peak_rss_gib']:.2f} | {goal} |\n")
-    summary = {"baseline": str(baseline), "tree": str(HERE), "cpus": os.cpu_count(), "rows": rows,
+    summary = {"baseline": str(baseline), "tree": str(trees["this"]), "cpus": os.cpu_count(), "rows": rows,
                "command": " ".join(sys.argv)}
     results.write(args.out, summary, texts={"summary.md": table})
     print(table, end="")
