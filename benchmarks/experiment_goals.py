@@ -3,7 +3,8 @@ wall time and peak RSS (``/usr/bin/time -v``) of ``compensate --experiment all -
 direct,nominal,patient`` on each tissue preset and of the default ``velocity``.
 
 Each job runs on each tree with its own compile cache (under ``--work``), interleaved (baseline, this tree), first cold
-(filling the cache) and then warm, the pass that counts. Prints and saves (result.json + summary.md)
+(filling the cache) and then warm, the pass that counts (``--passes warm``: warm alone, where the caches
+under ``--work`` are warm from an earlier run: the jobs' programs have the same shapes). Prints and saves (result.json + summary.md)
 every run's wall time, peak RSS and summary line, and the warm ratios.
 
     python benchmarks/experiment_goals.py --baseline /path/to/old/tree --out results/experiment_goals
@@ -35,6 +36,8 @@ def parser():
     p.add_argument("--baseline", required=True, metavar="DIR", help="the baseline tree (its axial_jax runs there)")
     p.add_argument("--tree", metavar="DIR", default=str(HERE), help="the tree measured (default this checkout)")
     p.add_argument("--jobs", default=",".join(JOBS), help=f"comma-separated jobs (default {','.join(JOBS)})")
+    p.add_argument("--passes", default="cold,warm",
+                   help="passes per job and tree (default cold,warm; warm alone where --work's caches are warm)")
     p.add_argument("--python", default=sys.executable, help="the interpreter of both trees (default this one)")
     p.add_argument("--work", metavar="DIR", default="results/experiment_goals.work",
                    help="the runs' compile caches and result directories (kept: a later run starts warm)")
@@ -47,7 +50,7 @@ def timed(tree: Path, argv, cache: Path, out: Path, python: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), AXIAL_JAX_CACHE=str(cache))
     command = ["/usr/bin/time", "-v", python, "-m", "axial_jax", *argv, "--quiet", "--out", str(out)]
     start = time.perf_counter()
-    done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True)
+    done = subprocess.run(command, cwd=tree, env=env, capture_output=True, text=True, check=False)
     wall = time.perf_counter() - start
     rss = re.search(r"Maximum resident set size \(kbytes\): (\d+)", done.stderr)
     lines = [line for line in done.stdout.splitlines() if "->" in line]
@@ -60,6 +63,9 @@ def run(args):
     if not (baseline / "axial_jax").is_dir():
         raise InputError(f"--baseline {baseline} holds no axial_jax tree")
     jobs = [j.strip() for j in args.jobs.split(",") if j.strip()]
+    passes = [p.strip() for p in args.passes.split(",") if p.strip()]
+    if not passes or set(passes) - {"cold", "warm"} or "warm" not in passes:
+        raise InputError(f"--passes must be cold,warm or warm, got {args.passes!r}")
     unknown = [j for j in jobs if j not in JOBS]
     if unknown or not jobs:
         raise InputError(f"--jobs must name some of {', '.join(JOBS)}, got {args.jobs!r}")
@@ -67,7 +73,7 @@ def run(args):
     trees = {"baseline": baseline, "this": Path(args.tree).resolve()}
     rows = []
     for job in jobs:
-        for passed in ("cold", "warm"):
+        for passed in passes:
             for name, tree in trees.items():
                 r = timed(tree, JOBS[job], work / "cache" / name, work / "runs" / f"{job}.{name}", args.python)
                 rows.append(dict(r, job=job, tree=name, passed=passed))

@@ -1,8 +1,8 @@
 """Wall time of one patient's identification and plan between two needles (issue 13's goal: ≤ 10 s on
 one GPU, ≤ 60 s on a 2-core CPU).
 
-A one-patient cohort of a tissue preset: its first needle is punctured directly on the MJX twin at
-each depth and recorded through the rig's sensors, then identified from that recording alone
+A one-patient cohort of a tissue preset: its first needle is punctured directly on the servo twin (the
+exact servo engine) at each depth and recorded through the rig's sensors, then identified from that recording alone
 (patient mode's swarm, stall stop, and the intervals that decide the fallback), and its correction
 velocity planned on the identified twin, exactly as ``axial-jax compensate --mode patient`` does.
 Prints and saves (result.json + summary.md) each depth's identification and plan wall times (first
@@ -17,9 +17,9 @@ import time
 import numpy as np
 from arguments import Parser, positive_int, run_script
 
-from axial_jax.control import compensation, experiments
+from axial_jax.control import compensation, experiments, patients, planning, punctures
 from axial_jax.control import trials as trials_lib
-from axial_jax.engines import rollout, sharding
+from axial_jax.engines import choice, sharding
 from axial_jax.errors import InputError
 from axial_jax.model import drive
 from axial_jax.model.scene import Scene
@@ -44,25 +44,23 @@ def run(args):
         raise InputError(f"--depths must be comma-separated numbers (mm), got {args.depths!r}") from None
     scene = Scene()
     cfg = scene.default_config()
-    engine = rollout.MjxEngine(scene, cfg.drive)
+    engine = choice.servo_engine("auto", scene, cfg.drive)
     trial_config = trials_lib.TrialConfig(tissue=args.tissue, seed=args.seed)
-    cohort = experiments.Cohort(patients=1, needles=2)
-    needles = experiments.draw_cohort(trial_config, cohort)
-    controller = compensation.Compensation(2.165, 0.754)
+    cohort = patients.Cohort(patients=1, needles=2)
+    needles = patients.draw_cohort(trial_config, cohort)
+    twin = punctures.Twin(engine, scene, cfg, compensation.Compensation(2.165, 0.754))
     rows = []
     for depth_mm in depths:
         experiment = experiments.Depth(depths_mm=(depth_mm,))
         protocol = drive.Protocol(depth_mm, experiment.velocity_mm_s, experiment.rotation,
                                   dwell_s=experiment.dwell_s)
-        cmd = experiments.commands(scene, protocol, (depth_mm,))
+        planned = punctures.schedule(scene, protocol, (depth_mm,))
         for call in range(args.repeats):
             start = time.perf_counter()
-            _, _, patients, batches = experiments.identify_patients(engine, scene, cfg, trial_config, cohort,
-                                                                    needles, cmd, (depth_mm,), controller)
-            _, plan = experiments.plan_patients(engine, scene, cfg, controller, cohort, patients, protocol, cmd,
-                                                (depth_mm,))
+            _, _, records, batches = patients.identify_patients(twin, trial_config, cohort, needles, planned)
+            _, plan = planning.plan_patients(twin, cohort, records, planned)
             wall = time.perf_counter() - start
-            p, b = patients[0], batches[0]
+            p, b = records[0], batches[0]
             row = {"depth_mm": depth_mm, "call": call, "identification_s": b["wall_s"],
                    "swarm_s": b["swarm_wall_s"], "compile_s": b["compile_s"], "plan_s": plan["wall_s"],
                    "between_needles_s": b["wall_s"] + plan["wall_s"], "with_recording_s": wall,

@@ -8,7 +8,7 @@ from conftest import SHORT
 from test_compensation import CONTROLLER, LOOP
 
 from axial_jax.cli import main as cli
-from axial_jax.control import experiments, trials
+from axial_jax.control import experiments, punctures, tissue_study, trials
 from axial_jax.errors import InputError
 from axial_jax.identification.driver import IdentifyConfig
 from axial_jax.model import drive, parameters
@@ -37,8 +37,8 @@ def test_direct_and_compensated_runs_share_their_trials(engine, scene, scene_con
     drawn = trials.draw(TRIALS, n)
     cmd = drive.command(LOOP, scene.gap_mm, scene.dt)
     depths = np.full(n, LOOP.depth_mm)
-    runs = experiments.punctures(engine, scene, scene_config, CONTROLLER, drawn, cmd, depths,
-                                 np.full(n, cmd.t[-1]))
+    runs = punctures.punctures(punctures.Twin(engine, scene, scene_config, CONTROLLER), drawn,
+                               punctures.Rows(cmd, depths, np.full(n, cmd.t[-1])))
     tr, st = runs["trace"], runs["trace"].controller
     for i in range(n):
         first = int(np.argmax(st.corrections[n + i] > 0))
@@ -51,7 +51,7 @@ def test_direct_and_compensated_runs_share_their_trials(engine, scene, scene_con
 
 
 def test_depth_experiment_rises_with_depth_and_compensation_helps(engine, scene, scene_config):
-    r = experiments.depth(engine, scene, scene_config, CONTROLLER,
+    r = experiments.depth(punctures.Twin(engine, scene, scene_config, CONTROLLER),
                           experiments.Depth(depths_mm=(5.0, 10.0), trials_per_depth=1, dwell_s=LOOP.dwell_s),
                           TRIALS)
     assert r["depth_mm"] == [5.0, 10.0]
@@ -103,8 +103,8 @@ def test_identified_result_file_gives_the_nominal(tmp_path):
 
 def test_identification_on_tissues_is_one_batch_of_per_trial_references(engine, scene, scene_config):
     config = IdentifyConfig(pso=PSOConfig(n_particles=8, max_iterations=3))
-    r = experiments.identify_tissue(engine, scene, scene_config, SHORT,
-                                    trials.TrialConfig(tissue="pig_kidney", vary_friction=False), 2, config)
+    r = tissue_study.identify_tissue(engine, scene, scene_config, SHORT,
+                                     trials.TrialConfig(tissue="pig_kidney", vary_friction=False), 2, config)
     lo, hi = parameters.FIXED_BOXES["k_N_per_mm"]  # the default box
     assert r["k_N_per_mm"].shape == r["c_Ns_per_mm"].shape == (2,)
     assert ((r["k_N_per_mm"] >= lo) & (r["k_N_per_mm"] <= hi)).all()

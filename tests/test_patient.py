@@ -9,20 +9,20 @@ import pytest
 from test_compensation import CONTROLLER, LOOP
 
 from axial_jax.cli import main as cli
-from axial_jax.control import compensation, experiments, trials
+from axial_jax.control import compensation, experiments, patients, planning, punctures, trials
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
 from axial_jax.optim.pso import PSOConfig
 
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
-COHORT = experiments.Cohort(patients=2, needles=3, plan_velocities_mm_s=(12.3, 20.0),
+COHORT = patients.Cohort(patients=2, needles=3, plan_velocities_mm_s=(12.3, 20.0),
                             pso=PSOConfig(n_particles=16, max_iterations=20, stall_iterations=5))
 POSITIONING = experiments.Positioning(depth_mm=LOOP.depth_mm, dwell_s=LOOP.dwell_s)
 MODES = ("direct", "nominal", "patient")
 
 
 def test_cohort_draws_one_tissue_per_patient_and_its_own_needles():
-    a, b = experiments.draw_cohort(TRIALS, COHORT), experiments.draw_cohort(TRIALS, COHORT)
+    a, b = patients.draw_cohort(TRIALS, COHORT), patients.draw_cohort(TRIALS, COHORT)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     for name in ("k_N_per_mm", "c_Ns_per_mm", "friction_scale"):
@@ -35,7 +35,7 @@ def test_cohort_draws_one_tissue_per_patient_and_its_own_needles():
                 {"plan_velocities_mm_s": ("fast",)}, {"plan_velocities_mm_s": 12.3}, {"plan_force_fraction": 0},
                 {"plan_force_fraction": 1.5}, {"plan_deviation_mm": float("nan")}):
         with pytest.raises(InputError):
-            experiments.Cohort(**bad)
+            patients.Cohort(**bad)
 
 
 def test_a_rollouts_own_k_and_settle_time_replace_the_controllers():
@@ -68,15 +68,15 @@ def test_the_plan_takes_the_lowest_force_among_the_accurate_safe_velocities():
     peak = [[28.0, 24.0, 20.0, 15.0], [10.0, 27.0, 28.6, 1.0], [31.0, 29.0, 30.0, np.nan], [25.0, 22.0, 23.0, 5.0]]
     stopped = np.zeros((4, 4), bool)
     stopped[3, 3] = True
-    choice, safe, close = experiments.choose_velocity(deviation, peak, stopped, 30.0, 0.95, 0.1)
+    choice, safe, close = planning.choose_velocity(deviation, peak, stopped, 30.0, 0.95, 0.1)
     assert choice.tolist() == [2, 1, 1, 1]
     assert safe.tolist() == [True, True, False, True] and close.tolist() == [True, False, False, True]
 
 
 @pytest.fixture(scope="module")
 def patient_run(engine, scene, scene_config, reduced):
-    return experiments.positioning(engine, scene, scene_config, CONTROLLER, POSITIONING, TRIALS, MODES, COHORT,
-                                   identifier=reduced)
+    twin = punctures.Twin(engine, scene, scene_config, CONTROLLER)
+    return experiments.positioning(twin, POSITIONING, TRIALS, MODES, COHORT, identifier=reduced)
 
 
 def test_patient_mode_identifies_each_patient_and_compensates_its_needles(patient_run):
@@ -105,7 +105,7 @@ def test_patient_mode_identifies_each_patient_and_compensates_its_needles(patien
 
 def test_the_controller_never_reads_the_truth(monkeypatch, patient_run, engine, scene, scene_config, reduced):
     """The drawn truth turned to garbage once the recordings exist changes nothing in patient mode."""
-    drawn, original = [], experiments.record
+    drawn, original = [], patients.record
 
     def draw(*args):
         drawn.append(experiments.draw_cohort.__wrapped__(*args))
@@ -117,27 +117,28 @@ def test_the_controller_never_reads_the_truth(monkeypatch, patient_run, engine, 
             a[:] = 1e3
         return refs
 
-    draw.__wrapped__ = experiments.draw_cohort
+    draw.__wrapped__ = patients.draw_cohort
     monkeypatch.setattr(experiments, "draw_cohort", draw)
-    monkeypatch.setattr(experiments, "record", record)
-    r = experiments.positioning(engine, scene, scene_config, CONTROLLER, POSITIONING, TRIALS, MODES, COHORT,
-                                identifier=reduced)
+    monkeypatch.setattr(patients, "record", record)
+    twin = punctures.Twin(engine, scene, scene_config, CONTROLLER)
+    r = experiments.positioning(twin, POSITIONING, TRIALS, MODES, COHORT, identifier=reduced)
     assert all(p["truth"]["k_N_per_mm"] == 1e3 for p in r["patients"])  # the garbage did land
     np.testing.assert_array_equal(r["patient_signed_mm"], patient_run["patient_signed_mm"])
     assert [p["k_N_per_mm"] for p in r["patients"]] == [p["k_N_per_mm"] for p in patient_run["patients"]]
 
 
 def test_an_undetermined_patient_falls_back_to_the_nominal_k(monkeypatch, engine, scene, scene_config, reduced):
-    original = experiments.identify_lib.identify
+    original = patients.identify_lib.identify
 
     def failing(*args, **kwargs):
         result = original(*args, **kwargs)
         result.estimates[0] = np.nan  # patient 0's swarm
         return result
 
-    monkeypatch.setattr(experiments.identify_lib, "identify", failing)
+    monkeypatch.setattr(patients.identify_lib, "identify", failing)
     depth = experiments.Depth(depths_mm=(5.0, LOOP.depth_mm), trials_per_depth=1, dwell_s=LOOP.dwell_s)
-    r = experiments.depth(engine, scene, scene_config, CONTROLLER, depth, TRIALS, MODES, COHORT, identifier=reduced)
+    twin = punctures.Twin(engine, scene, scene_config, CONTROLLER)
+    r = experiments.depth(twin, depth, TRIALS, MODES, COHORT, identifier=reduced)
     assert r["patient_deviation_mm"].shape == (2, COHORT.patients * COHORT.compensated)
     np.testing.assert_allclose(r["patient_max_mm"], r["patient_deviation_mm"].max(1))
     assert [(p["depth_mm"], p["patient"], p["fallback"]) for p in r["patients"]] == \

@@ -5,7 +5,8 @@ import math
 from pathlib import Path
 
 from axial_jax.cli import common
-from axial_jax.control import compensation, experiments
+from axial_jax.control import compensated, compensation, experiments, punctures
+from axial_jax.control import patients as patients_lib
 from axial_jax.control import trials as trials_lib
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
@@ -123,10 +124,10 @@ def velocities(text):
 
 def modes(text) -> tuple:
     """--mode: comma-separated mode names, in canonical order."""
-    return experiments.check_modes(tuple(m.strip() for m in text.split(",") if m.strip()))
+    return compensated.check_modes(tuple(m.strip() for m in text.split(",") if m.strip()))
 
 
-def cohort(args, selected) -> experiments.Cohort:
+def cohort(args, selected) -> patients_lib.Cohort:
     """The patient cohort of patient mode (None without it); its flags mean nothing elsewhere."""
     flags = {"patients": args.patients, "needles": args.needles, "identify_needles": args.identify_needles,
              "plan_velocities_mm_s": velocities(args.plan_velocities)}
@@ -139,7 +140,7 @@ def cohort(args, selected) -> experiments.Cohort:
     if args.trials is not None or args.trials_per_depth is not None:
         raise InputError("--trials and --trials-per-depth size the experiments without patient mode; with "
                          "--mode patient the cohort does (--patients, --needles)")
-    return experiments.Cohort(**given, deformation=not args.no_deformation)
+    return patients_lib.Cohort(**given, deformation=not args.no_deformation)
 
 
 def check_batch(scene, experiment, depth_mm, rollouts):
@@ -174,11 +175,11 @@ def run(args):
     scene, scene_cfg = common.scene_and_config(args, toml)
     for setup in setups:
         deepest = setup.depth_mm if isinstance(setup, experiments.Positioning) else max(setup.depths_mm)
-        experiments.check_reach(scene, deepest)
+        punctures.check_reach(scene, deepest)
         check_batch(scene, setup, deepest, experiments.rollouts(setup, selected, patients))
     engine = common.servo_engine(args, scene, scene_cfg)
-    result = experiments.compensate(engine, scene, scene_cfg, controller, trial_config, setups, selected, patients,
-                                    known, progress=not args.quiet)
+    result = experiments.compensate(engine, scene, scene_cfg, controller, trial_config, setups, modes=selected,
+                                    cohort=patients, nominal=known, progress=not args.quiet)
     result.save(args.out)
     print(f"{result.summary()} -> {args.out}/result.json")
     common.warn(result.warnings)

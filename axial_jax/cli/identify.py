@@ -12,7 +12,7 @@ from pathlib import Path
 
 from axial_jax import progress
 from axial_jax.cli import common, formats
-from axial_jax.control import experiments
+from axial_jax.control import tissue_study
 from axial_jax.control import trials as trials_lib
 from axial_jax.data import recording
 from axial_jax.engines import sharding
@@ -323,8 +323,8 @@ def _run_tissue(args, toml, config, scene, scene_cfg, engine):
         raise InputError("--tissue draws its own references; it cannot be combined with --reference")
     trial_config = trials_lib.TrialConfig(tissue=args.tissue, vary_friction=args.tissue_friction, seed=config.seed)
     prot = common.protocol(args, toml)
-    out = experiments.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
-                                      progress=not args.quiet)
+    out = tissue_study.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
+                                       progress=not args.quiet)
     out = {"command": "identify --tissue", **out, "protocol": prot, "trial_config": trial_config, "config": config,
            "device": sharding.device_name(), "scene": {"path": str(scene.path), "config": scene_cfg}}
     results.write(args.out, out, figures={"tissue.png": plots.tissue(out)})

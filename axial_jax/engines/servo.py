@@ -132,7 +132,7 @@ class ServoEngine(ReducedEngine):
 
         def step(carry, inp):
             q, v, ist, qt, vt, pid, cst, meas, j = carry
-            t, x_prev, x, x_next, th_prev, th, th_next, f_ref, e_ref, weight = inp
+            t, _, x, _, _, th, _, f_ref, e_ref, weight = inp
             if controller is not None:
                 cst, x = controller.command(cst, t, x, meas)
             pid = drive_lib.pid_step(d, pid, x - q[feed])

@@ -348,7 +348,7 @@ def _what(setup, tissue, k_N_per_mm, cohort) -> str:
 
 def compensation(result) -> dict:
     """Fig. 16 (``positioning.png``) and Fig. 17 (``depth.png``) of the experiments a
-    :class:`~axial_jax.control.experiments.Compensated` ran."""
+    :class:`~axial_jax.control.compensated.Compensated` ran."""
     tissue, k = result.trial_config.tissue, result.nominal["k_N_per_mm"]
     figures = {}
     if result.positioning is not None:
