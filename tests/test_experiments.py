@@ -48,6 +48,11 @@ def test_direct_and_compensated_runs_share_their_trials(engine, scene, scene_con
         np.testing.assert_array_equal(st.force[i, :first], st.force[n + i, :first])
     direct, compensated = (np.abs(d) for d in runs["deviation_mm"])
     assert (compensated < direct).all()
+    # the metrics reduced inside the program are the trace's, bit for bit
+    traced = tr.x_mm[:, -1].astype(float) - scene.gap_mm - LOOP.depth_mm - tr.target_mm[:, -1].astype(float)
+    np.testing.assert_array_equal(np.concatenate(runs["deviation_mm"]), traced)
+    np.testing.assert_array_equal(np.concatenate(runs["peak_force_N"]), np.abs(tr.force_N).max(1))
+    np.testing.assert_array_equal(np.concatenate(runs["corrections"]), st.corrections[:, -1])
 
 
 def test_depth_experiment_rises_with_depth_and_compensation_helps(engine, scene, scene_config):

@@ -63,17 +63,17 @@ def step_inputs(signals: Signals, dt: float):
     neighbours, the reference force and deformation, and each step's objective weight; (T,)
     shared or (B, T) per rollout."""
     weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), dt)
-    return (signals.t, *_neighbours(signals.x), *_neighbours(signals.theta), signals.force, signals.deformation,
+    return (signals.t, *neighbours(signals.x), *neighbours(signals.theta), signals.force, signals.deformation,
             weight)
 
 
-def _neighbours(a):
+def neighbours(a, xp=np):
     """(previous, current, next) samples of a per-step signal, held at both ends.
 
     A prescribed motion takes its velocity from the backward difference and its
     acceleration from the central second difference: exactly what the
-    semi-implicit Euler step of a recorded rollout produced.
+    semi-implicit Euler step of a recorded rollout produced. ``xp``: NumPy, or ``jax.numpy`` inside a program.
     """
-    a = np.asarray(a)
-    return (np.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
-            np.concatenate([a[..., 1:], a[..., -1:]], axis=-1))
+    a = xp.asarray(a)
+    return (xp.concatenate([a[..., :1], a[..., :-1]], axis=-1), a,
+            xp.concatenate([a[..., 1:], a[..., -1:]], axis=-1))

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from axial_jax.data.signals import Measurement, Signals, Trace, step_inputs, trace_from_si
+from axial_jax.data.signals import Measurement, Signals, Trace, neighbours, step_inputs, trace_from_si
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.model import drive as drive_lib
@@ -321,23 +321,33 @@ class Batched:
         """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
         :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
         time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
-        :meth:`traces` holds the whole batch's). ``summary`` is hashable (a module's function)."""
+        :meth:`traces` holds the whole batch's). The scan inputs are made on the device, a chunk at a time,
+        from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
         self.check_mode(False)
-        xs = self.inputs(signals)
-        n = max(interaction.batch_size(params), xs[0].shape[0] if xs[0].ndim == 2 else 1)
-        chunk = min(SUMMARY_CHUNK, n)
-        key = ("summaries", summary, chunk, controller, controller_state is None)
+        weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
+        arrays = [np.asarray(a, self.dtype) for a in (signals.t, signals.x, signals.theta, signals.force,
+                                                      signals.deformation, weight)]
+        n = max(interaction.batch_size(params), *(a.shape[0] for a in arrays if a.ndim == 2))
+        rows = tuple(i for i, a in enumerate(arrays) if a.ndim == 2)  # per rollout; the others shared
+        chunk, steps = min(SUMMARY_CHUNK, n), arrays[0].shape[-1]
+        key = ("summaries", summary, chunk, rows, controller, controller_state is None)
         if key not in self._compiled:
-            def one(args):
-                p, xs, cst, index = args
+            def one(shared, args):
+                p, per_row, cst, index = args
+                t, x, theta, force, deformation, weight = (per_row[rows.index(i)] if i in rows else a
+                                                           for i, a in enumerate(shared))
+                xs = (t, *neighbours(x, jnp), *neighbours(theta, jnp), force, deformation, weight)
+                xs = tuple(jnp.broadcast_to(a, (chunk, steps)) for a in xs)
                 _, out = self.batch(p, xs, fitness_lib.Objective(), False, True, controller, cst)
                 return summary(out, index)
 
-            self._compiled[key] = jax.jit(lambda args: jax.tree_util.tree_map(
-                lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), jax.lax.map(one, args)))
-        xs = tuple(np.broadcast_to(a, (n, a.shape[-1])) for a in xs)
-        args = (interaction.broadcast(params, n, xp=np), xs, controller_state, np.asarray(index))
-        out = self._compiled[key](_chunked(args, chunk))
+            self._compiled[key] = jax.jit(lambda shared, args: jax.tree_util.tree_map(
+                lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]),
+                jax.lax.map(lambda chunked: one(shared, chunked), args)))
+        shared = [None if i in rows else a for i, a in enumerate(arrays)]
+        per_row = tuple(arrays[i] for i in rows)
+        args = (interaction.broadcast(params, n, xp=np), per_row, controller_state, np.asarray(index))
+        out = self._compiled[key](shared, _chunked(args, chunk))
         return jax.tree_util.tree_map(lambda a: np.asarray(a[:n]), out)
 
     def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
