@@ -329,15 +329,14 @@ class Batched:
                                                       signals.deformation, weight)]
         n = max(interaction.batch_size(params), *(a.shape[0] for a in arrays if a.ndim == 2))
         rows = tuple(i for i, a in enumerate(arrays) if a.ndim == 2)  # per rollout; the others shared
-        chunk, steps = min(SUMMARY_CHUNK, n), arrays[0].shape[-1]
-        key = ("summaries", summary, chunk, rows, controller, controller_state is None)
+        key = ("summaries", summary, rows, controller, controller_state is None)
         if key not in self._compiled:
             def one(shared, args):
                 p, per_row, cst, index = args
                 t, x, theta, force, deformation, weight = (per_row[rows.index(i)] if i in rows else a
                                                            for i, a in enumerate(shared))
                 xs = (t, *neighbours(x, jnp), *neighbours(theta, jnp), force, deformation, weight)
-                xs = tuple(jnp.broadcast_to(a, (chunk, steps)) for a in xs)
+                xs = tuple(jnp.broadcast_to(a, (index.shape[0], t.shape[-1])) for a in xs)
                 _, out = self.batch(p, xs, fitness_lib.Objective(), False, True, controller, cst)
                 return summary(out, index)
 
@@ -347,7 +346,7 @@ class Batched:
         shared = [None if i in rows else a for i, a in enumerate(arrays)]
         per_row = tuple(arrays[i] for i in rows)
         args = (interaction.broadcast(params, n, xp=np), per_row, controller_state, np.asarray(index))
-        out = self._compiled[key](shared, _chunked(args, chunk))
+        out = self._compiled[key](shared, _chunked(args, min(SUMMARY_CHUNK, n)))
         return jax.tree_util.tree_map(lambda a: np.asarray(a[:n]), out)
 
     def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
