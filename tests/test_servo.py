@@ -102,3 +102,22 @@ def test_the_servo_engine_refuses_a_scene_it_is_not_exact_for(tmp_path, scene_co
         ServoEngine(other, scene_config.drive)
     assert choice.servo_engine("auto", other, scene_config.drive).name == "mjx"
     assert premise in capsys.readouterr().err
+
+
+def _last(out, index):
+    """Each rollout's tip (m) at its index and its peak |force| (a summary)."""
+    x, force = out[0], out[1]
+    return x[jnp.arange(x.shape[0]), index], jnp.abs(force).max(1)
+
+
+def test_summaries_are_the_traces_at_every_length(servo, scene, scene_config):
+    """One compiled summary serves batches of other sizes and step counts (chunks of 32, padded)."""
+    params, _ = batch(scene_config)
+    for protocol, n in ((SHORT, len(K)), (LOOP, 2 * len(K))):
+        signals = signals_from_command(drive.command(protocol, scene.gap_mm, scene.dt))
+        p = jax.tree_util.tree_map(lambda a: np.resize(np.asarray(a), n), params)
+        index = np.arange(n) * 37 % len(signals.t)
+        x, peak = servo.summaries(p, signals, _last, index)
+        tr = servo.traces(p, signals)
+        np.testing.assert_array_equal(x * 1e3, tr.x_mm[np.arange(n), index])
+        np.testing.assert_array_equal(peak, np.abs(tr.force_N).max(1))

@@ -327,7 +327,7 @@ class Batched:
         weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
         arrays = [np.asarray(a, self.dtype) for a in (signals.t, signals.x, signals.theta, signals.force,
                                                       signals.deformation, weight)]
-        n = max(interaction.batch_size(params), *(a.shape[0] for a in arrays if a.ndim == 2))
+        n = max([interaction.batch_size(params)] + [a.shape[0] for a in arrays if a.ndim == 2])
         rows = tuple(i for i, a in enumerate(arrays) if a.ndim == 2)  # per rollout; the others shared
         key = ("summaries", summary, rows, controller, controller_state is None)
         if key not in self._compiled:
