@@ -1,7 +1,6 @@
 """The result of a compensation study (``axial-jax compensate``) and the names of its modes."""
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -10,9 +9,6 @@ from axial_jax.control import trials as trials_lib
 from axial_jax.control.patients import Cohort
 from axial_jax.errors import InputError
 from axial_jax.output.report import MODE_NAMES
-
-if TYPE_CHECKING:  # the experiments import this module
-    from axial_jax.control import experiments
 
 MODES = ("direct", "nominal", "patient")
 PREFIX = {mode: prefix for mode, (prefix, _) in MODE_NAMES.items()}
@@ -34,8 +30,9 @@ class Compensated:
     """A compensation study (``axial-jax compensate``): each experiment's record and what it ran with (mm·s·N).
 
     ``positioning`` and ``depth`` are the records of :func:`~axial_jax.control.experiments.positioning` and
-    :func:`~axial_jax.control.experiments.depth` (None when not run); ``nominal`` the k and c the
-    controller knows and where they came from.
+    :func:`~axial_jax.control.experiments.depth` (None when not run), ``positioning_config`` and
+    ``depth_config`` their :class:`~axial_jax.control.experiments.Positioning` and ``Depth``; ``nominal``
+    the k and c the controller knows and where they came from.
     """
 
     modes: tuple
@@ -44,9 +41,9 @@ class Compensated:
     trial_config: trials_lib.TrialConfig
     cohort: Cohort
     positioning: dict
-    positioning_config: "experiments.Positioning"
+    positioning_config: object
     depth: dict
-    depth_config: "experiments.Depth"
+    depth_config: object
     scene: dict
     device: str
     wall_s: float
