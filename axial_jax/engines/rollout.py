@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from axial_jax.data.signals import Measurement, Signals, Trace, step_inputs, trace_from_si
+from axial_jax.data.signals import Measurement, Signals, Trace, neighbours, step_inputs, trace_from_si
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.model import drive as drive_lib
@@ -271,6 +271,21 @@ def quick_compile_options():
     return QUICK_COMPILE
 
 
+SUMMARY_CHUNK = 32
+"""Rollouts whose per-step outputs :meth:`Batched.summaries` holds at once."""
+
+
+def _chunked(tree, chunk: int):
+    """Leaves (B, ...) padded (by their first row) to whole chunks and split, (B / chunk, chunk, ...)."""
+    def split(a):
+        a = np.asarray(a)
+        pad = -a.shape[0] % chunk
+        a = np.concatenate([a, np.repeat(a[:1], pad, axis=0)]) if pad else a
+        return a.reshape((a.shape[0] // chunk, chunk) + a.shape[1:])
+
+    return jax.tree_util.tree_map(split, tree)
+
+
 class Batched:
     """``inputs``, ``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted
     program per kind of call (objective, mode, recording, controller), reused across calls of the same
@@ -310,6 +325,38 @@ class Batched:
         """The objective of each rollout of the batch, (B,)."""
         j, _ = self._run(params, signals, objective, prescribed, record=False)
         return j
+
+    def summaries(self, params, signals, summary, index, controller=None, controller_state=None):
+        """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
+        :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
+        time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
+        :meth:`traces` holds the whole batch's). The scan inputs are made on the device, a chunk at a time,
+        from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
+        self.check_mode(False)
+        weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
+        arrays = [np.asarray(a, self.dtype) for a in (signals.t, signals.x, signals.theta, signals.force,
+                                                      signals.deformation, weight)]
+        n = max([interaction.batch_size(params)] + [a.shape[0] for a in arrays if a.ndim == 2])
+        rows = tuple(i for i, a in enumerate(arrays) if a.ndim == 2)  # per rollout; the others shared
+        key = ("summaries", summary, rows, controller, controller_state is None)
+        if key not in self._compiled:
+            def one(shared, args):
+                p, per_row, cst, index = args
+                t, x, theta, force, deformation, weight = (per_row[rows.index(i)] if i in rows else a
+                                                           for i, a in enumerate(shared))
+                xs = (t, *neighbours(x, jnp), *neighbours(theta, jnp), force, deformation, weight)
+                xs = tuple(jnp.broadcast_to(a, (index.shape[0], t.shape[-1])) for a in xs)
+                _, out = self.batch(p, xs, fitness_lib.Objective(), False, True, controller, cst)
+                return summary(out, index)
+
+            self._compiled[key] = jax.jit(lambda shared, args: jax.tree_util.tree_map(
+                lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]),
+                jax.lax.map(lambda chunked: one(shared, chunked), args)))
+        shared = [None if i in rows else a for i, a in enumerate(arrays)]
+        per_row = tuple(arrays[i] for i in rows)
+        args = (interaction.broadcast(params, n, xp=np), per_row, controller_state, np.asarray(index))
+        out = self._compiled[key](shared, _chunked(args, min(SUMMARY_CHUNK, n)))
+        return jax.tree_util.tree_map(lambda a: np.asarray(a[:n]), out)
 
     def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
         """Per-step sensor outputs of each rollout of the batch (optionally per-rollout controller states)."""
