@@ -27,7 +27,7 @@ import numpy as np
 from axial_jax.data.signals import Measurement
 from axial_jax.engines import sharding
 from axial_jax.engines.reduced import ReducedEngine
-from axial_jax.engines.rollout import ConstantSolves, _matvec, interact
+from axial_jax.engines.rollout import ConstantSolves, Joints, _matvec, interact
 from axial_jax.errors import InputError
 from axial_jax.model import drive as drive_lib
 from axial_jax.model import fitness as fitness_lib
@@ -137,7 +137,7 @@ class ServoEngine(ReducedEngine):
                 cst, x = controller.command(cst, t, x, meas)
             pid = drive_lib.pid_step(d, pid, x - q[feed])
             target = drive_lib.motor_target(d, jnp.clip(x + pid.u, lo, hi), p.lead_error)
-            ist, frc, tissue_force = interact(s, p, ist, q[feed], v[feed], v[rot], qt, vt)
+            ist, frc, tissue_force = interact(s, p, ist, Joints(q[feed], v[feed], v[rot], qt, vt))
             u = jnp.asarray(self._ctrl).at[feed_motor].set(target).at[rotation_motor].set(th)
             z = jnp.concatenate([q - self._qpos0, v, u, jnp.stack([frc.axial, frc.torque]).astype(self.dtype),
                                  jnp.ones(1, self.dtype)])
