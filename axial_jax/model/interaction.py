@@ -232,11 +232,14 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     k_tip = xp.where(loading, layer_stiffness, p.tip_stiffness)
     b = xp.where(loading, layer_stiffening, p.tip_stiffening)
     compression = lambda force: tip_compression(force, k_tip, b, xp, p.tip_quadratic)
-    u_layer = xp.minimum(compression(layer_force),
-                         compression(p.cutting_force) + xp.maximum(depth - layer_depth, 0.0))
+    cut = compression(p.cutting_force)
+    if p.layer_depth.shape[-1]:
+        u_layer = xp.minimum(compression(layer_force), cut + xp.maximum(depth - layer_depth, 0.0))
+        moved = _moved(s, depth, layer_depth, k_tip, b, p.tip_quadratic, xp)
+    else:  # static: with no layer the law never changes and the yield after rupture is the cutting force's
+        u_layer, moved = cut, s.compression + (depth - s.depth)
     u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
-    u = xp.clip(_moved(s, depth, layer_depth, k_tip, b, p.tip_quadratic, xp), 0.0,
-                xp.minimum(u_yield, xp.maximum(depth, 0.0)))
+    u = xp.clip(moved, 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
     f_tip = tip_force(u, k_tip, b, xp, p.tip_quadratic)
     ruptured = s.ruptured | (f_tip >= p.puncture_force * (1 - 1e-6))
     broke = s.ruptured & (depth >= layer_depth) & (f_tip >= layer_force * (1 - 1e-6))
