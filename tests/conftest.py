@@ -8,7 +8,7 @@ import pytest
 
 from axial_jax.engines.rollout import MjxEngine
 from axial_jax.model.drive import Protocol
-from axial_jax.model.scene import Scene
+from axial_jax.model.scene import Scene, bundled_path
 
 if os.environ.get("AXIAL_JAX_CACHE"):
     jax.config.update("jax_compilation_cache_dir", os.environ["AXIAL_JAX_CACHE"])
@@ -43,3 +43,12 @@ def reduced(scene, scene_config):
     from axial_jax.engines.reduced import ReducedEngine
 
     return ReducedEngine(scene, scene_config.drive)
+
+
+def edited_scene(tmp_path, edit) -> Scene:
+    """The bundled scene with one (old, new) text edit, from a copy in ``tmp_path``."""
+    text = bundled_path().read_text()
+    assert edit[0] in text
+    path = tmp_path / "scene.xml"
+    path.write_text(text.replace(edit[0], edit[1], 1))
+    return Scene(path)

@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SHORT
+from conftest import SHORT, edited_scene
 
 from axial_jax.data.signals import Signals, signals_from_command
 from axial_jax.engines.reduced import ReducedEngine
@@ -133,13 +133,8 @@ def test_the_reduced_engine_refuses_a_scene_it_is_not_exact_for(tmp_path, scene_
     """Each premise of the reduced step, broken in a copy of the bundled scene, is refused in one line naming it;
     auto then takes MJX and says why. (A scene that is not Euler is refused by Scene itself.)"""
     from axial_jax.engines import choice
-    from axial_jax.model.scene import Scene, bundled_path
 
-    text = bundled_path().read_text()
-    assert edit[0] in text
-    path = tmp_path / "scene.xml"
-    path.write_text(text.replace(edit[0], edit[1], 1))
-    other = Scene(path)
+    other = edited_scene(tmp_path, edit)
     with pytest.raises(InputError, match=f"not exact for this scene: {premise}"):
         ReducedEngine(other, scene_config.drive)
     assert choice.engine("auto", other, scene_config.drive).name == "mjx"

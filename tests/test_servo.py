@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import SHORT
+from conftest import SHORT, edited_scene
 
 from axial_jax.control import compensation
 from axial_jax.data.signals import signals_from_command
@@ -91,13 +91,8 @@ def test_the_servo_engine_refuses_a_scene_it_is_not_exact_for(tmp_path, scene_co
     """A premise of the servo step, broken in a copy of the bundled scene, is refused in one line naming it;
     auto then takes MJX and says why."""
     from axial_jax.engines import choice
-    from axial_jax.model.scene import Scene, bundled_path
 
-    text = bundled_path().read_text()
-    assert edit[0] in text
-    path = tmp_path / "scene.xml"
-    path.write_text(text.replace(edit[0], edit[1], 1))
-    other = Scene(path)
+    other = edited_scene(tmp_path, edit)
     with pytest.raises(InputError, match=f"servo engine is not exact for this scene: {premise}"):
         ServoEngine(other, scene_config.drive)
     assert choice.servo_engine("auto", other, scene_config.drive).name == "mjx"

@@ -94,7 +94,7 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
     see (a window of a few digitised points, segments of few), neither overestimates it much.
     """
     values = np.asarray(getattr(reference, channel), float)
-    window = _pre_contact(reference)
+    window = pre_contact(reference)
     sigma = _segment_scatter(values)
     if window.sum() >= MIN_WINDOW:
         t, v = reference.t_s[window], values[window]
@@ -164,10 +164,11 @@ def _robust_std(residuals) -> float:
     return float(MAD_TO_STD * np.median(np.abs(residuals - np.median(residuals))))
 
 
-def _pre_contact(reference: Reference) -> np.ndarray:
-    """Samples recorded before the tip came within :data:`PRE_CONTACT_MARGIN_MM` of the contact."""
+def pre_contact(reference: Reference, contact: float = None) -> np.ndarray:
+    """Samples recorded before the tip came within :data:`PRE_CONTACT_MARGIN_MM` of the contact (``contact``:
+    :func:`contact_mm` unless given)."""
     ahead = np.maximum.accumulate(reference.x_mm)
-    return ahead <= contact_mm(reference) - PRE_CONTACT_MARGIN_MM
+    return ahead <= (contact_mm(reference) if contact is None else contact) - PRE_CONTACT_MARGIN_MM
 
 
 def _segment_scatter(values) -> float:

@@ -158,7 +158,7 @@ def from_recordings(references, config: Config, fit, bounds: dict, held=(), laye
 def _tare_box(reference, contact):
     """The tare's box (:data:`TARE_NOISE_FACTOR`), or None where the recording has no pre-contact window of at
     least :data:`axial_jax.data.events.MIN_WINDOW` samples."""
-    before = reference.force_N[np.maximum.accumulate(reference.x_mm) <= contact - events.PRE_CONTACT_MARGIN_MM]
+    before = reference.force_N[events.pre_contact(reference, contact)]
     if before.size < events.MIN_WINDOW:
         return None
     tare, half = float(np.median(before)), TARE_NOISE_FACTOR * events.noise_std(reference)
