@@ -106,14 +106,17 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                                 min(float(x.max()), contact + CONTACT_BOX_MM))
     if "friction_scale" in fit and "friction_scale" not in bounds:
         bounds["friction_scale"] = RECORDING_FRICTION_BOX
-    tare_box = _tare_box(reference, contact)
-    if "force_bias_N" in fit and "force_bias_N" not in bounds and "force_bias_N" not in held and tare_box:
-        config = params_lib.with_values(config, {"force_bias_N": float(np.mean(tare_box))})
-        bounds["force_bias_N"] = tare_box
     if layers is not None and config.tissue.layers:
         raise InputError(f"--layers detects the tissue's layers, but its [tissue] already lists "
                          f"{len(config.tissue.layers)}: give one or the other")
-    found = events.ruptures(reference, contact)
+    tare_free = "force_bias_N" in fit and "force_bias_N" not in bounds and "force_bias_N" not in held
+    capsule_read = layers is not None or any(n in fit for n in CAPSULE)
+    noise = events.noise_std(reference) if tare_free or capsule_read else None  # once: it reads the whole file
+    tare_box = _tare_box(reference, contact, noise) if tare_free else None
+    if tare_box:
+        config = params_lib.with_values(config, {"force_bias_N": float(np.mean(tare_box))})
+        bounds["force_bias_N"] = tare_box
+    found = events.ruptures(reference, contact, noise) if capsule_read else []
     if layers is None:
         if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
             config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
@@ -144,7 +147,7 @@ def from_recordings(references, config: Config, fit, bounds: dict, held=(), laye
     contacts = tuple(events.contact_mm(r) for r in references)
     boxes = {"contact_mm": [(max(float(r.x_mm.min()), c - CONTACT_BOX_MM), min(float(r.x_mm.max()), c + CONTACT_BOX_MM))
                             for r, c in zip(references, contacts)],
-             "force_bias_N": [_tare_box(r, c) for r, c in zip(references, contacts)]}
+             "force_bias_N": [_tare_box(r, c, events.noise_std(r)) for r, c in zip(references, contacts)]}
     out, own, config = dict(setup.bounds), {}, setup.config
     for name, each in boxes.items():
         if name in held or name in bounds or name not in setup.fit or None in each:
@@ -155,13 +158,13 @@ def from_recordings(references, config: Config, fit, bounds: dict, held=(), laye
     return replace(setup, config=config, bounds=out, contacts_mm=contacts, own_boxes=own)
 
 
-def _tare_box(reference, contact):
-    """The tare's box (:data:`TARE_NOISE_FACTOR`), or None where the recording has no pre-contact window of at
-    least :data:`axial_jax.data.events.MIN_WINDOW` samples."""
+def _tare_box(reference, contact, noise):
+    """The tare's box (:data:`TARE_NOISE_FACTOR` × ``noise``), or None where the recording has no pre-contact
+    window of at least :data:`axial_jax.data.events.MIN_WINDOW` samples."""
     before = reference.force_N[events.pre_contact(reference, contact)]
     if before.size < events.MIN_WINDOW:
         return None
-    tare, half = float(np.median(before)), TARE_NOISE_FACTOR * events.noise_std(reference)
+    tare, half = float(np.median(before)), TARE_NOISE_FACTOR * noise
     lo, hi = params_lib.PHYSICAL["force_bias_N"]
     return (max(lo, tare - half), min(hi, tare + half))
 
