@@ -116,6 +116,44 @@ def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     lo, hi = result["parameter_set"]["bounds"]["contact_mm"]
     assert lo < truth["contact_mm"] < hi and hi - lo <= 4.0
     assert result["noise_std"]["force_N"] == pytest.approx(truth["noise_std_N"], rel=0.5)
+    assert result["parameter_set"]["bounds"]["k_N_per_mm"] == list(detected.FORCE_ONLY_K_BOX)  # force alone
+    anchors = result["parameter_set"]["anchors"]  # the layers' depths searched in the recording's x
+    assert anchors == {f"layer{i}_depth_mm": {"anchor": "contact_mm", "at": result["contact_detected_mm"]}
+                       for i in (1, 2)}
+
+
+def test_a_layers_depth_searched_in_the_recordings_frame_stays_where_the_recording_has_it():
+    from axial_jax.model import parameters
+
+    plain = parameters.ParameterSet(("contact_mm", "layer1_depth_mm", "k_N_per_mm"), (4.0, 10.0, 0.5),
+                                    (8.0, 13.0, 200.0), (False, False, True), (), 20.0)
+    pset = parameters.anchored(plain, ["layer1_depth_mm"], "contact_mm", 6.0)
+    u = np.array([[0.5, 0.4, 0.3], [0.75, 0.4, 0.3], [0.0, 1.0, 1.0]])
+    box, free = pset.box(np.float64, xp=np), plain.box(np.float64, xp=np)
+    theta, unanchored = box.to_physical(u, xp=np), free.to_physical(u, xp=np)
+    assert theta[:, 0] + theta[:, 1] == pytest.approx(6.0 + unanchored[:, 1])  # contact + depth: the layer's x
+    assert theta[:, [0, 2]] == pytest.approx(unanchored[:, [0, 2]])  # the others as without anchors
+    assert np.asarray(pset.box().to_unit(np.asarray(theta, np.float32))) == pytest.approx(u, abs=1e-6)
+    assert pset.to_dict()["anchors"] == {"layer1_depth_mm": {"anchor": "contact_mm", "at": 6.0}}
+    with pytest.raises(ValueError):
+        parameters.anchored(plain, ["layer1_depth_mm"], "force_bias_N", 0.0)
+
+
+def test_the_first_swarm_starts_one_particle_at_what_the_recording_shows():
+    import jax.numpy as jnp
+
+    from axial_jax.identification import driver
+    from axial_jax.model import parameters
+    from axial_jax.optim import pso
+
+    pset = parameters.ParameterSet(("contact_mm", "k_N_per_mm"), (4.0, 0.5), (8.0, 200.0), (False, True),
+                                   (("contact_mm", 7.0), ("k_N_per_mm", 10.0)), 20.0)
+    config = pso.PSOConfig(n_particles=5, max_iterations=2)
+    states = driver._start(0, 3, 2, config, jnp.zeros(3, jnp.float32))
+    seeded = np.asarray(driver._seeded(states, pset).x)
+    assert pset.box(np.float64, xp=np).to_physical(seeded[0, 0], xp=np) == pytest.approx([7.0, 10.0], rel=1e-5)
+    assert seeded[0, 1:] == pytest.approx(np.asarray(states.x)[0, 1:]) and seeded[1:] == pytest.approx(
+        np.asarray(states.x)[1:])  # the others explore from where they were drawn
 
 
 @pytest.mark.parametrize("flags, message", [

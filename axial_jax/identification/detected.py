@@ -13,7 +13,8 @@ and cutting force's boxes narrow around its peak, its rise's mean slope and the 
 at contact). A free ``force_bias_N`` (the sensor's tare)
 starts at the force before contact and searches within :data:`TARE_NOISE_FACTOR` noise standard deviations of
 it, where the recording has a pre-contact window. A free ``friction_scale`` searches
-:data:`RECORDING_FRICTION_BOX` unless boxed.
+:data:`RECORDING_FRICTION_BOX` unless boxed, and a free ``k_N_per_mm`` on a recording of force alone
+:data:`FORCE_ONLY_K_BOX`.
 """
 
 from dataclasses import dataclass, replace
@@ -37,6 +38,11 @@ RECORDING_FRICTION_BOX = (0.01, 10.0)
 """``friction_scale``'s box on a recording: a real tissue's friction may lie far below the scene's phantom (its
 default box reaches 0.1 of it)."""
 
+FORCE_ONLY_K_BOX = (0.5, 200.0)
+"""``k_N_per_mm``'s box on a recording without a deformation channel: force alone sees the Kelvin body only as
+the lag and give of its depth (a deformation ε = F/k), so a body far stiffer than the prostate's range (a fixture,
+a thin sample) must be reachable as well as a softer one."""
+
 TARE_NOISE_FACTOR = 2.0
 """``force_bias_N``'s box: the pre-contact median ± this × the recording's noise std (the median of a window of
 tens of samples or more, even of correlated noise, lies well within it)."""
@@ -56,7 +62,7 @@ QUADRATIC_TIP_BELOW = 100.0
 LAYER_BEFORE_MM = 2.0
 """A layer's depth box reaches this far before the onset of its rise (the tissue yields ahead of the tip), mm."""
 
-LAYER_AFTER_MM = 1.0
+LAYER_AFTER_MM = 0.25
 """… and this far after it (never past its rupture), mm."""
 
 LAYER_FORCE_MARGIN = 0.2
@@ -66,7 +72,7 @@ LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
 """What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
 (the exponential law's stiffening stays the tip's)."""
 
-LAYER_STIFFNESS_FACTOR = 5.0
+LAYER_STIFFNESS_FACTOR = 2.5
 """A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
 
 
@@ -106,6 +112,8 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                                 min(float(x.max()), contact + CONTACT_BOX_MM))
     if "friction_scale" in fit and "friction_scale" not in bounds:
         bounds["friction_scale"] = RECORDING_FRICTION_BOX
+    if "k_N_per_mm" in fit and "k_N_per_mm" not in bounds and not reference.has_deformation:
+        bounds["k_N_per_mm"] = FORCE_ONLY_K_BOX
     if layers is not None and config.tissue.layers:
         raise InputError(f"--layers detects the tissue's layers, but its [tissue] already lists "
                          f"{len(config.tissue.layers)}: give one or the other")

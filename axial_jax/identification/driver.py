@@ -218,6 +218,16 @@ def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
     return setup.config, config, found
 
 
+def _anchored(pset, found: dict, rows: int):
+    """On one recording with detected layers and a free contact, the layers' depths searched in the
+    recording's frame (:func:`axial_jax.model.parameters.anchored`): their boxes are read from its x against
+    the detected contact, so a contact the swarm moves no longer moves every layer with it."""
+    depths = [f"layer{i}_depth_mm" for i in range(1, len(found.get("layers_detected", ())) + 1)]
+    if rows != 1 or not depths or "contact_mm" not in pset.free:
+        return pset
+    return params_lib.anchored(pset, depths, "contact_mm", found["contact_detected_mm"])
+
+
 def stack_signals(signals: list) -> Signals:
     """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
     n = max(len(s.t) for s in signals)
@@ -261,7 +271,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     found = {}
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
-    pset = params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items()))
+    pset = _anchored(params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items())), found,
+                     len(refs))
     force_only = _force_only(refs, scene, pset)
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
     unsupported, spanned = _too_few_particles(config.pso.n_particles, pset.size)
@@ -359,6 +370,8 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
     (final states, the :class:`_Search` with its history and restarts, each stop reason, the compile time)."""
     n = len(target)
     states = _start(config.seed, n, problem.search.size, config.pso, target.astype(np.float32))
+    if config.detect and problem.rows == 1:
+        states = _seeded(states, problem.search)
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
     bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
               + (f" × {problem.rows} recordings" if problem.lay else ""))
@@ -378,6 +391,13 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
               + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop)
               + (f"; {int(search_run.restarts.sum())} restart(s)" if search_run.restarts.any() else ""))
     return states, search_run, stop, compile_s
+
+
+def _seeded(states, pset):
+    """The first swarm's first particle at the values read from the recording (``pset``'s nominal: the detected
+    contact, tare, capsule and layers): one swarm starts from what the file shows, the others explore."""
+    u = jnp.clip(pset.box(states.x.dtype).to_unit(jnp.asarray(pset.nominal(), states.x.dtype)), 0.0, 1.0)
+    return states._replace(x=states.x.at[0, 0].set(u))
 
 
 def _capped(stop, restarts, iterations: int) -> list:

@@ -209,24 +209,38 @@ def box_pair(name, value):
 
 
 class Box(NamedTuple):
-    """The free parameters' box as arrays (traced, so a new box needs no new compile)."""
+    """The free parameters' box as arrays (traced, so a new box needs no new compile).
+
+    A parameter with an ``anchor`` (the index of another free parameter, -1 for none) is searched in that
+    one's frame: its value moves against the anchor's move from ``anchor_at``, so a layer's depth below the
+    surface boxed in the recording's x stays where the recording has it while the contact is searched.
+    """
 
     lower: jnp.ndarray  # (S,)
     upper: jnp.ndarray  # (S,)
     log: jnp.ndarray  # (S,) bool: searched in log scale
+    anchor: jnp.ndarray  # (S,) int
+    anchor_at: jnp.ndarray  # (S,)
 
     def to_physical(self, u, xp=jnp):
         """Unit-cube coordinates (…, S) to parameter values (``xp=np``: on the host, for a host box)."""
         lin = self.lower + (self.upper - self.lower) * u
         ratio = xp.where(self.log, self.upper / xp.where(self.log, self.lower, 1.0), 1.0)
-        return xp.where(self.log, xp.where(self.log, self.lower, 1.0) * ratio ** u, lin)
+        theta = xp.where(self.log, xp.where(self.log, self.lower, 1.0) * ratio ** u, lin)
+        return theta - self._shift(theta, xp)
 
     def to_unit(self, theta):
         """Parameter values (…, S) to unit-cube coordinates."""
+        theta = theta + self._shift(theta, jnp)  # an anchor has no anchor: its value is its own coordinate's
         lo = jnp.where(self.log, self.lower, 1.0)
         lin = (theta - self.lower) / (self.upper - self.lower)
         logu = jnp.log(jnp.where(self.log, theta / lo, 1.0)) / jnp.log(jnp.where(self.log, self.upper / lo, 2.0))
         return jnp.where(self.log, logu, lin)
+
+    def _shift(self, theta, xp):
+        """How far each anchored value moves against its anchor's move from ``anchor_at`` (0 where none)."""
+        on = self.anchor >= 0
+        return xp.where(on, theta[..., xp.where(on, self.anchor, 0)] - self.anchor_at, 0.0)
 
 
 @dataclass(frozen=True)
@@ -242,6 +256,8 @@ class ParameterSet:
       log: whether each is searched in log scale.
       values: (name, value) of every parameter, the free ones at their nominal value.
       gap_mm: the scene's tip-to-surface gap (contact_mm's reference).
+      anchors: (name, anchor name, anchor value) of each parameter searched in another's frame
+        (:class:`Box`, :func:`anchored`).
     """
 
     free: tuple
@@ -250,6 +266,7 @@ class ParameterSet:
     log: tuple
     values: tuple
     gap_mm: float
+    anchors: tuple = ()
 
     @property
     def size(self) -> int:
@@ -260,7 +277,10 @@ class ParameterSet:
 
     def box(self, dtype=jnp.float32, xp=jnp) -> Box:
         """The box as device arrays of ``dtype`` (``xp=np``: host arrays)."""
-        box = Box(np.asarray(self.lower, dtype), np.asarray(self.upper, dtype), np.asarray(self.log, bool))
+        anchor, at = np.full(self.size, -1, np.int32), np.zeros(self.size, dtype)
+        for name, to, value in self.anchors:
+            anchor[self.free.index(name)], at[self.free.index(name)] = self.free.index(to), value
+        box = Box(np.asarray(self.lower, dtype), np.asarray(self.upper, dtype), np.asarray(self.log, bool), anchor, at)
         return box if xp is np else jax.device_put(box)  # a transfer, where jnp.asarray compiles per shape
 
     def nominal(self) -> np.ndarray:
@@ -273,7 +293,8 @@ class ParameterSet:
 
     def to_dict(self) -> dict:
         return {"free": list(self.free), "bounds": {n: [lo, hi] for n, lo, hi in zip(self.free, self.lower, self.upper)},
-                "log_scale": {n: bool(g) for n, g in zip(self.free, self.log)}, "values": dict(self.values)}
+                "log_scale": {n: bool(g) for n, g in zip(self.free, self.log)}, "values": dict(self.values),
+                **({"anchors": {n: {"anchor": to, "at": at} for n, to, at in self.anchors}} if self.anchors else {})}
 
 
 _TISSUE_FIELDS = {
@@ -365,6 +386,14 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         if not lo <= vals[name] <= hi:
             vals[name] = _inside(lo, hi)
     return ParameterSet(fit, tuple(lower), tuple(upper), tuple(log), tuple(sorted(vals.items())), float(gap_mm))
+
+
+def anchored(pset: ParameterSet, names, to: str, at: float) -> ParameterSet:
+    """``pset`` with each of ``names`` searched in the frame of ``to`` at ``at`` (:class:`Box`): its box is
+    its value's while ``to`` stays at ``at``."""
+    if to not in pset.free or to in names:
+        raise ValueError(f"the anchor {to!r} must be free and not anchored itself")
+    return replace(pset, anchors=tuple((n, to, float(at)) for n in names if n in pset.free))
 
 
 def _inside(lo, hi):
