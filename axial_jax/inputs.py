@@ -1,5 +1,6 @@
 """What a user hands in, checked: input files opened safely (regular files only, opened without blocking, within
-a size bound), and the counts of a command line (:func:`positive_int`).
+a size bound), the counts of a command line (:func:`positive_int`), and the positive finite fields of a
+config (:func:`positive_finite`).
 
 A FIFO with no writer would block ``open`` forever and ``/dev/zero`` never ends, so a path that
 is not a regular file is refused in one line (:class:`~axial_jax.errors.InputError`), as is a
@@ -61,3 +62,13 @@ def positive_int(text):
     if not 1 <= value < 2**31:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
     return value
+
+
+def positive_finite(config, names, or_zero=False):
+    """Raise InputError unless each named field of ``config`` is finite and > 0 (>= 0 ``or_zero``): the
+    one check the configs' scales, levels and tolerances share."""
+    for name in names:
+        value = getattr(config, name)
+        if not (0 <= value if or_zero else 0 < value) or not value < float("inf"):
+            what = "a finite number >= 0" if or_zero else "a positive finite number"
+            raise InputError(f"{name} must be {what}, got {value}")

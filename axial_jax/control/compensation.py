@@ -29,7 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
 
@@ -121,15 +121,9 @@ class Compensation:
     def __post_init__(self):
         if self.settle_s is None:
             object.__setattr__(self, "settle_s", self.c_Ns_per_mm / self.k_N_per_mm if self.k_N_per_mm > 0 else 0.0)
-        for name in ("k_N_per_mm", "c_Ns_per_mm", "force_limit_N", "tolerance_mm", "arrival_tolerance_mm",
-                     "correction_velocity_mm_s"):
-            value = getattr(self, name)
-            if not 0 < value < float("inf"):
-                raise InputError(f"{name} must be a positive finite number, got {value}")
-        for name in ("settle_s", "force_noise_N"):
-            value = getattr(self, name)
-            if not 0 <= value < float("inf"):
-                raise InputError(f"{name} must be a finite number >= 0, got {value}")
+        inputs.positive_finite(self, ("k_N_per_mm", "c_Ns_per_mm", "force_limit_N", "tolerance_mm",
+                                      "arrival_tolerance_mm", "correction_velocity_mm_s"))
+        inputs.positive_finite(self, ("settle_s", "force_noise_N"), or_zero=True)
         if not isinstance(self.max_corrections, int) or isinstance(self.max_corrections, bool) \
                 or self.max_corrections < 1:
             raise InputError(f"max_corrections must be a positive integer, got {self.max_corrections!r}")

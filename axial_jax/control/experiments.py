@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import jax
 import numpy as np
 
+from axial_jax import inputs
 from axial_jax import progress as progress_lib
 from axial_jax.control import compensation
 from axial_jax.control import trials as trials_lib
@@ -61,8 +62,7 @@ class Positioning:
     def __post_init__(self):
         positive_int("trials", self.trials)
         drive.Protocol(self.depth_mm, self.velocity_mm_s, self.rotation, dwell_s=self.dwell_s)
-        if not 0 < self.threshold_mm < float("inf"):
-            raise InputError(f"threshold_mm must be a positive finite number, got {self.threshold_mm}")
+        inputs.positive_finite(self, ("threshold_mm",))
 
 
 @dataclass(frozen=True)

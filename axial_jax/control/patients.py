@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import jax
 import numpy as np
 
+from axial_jax import inputs
 from axial_jax.control import trials as trials_lib
 from axial_jax.control.punctures import Schedule, Twin, positive_int, record, take
 from axial_jax.engines import sharding
@@ -74,8 +75,7 @@ class Cohort:
         object.__setattr__(self, "plan_velocities_mm_s", _velocities(self.plan_velocities_mm_s))
         if not 0 < self.plan_force_fraction <= 1:
             raise InputError(f"plan_force_fraction must be in (0, 1], got {self.plan_force_fraction!r}")
-        if not 0 < self.plan_deviation_mm < float("inf"):
-            raise InputError(f"plan_deviation_mm must be a positive finite number, got {self.plan_deviation_mm!r}")
+        inputs.positive_finite(self, ("plan_deviation_mm",))
 
     @property
     def compensated(self) -> int:

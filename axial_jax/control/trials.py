@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.errors import InputError
 from axial_jax.model import interaction
 from axial_jax.model.scene import Config
@@ -87,10 +87,8 @@ class TrialConfig:
     def __post_init__(self):
         if self.tissue not in PRESETS:
             raise InputError(f"tissue must be one of {', '.join(PRESETS)}, got {self.tissue!r}")
-        for name in ("lead_error_std", "force_noise_N", "deformation_noise_mm"):
-            value = getattr(self, name)
-            if not 0 <= value < float("inf"):
-                raise InputError(f"{name} must be a finite number >= 0, got {value}")
+        inputs.positive_finite(self, ("lead_error_std", "force_noise_N", "deformation_noise_mm"),
+                               or_zero=True)
         if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
             raise InputError(f"seed must be a non-negative integer, got {self.seed!r}")
 

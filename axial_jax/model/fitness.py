@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import jax.numpy as jnp
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.errors import InputError
 
 KINDS = ("itae", "iae", "ise")
@@ -38,10 +38,7 @@ class Objective:
     def __post_init__(self):
         if self.kind not in KINDS:
             raise InputError(f"objective kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
-        for name in ("force_scale_N", "deformation_scale_mm"):
-            value = getattr(self, name)
-            if not 0 < value < float("inf"):
-                raise InputError(f"{name} must be a positive finite number, got {value}")
+        inputs.positive_finite(self, ("force_scale_N", "deformation_scale_mm"))
         if not (self.use_force or self.use_deformation):
             raise InputError("the objective needs at least one of the force and deformation terms")
 

@@ -18,7 +18,7 @@ from math import pi
 
 import jax.numpy as jnp
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.errors import InputError
 
 MODELS = ("lugre", "coulomb")
@@ -72,14 +72,8 @@ class Friction:
     def __post_init__(self):
         if self.model not in MODELS:
             raise InputError(f"friction model must be one of {', '.join(MODELS)}, got {self.model!r}")
-        for name in ("coulomb_N_per_mm", "stribeck_mm_s", "bristle_stiffness_N_per_mm2"):
-            value = getattr(self, name)
-            if not 0 < value < float("inf"):
-                raise InputError(f"{name} must be a positive finite number, got {value}")
-        for name in ("bristle_damping_Ns_per_mm2", "viscous_Ns_per_mm2"):
-            value = getattr(self, name)
-            if not 0 <= value < float("inf"):
-                raise InputError(f"{name} must be a non-negative finite number, got {value}")
+        inputs.positive_finite(self, ("coulomb_N_per_mm", "stribeck_mm_s", "bristle_stiffness_N_per_mm2"))
+        inputs.positive_finite(self, ("bristle_damping_Ns_per_mm2", "viscous_Ns_per_mm2"), or_zero=True)
         if not self.coulomb_N_per_mm <= self.static_N_per_mm < float("inf"):
             raise InputError(
                 f"static_N_per_mm must be >= coulomb_N_per_mm={self.coulomb_N_per_mm}, "
