@@ -92,10 +92,7 @@ class NativeEngine:
         (leaves with a leading batch axis), as in :meth:`MjxEngine.batch`.
         """
         s, dt = self.scene, self.scene.dt
-        fq, fv = s.qpos["feed"], s.dof["feed"]
-        rq, rv = s.qpos["rotation"], s.dof["rotation"]
-        tq, tv = s.qpos["tissue"], s.dof["tissue"]
-        needle, tissue = s.body["outer_needle"], s.body["tissue"]
+        fq, fv, rq, rv, tq, tv, needle, tissue = s.step_addresses
         feed_act, rot_act = s.actuator["feed_motor"], s.actuator["rotation_motor"]
         lo, hi = s.feed_range
         sens = s.sensor

@@ -426,10 +426,7 @@ class MjxEngine(Batched):
     def _step(self, objective, prescribed, record, controller):
         """One timestep of one puncture, ``(carry, inp, m, p) -> (carry, outputs if record)``."""
         s, dt = self.scene, self.scene.dt
-        fq, fv = s.qpos["feed"], s.dof["feed"]
-        rq, rv = s.qpos["rotation"], s.dof["rotation"]
-        tq, tv = s.qpos["tissue"], s.dof["tissue"]
-        needle, tissue = s.body["outer_needle"], s.body["tissue"]
+        fq, fv, rq, rv, tq, tv, needle, tissue = s.step_addresses
         lo, hi = s.feed_range
         sens = s.sensor
         dtype = self.dtype

@@ -136,6 +136,14 @@ class Scene:
         return {n: float(full[self.dof[n], self.dof[n]]) for n in ("feed", "rotation")}
 
     @property
+    def step_addresses(self) -> tuple:
+        """(fq, fv, rq, rv, tq, tv, needle, tissue): the feed's, rotation's and tissue's qpos and dof
+        addresses and the needle's and tissue's body ids, what every engine's step reads and writes."""
+        q, v = self.qpos, self.dof
+        return (q["feed"], v["feed"], q["rotation"], v["rotation"], q["tissue"], v["tissue"],
+                self.body["outer_needle"], self.body["tissue"])
+
+    @property
     def gap_mm(self) -> float:
         """Initial distance from the needle tip to the tissue surface."""
         return units.m_to_mm(self.surface0 - self.tip0)
