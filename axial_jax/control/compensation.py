@@ -32,6 +32,7 @@ import jax.numpy as jnp
 from axial_jax import inputs, units
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
+from axial_jax.model import drive
 
 NOT_STOPPED, FORCE_LIMIT = 0, 1
 STOP_REASONS = {NOT_STOPPED: None, FORCE_LIMIT: "force_limit"}
@@ -115,7 +116,7 @@ class Compensation:
     max_corrections: int = 6
     arrival_tolerance_mm: float = 0.005
     settle_s: float = None
-    correction_velocity_mm_s: float = 12.3
+    correction_velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     force_noise_N: float = 0.0
 
     def __post_init__(self):

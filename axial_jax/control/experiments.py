@@ -53,7 +53,7 @@ class Positioning:
     """The positioning experiment (Fig. 16): direct puncture to one depth, many trials."""
 
     depth_mm: float = 30.0
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     rotation: bool = False
     trials: int = 20
     threshold_mm: float = 0.5
@@ -74,7 +74,7 @@ class Depth:
     """
 
     depths_mm: tuple = (50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     rotation: bool = True
     trials_per_depth: int = 5
     dwell_s: float = 4.0

@@ -55,7 +55,7 @@ class Cohort:
     fit: tuple = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(n_particles=40, max_iterations=80,
                                                                              stall_iterations=15))
-    plan_velocities_mm_s: tuple = (12.3, 15.0, 17.5, 20.0, 22.5, 25.0, 30.0)
+    plan_velocities_mm_s: tuple = (drive.PAPER_VELOCITY_MM_S, 15.0, 17.5, 20.0, 22.5, 25.0, 30.0)
     plan_force_fraction: float = 0.95
     plan_deviation_mm: float = 0.1
 

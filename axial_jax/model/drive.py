@@ -31,13 +31,15 @@ def _number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def _check(name, value, low=0.0, strict=True):
-    if not _number(value):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    ok = (value > low if strict else value >= low) and value < float("inf")
-    if not ok:
-        bound = ">" if strict else ">="
-        raise InputError(f"{name} must be a finite number {bound} {low}, got {value}")
+def _check(config, names, strict=True):
+    """Raise InputError unless each named field of ``config`` is a finite number > 0 (>= 0 not ``strict``)."""
+    for name in names:
+        value = getattr(config, name)
+        if not _number(value):
+            raise InputError(f"{name} must be a number, got {value!r}")
+        if not (value > 0.0 if strict else value >= 0.0) or not value < float("inf"):
+            bound = ">" if strict else ">="
+            raise InputError(f"{name} must be a finite number {bound} 0.0, got {value}")
 
 
 @dataclass(frozen=True)
@@ -65,13 +67,11 @@ class Drive:
     rotation_bandwidth_hz: float = 30.0
 
     def __post_init__(self):
-        for name in ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
-                     "rotation_bandwidth_hz"):
-            _check(name, getattr(self, name))
+        _check(self, ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
+                      "rotation_bandwidth_hz"))
         if not (isinstance(self.microsteps, numbers.Integral) and _number(self.microsteps) and self.microsteps > 0):
             raise InputError(f"microsteps must be a positive integer, got {self.microsteps!r}")
-        for name in ("pid_kp", "pid_ki", "pid_kd"):
-            _check(name, getattr(self, name), strict=False)
+        _check(self, ("pid_kp", "pid_ki", "pid_kd"), strict=False)
 
     @property
     def pulse_mm(self) -> float:
@@ -81,6 +81,9 @@ class Drive:
 
 MIN_VELOCITY_MM_S, MAX_VELOCITY_MM_S = 0.1, 100.0
 """The rig's insertion velocities, mm/s (ours: around the paper's 2-30 mm/s; 140 mm at 0.1 mm/s is 1.4 M steps)."""
+
+PAPER_VELOCITY_MM_S = 12.3
+"""The insertion velocity the paper chose by its velocity study (§6): every puncture's default, mm/s."""
 
 
 @dataclass(frozen=True)
@@ -97,23 +100,21 @@ class Protocol:
     """
 
     depth_mm: float = 60.0
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = PAPER_VELOCITY_MM_S
     rotation: bool = True
     rotation_frequency_hz: float = 1.32
     rotation_angle_deg: float = 202.88
     dwell_s: float = 1.5
 
     def __post_init__(self):
-        _check("depth_mm", self.depth_mm)
-        _check("velocity_mm_s", self.velocity_mm_s)
+        _check(self, ("depth_mm", "velocity_mm_s"))
         if not MIN_VELOCITY_MM_S <= self.velocity_mm_s <= MAX_VELOCITY_MM_S:
             raise InputError(f"insertion velocity {self.velocity_mm_s:g} mm/s (--velocity, velocity_mm_s) is "
                              f"outside the rig's {MIN_VELOCITY_MM_S:g} to {MAX_VELOCITY_MM_S:g} mm/s")
         if not isinstance(self.rotation, (bool, np.bool_)):
             raise InputError(f"rotation must be true or false, got {self.rotation!r}")
-        _check("rotation_frequency_hz", self.rotation_frequency_hz)
-        _check("rotation_angle_deg", self.rotation_angle_deg, strict=False)
-        _check("dwell_s", self.dwell_s, strict=False)
+        _check(self, ("rotation_frequency_hz",))
+        _check(self, ("rotation_angle_deg", "dwell_s"), strict=False)
 
 
 class Command(NamedTuple):
