@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from axial_jax import inputs, units
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
-from axial_jax.model import drive
+from axial_jax.model import drive, tissue
 
 NOT_STOPPED, FORCE_LIMIT = 0, 1
 STOP_REASONS = {NOT_STOPPED: None, FORCE_LIMIT: "force_limit"}
@@ -109,8 +109,8 @@ class Compensation:
       force_noise_N: standard deviation of the six-axis sensor's axial-force noise.
     """
 
-    k_N_per_mm: float = 2.165
-    c_Ns_per_mm: float = 0.754
+    k_N_per_mm: float = tissue.PAPER_K_N_PER_MM
+    c_Ns_per_mm: float = tissue.PAPER_C_NS_PER_MM
     force_limit_N: float = 30.0
     tolerance_mm: float = 0.02
     max_corrections: int = 6

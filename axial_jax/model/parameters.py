@@ -43,6 +43,7 @@ from axial_jax import units
 from axial_jax.errors import InputError
 from axial_jax.model import interaction
 from axial_jax.model.scene import Config
+from axial_jax.model.tissue import PAPER_C_NS_PER_MM, PAPER_K_N_PER_MM
 
 FIXED_BOXES = {
     "k_N_per_mm": (1.612, 3.164),
@@ -96,7 +97,7 @@ OFFSETS = ("contact_mm", "force_bias_N")
 DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
 """The paper's identification: k and c."""
 
-PAPER_TRUTH = {"k_N_per_mm": 2.165, "c_Ns_per_mm": 0.754}
+PAPER_TRUTH = {"k_N_per_mm": PAPER_K_N_PER_MM, "c_Ns_per_mm": PAPER_C_NS_PER_MM}
 """The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
 
 LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm")

@@ -16,6 +16,9 @@ from axial_jax.errors import InputError
 TIP_LAWS = ("linear", "exponential", "quadratic")
 """Pre-puncture force laws of the tissue ahead of the tip."""
 
+PAPER_K_N_PER_MM, PAPER_C_NS_PER_MM = 2.165, 0.754
+"""The paper's identified k and c: the default tissue's, the twin reference's truth and the compensation's."""
+
 
 def _number(name, value):
     if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
@@ -107,8 +110,8 @@ class Tissue:
         force (:class:`Layer`); empty for a homogeneous block.
     """
 
-    k_N_per_mm: float = 2.165
-    c_Ns_per_mm: float = 0.754
+    k_N_per_mm: float = PAPER_K_N_PER_MM
+    c_Ns_per_mm: float = PAPER_C_NS_PER_MM
     puncture_force_N: float = 1.5
     cutting_force_N: float = 0.5
     tip_stiffness_N_per_mm: float = 5.0
