@@ -44,27 +44,17 @@ def _check(config, names, strict=True):
 
 @dataclass(frozen=True)
 class Drive:
-    """Stepper motor, lead screw and feed PID.
+    """Stepper motor, lead screw and feed PID (the lag, the gains and the rotation servo are ours)."""
 
-    Attributes:
-      pitch_mm: lead-screw pitch p, mm per revolution.
-      step_angle_deg: full-step angle φ, degrees.
-      microsteps: microstep subdivision β.
-      natural_frequency_hz: ωn/2π of the rotor's second-order lag (ours).
-      damping_ratio: ζ of the rotor's second-order lag (ours).
-      pid_kp, pid_ki, pid_kd: incremental PID gains on the displacement error (ours).
-      rotation_bandwidth_hz: natural frequency of the needle-rotation servo (ours).
-    """
-
-    pitch_mm: float = 2.0
-    step_angle_deg: float = 1.8
-    microsteps: int = 16
-    natural_frequency_hz: float = 50.0
-    damping_ratio: float = 0.7
-    pid_kp: float = 0.3
+    pitch_mm: float = 2.0  # lead-screw pitch p, mm per revolution
+    step_angle_deg: float = 1.8  # full-step angle φ
+    microsteps: int = 16  # microstep subdivision β
+    natural_frequency_hz: float = 50.0  # ωn/2π of the rotor's second-order lag
+    damping_ratio: float = 0.7  # ζ of that lag
+    pid_kp: float = 0.3  # the incremental PID's gains on the displacement error
     pid_ki: float = 0.05
     pid_kd: float = 0.0
-    rotation_bandwidth_hz: float = 30.0
+    rotation_bandwidth_hz: float = 30.0  # natural frequency of the needle-rotation servo
 
     def __post_init__(self):
         _check(self, ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",

@@ -70,21 +70,13 @@ def _velocities(name, values, positive=True):
 
 @dataclass(frozen=True)
 class Variability:
-    """Run-to-run spread of repeated direct punctures into one phantom (ours; all seeded).
+    """Run-to-run spread of repeated direct punctures into one phantom (ours; all seeded)."""
 
-    Attributes:
-      k_spread: relative standard deviation of the tissue's k per run.
-      c_spread: relative standard deviation of the tissue's c per run.
-      friction_spread: relative standard deviation of the friction levels (Fc, Fs, σ2) per run.
-      lead_error_std: σ of the fractional lead-screw error: the needle travels (1 + e) times the plan.
-      deviation_noise_mm: σ of the deviation measurement (monocular vision + laser ranging).
-    """
-
-    k_spread: float = 0.001
-    c_spread: float = 0.01
-    friction_spread: float = 0.001
-    lead_error_std: float = 0.0005
-    deviation_noise_mm: float = 0.003
+    k_spread: float = 0.001  # relative σ of the tissue's k per run
+    c_spread: float = 0.01  # relative σ of the tissue's c per run
+    friction_spread: float = 0.001  # relative σ of the friction levels (Fc, Fs, σ2) per run
+    lead_error_std: float = 0.0005  # σ of the fractional lead error e: travel is (1 + e) times the plan
+    deviation_noise_mm: float = 0.003  # σ of the deviation's measurement (monocular vision + laser ranging)
 
     def __post_init__(self):
         for name in ("k_spread", "c_spread", "friction_spread", "lead_error_std"):
