@@ -70,7 +70,8 @@ def test_padded_sweep_is_the_unpadded_rollout_and_dips(engine, scene, scene_conf
     """One padded batch at 50 mm: each run read at its own end equals its own rollout; 12.4 mm/s beats 10 and 15."""
     still = velocity.Variability(0.0, 0.0, 0.0, 0.0, 0.0)
     rng = np.random.default_rng(0)
-    d = velocity.sweep(engine, scene, scene_config, [10.0, 12.4, 15.0], 50.0, still, rng)
+    d = velocity.sweep(engine, scene, scene_config, [10.0, 12.4, 15.0], depth_mm=50.0, variability=still,
+                       rng=rng)
     assert d[1] < d[0] and d[1] < d[2]
     assert 1.5 < d[1] < 2.0  # the deviation magnitude at 50 mm direct stays in the positioning range
     signals, ends = velocity.commands(scene, [15.0], 50.0, 1.5)

@@ -183,9 +183,10 @@ def _end_target(out, end):
     return target[jnp.arange(target.shape[0]), end]
 
 
-def sweep(engine, scene: Scene, scene_config: Config, velocities_mm_s, depth_mm, variability: Variability,
+def sweep(engine, scene: Scene, scene_config: Config, velocities_mm_s, *, depth_mm, variability: Variability,
           rng, dwell_s=1.5, n_steps=None) -> np.ndarray:
-    """The measured axial deviation (mm) of one direct puncture per velocity given, as one batch.
+    """The measured axial deviation (mm) of one direct puncture per velocity given, as one batch; what
+    follows the velocities goes by keyword (a depth, a dwell and a step count are all plain numbers).
 
     Args:
       engine: a rollout engine (:class:`axial_jax.engines.rollout.MjxEngine`).
@@ -273,17 +274,19 @@ def run(engine, scene: Scene, scene_config: Config, study: Study) -> Result:
     """
     rng = lambda tag: np.random.default_rng([study.seed, tag])
     key = jax.random.key(study.seed)
-    v = study.variability
     runs = study.runs
-    coarse_v = np.repeat(study.coarse_mm_s, runs)
-    coarse = _grouped(study.coarse_mm_s, runs,
-                      sweep(engine, scene, scene_config, coarse_v, study.depth_mm, v, rng(0), study.dwell_s))
+
+    def swept(velocities_mm_s, depth_mm, tag, n_steps=None):
+        return sweep(engine, scene, scene_config, np.repeat(velocities_mm_s, runs), depth_mm=depth_mm,
+                     variability=study.variability, rng=rng(tag), dwell_s=study.dwell_s, n_steps=n_steps)
+
+    coarse = _grouped(study.coarse_mm_s, runs, swept(study.coarse_mm_s, study.depth_mm, 0))
     fine_v = study.fine_mm_s
     deepest = max((study.depth_mm, *study.surface_depths_mm))
     n = steps(scene, float(fine_v.min()), deepest, study.dwell_s)
 
     def fine_at(depth, tag):
-        d = sweep(engine, scene, scene_config, np.repeat(fine_v, runs), depth, v, rng(tag), study.dwell_s, n)
+        d = swept(fine_v, depth, tag, n)
         s = _grouped(fine_v, runs, d)
         f = polyfit.fit(s.velocity_mm_s, s.deviation_mm, study.degree)
         return s, f, optimum(f, study.cspso, jax.random.fold_in(key, tag), study.searches)
