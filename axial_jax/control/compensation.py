@@ -29,9 +29,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from axial_jax import units
+from axial_jax import inputs, units
 from axial_jax.data.signals import Measurement
 from axial_jax.errors import InputError
+from axial_jax.model import drive, tissue
 
 NOT_STOPPED, FORCE_LIMIT = 0, 1
 STOP_REASONS = {NOT_STOPPED: None, FORCE_LIMIT: "force_limit"}
@@ -108,28 +109,22 @@ class Compensation:
       force_noise_N: standard deviation of the six-axis sensor's axial-force noise.
     """
 
-    k_N_per_mm: float = 2.165
-    c_Ns_per_mm: float = 0.754
+    k_N_per_mm: float = tissue.PAPER_K_N_PER_MM
+    c_Ns_per_mm: float = tissue.PAPER_C_NS_PER_MM
     force_limit_N: float = 30.0
     tolerance_mm: float = 0.02
     max_corrections: int = 6
     arrival_tolerance_mm: float = 0.005
     settle_s: float = None
-    correction_velocity_mm_s: float = 12.3
+    correction_velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     force_noise_N: float = 0.0
 
     def __post_init__(self):
         if self.settle_s is None:
             object.__setattr__(self, "settle_s", self.c_Ns_per_mm / self.k_N_per_mm if self.k_N_per_mm > 0 else 0.0)
-        for name in ("k_N_per_mm", "c_Ns_per_mm", "force_limit_N", "tolerance_mm", "arrival_tolerance_mm",
-                     "correction_velocity_mm_s"):
-            value = getattr(self, name)
-            if not 0 < value < float("inf"):
-                raise InputError(f"{name} must be a positive finite number, got {value}")
-        for name in ("settle_s", "force_noise_N"):
-            value = getattr(self, name)
-            if not 0 <= value < float("inf"):
-                raise InputError(f"{name} must be a finite number >= 0, got {value}")
+        inputs.positive_finite(self, ("k_N_per_mm", "c_Ns_per_mm", "force_limit_N", "tolerance_mm",
+                                      "arrival_tolerance_mm", "correction_velocity_mm_s"))
+        inputs.positive_finite(self, ("settle_s", "force_noise_N"), or_zero=True)
         if not isinstance(self.max_corrections, int) or isinstance(self.max_corrections, bool) \
                 or self.max_corrections < 1:
             raise InputError(f"max_corrections must be a positive integer, got {self.max_corrections!r}")

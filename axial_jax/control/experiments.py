@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import jax
 import numpy as np
 
+from axial_jax import inputs
 from axial_jax import progress as progress_lib
 from axial_jax.control import compensation
 from axial_jax.control import trials as trials_lib
@@ -52,7 +53,7 @@ class Positioning:
     """The positioning experiment (Fig. 16): direct puncture to one depth, many trials."""
 
     depth_mm: float = 30.0
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     rotation: bool = False
     trials: int = 20
     threshold_mm: float = 0.5
@@ -61,8 +62,7 @@ class Positioning:
     def __post_init__(self):
         positive_int("trials", self.trials)
         drive.Protocol(self.depth_mm, self.velocity_mm_s, self.rotation, dwell_s=self.dwell_s)
-        if not 0 < self.threshold_mm < float("inf"):
-            raise InputError(f"threshold_mm must be a positive finite number, got {self.threshold_mm}")
+        inputs.positive_finite(self, ("threshold_mm",))
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ class Depth:
     """
 
     depths_mm: tuple = (50.0, 55.0, 60.0, 65.0, 70.0, 75.0, 80.0)
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = drive.PAPER_VELOCITY_MM_S
     rotation: bool = True
     trials_per_depth: int = 5
     dwell_s: float = 4.0

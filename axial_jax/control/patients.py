@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import jax
 import numpy as np
 
+from axial_jax import inputs
 from axial_jax.control import trials as trials_lib
 from axial_jax.control.punctures import Schedule, Twin, positive_int, record, take
 from axial_jax.engines import sharding
@@ -54,7 +55,7 @@ class Cohort:
     fit: tuple = ("k_N_per_mm", "c_Ns_per_mm", "friction_scale")
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(n_particles=40, max_iterations=80,
                                                                              stall_iterations=15))
-    plan_velocities_mm_s: tuple = (12.3, 15.0, 17.5, 20.0, 22.5, 25.0, 30.0)
+    plan_velocities_mm_s: tuple = (drive.PAPER_VELOCITY_MM_S, 15.0, 17.5, 20.0, 22.5, 25.0, 30.0)
     plan_force_fraction: float = 0.95
     plan_deviation_mm: float = 0.1
 
@@ -74,8 +75,7 @@ class Cohort:
         object.__setattr__(self, "plan_velocities_mm_s", _velocities(self.plan_velocities_mm_s))
         if not 0 < self.plan_force_fraction <= 1:
             raise InputError(f"plan_force_fraction must be in (0, 1], got {self.plan_force_fraction!r}")
-        if not 0 < self.plan_deviation_mm < float("inf"):
-            raise InputError(f"plan_deviation_mm must be a positive finite number, got {self.plan_deviation_mm!r}")
+        inputs.positive_finite(self, ("plan_deviation_mm",))
 
     @property
     def compensated(self) -> int:

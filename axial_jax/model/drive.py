@@ -31,47 +31,37 @@ def _number(value) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
-def _check(name, value, low=0.0, strict=True):
-    if not _number(value):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    ok = (value > low if strict else value >= low) and value < float("inf")
-    if not ok:
-        bound = ">" if strict else ">="
-        raise InputError(f"{name} must be a finite number {bound} {low}, got {value}")
+def _check(config, names, strict=True):
+    """Raise InputError unless each named field of ``config`` is a finite number > 0 (>= 0 not ``strict``)."""
+    for name in names:
+        value = getattr(config, name)
+        if not _number(value):
+            raise InputError(f"{name} must be a number, got {value!r}")
+        if not (value > 0.0 if strict else value >= 0.0) or not value < float("inf"):
+            bound = ">" if strict else ">="
+            raise InputError(f"{name} must be a finite number {bound} 0.0, got {value}")
 
 
 @dataclass(frozen=True)
 class Drive:
-    """Stepper motor, lead screw and feed PID.
+    """Stepper motor, lead screw and feed PID (the lag, the gains and the rotation servo are ours)."""
 
-    Attributes:
-      pitch_mm: lead-screw pitch p, mm per revolution.
-      step_angle_deg: full-step angle φ, degrees.
-      microsteps: microstep subdivision β.
-      natural_frequency_hz: ωn/2π of the rotor's second-order lag (ours).
-      damping_ratio: ζ of the rotor's second-order lag (ours).
-      pid_kp, pid_ki, pid_kd: incremental PID gains on the displacement error (ours).
-      rotation_bandwidth_hz: natural frequency of the needle-rotation servo (ours).
-    """
-
-    pitch_mm: float = 2.0
-    step_angle_deg: float = 1.8
-    microsteps: int = 16
-    natural_frequency_hz: float = 50.0
-    damping_ratio: float = 0.7
-    pid_kp: float = 0.3
+    pitch_mm: float = 2.0  # lead-screw pitch p, mm per revolution
+    step_angle_deg: float = 1.8  # full-step angle φ
+    microsteps: int = 16  # microstep subdivision β
+    natural_frequency_hz: float = 50.0  # ωn/2π of the rotor's second-order lag
+    damping_ratio: float = 0.7  # ζ of that lag
+    pid_kp: float = 0.3  # the incremental PID's gains on the displacement error
     pid_ki: float = 0.05
     pid_kd: float = 0.0
-    rotation_bandwidth_hz: float = 30.0
+    rotation_bandwidth_hz: float = 30.0  # natural frequency of the needle-rotation servo
 
     def __post_init__(self):
-        for name in ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
-                     "rotation_bandwidth_hz"):
-            _check(name, getattr(self, name))
+        _check(self, ("pitch_mm", "step_angle_deg", "natural_frequency_hz", "damping_ratio",
+                      "rotation_bandwidth_hz"))
         if not (isinstance(self.microsteps, numbers.Integral) and _number(self.microsteps) and self.microsteps > 0):
             raise InputError(f"microsteps must be a positive integer, got {self.microsteps!r}")
-        for name in ("pid_kp", "pid_ki", "pid_kd"):
-            _check(name, getattr(self, name), strict=False)
+        _check(self, ("pid_kp", "pid_ki", "pid_kd"), strict=False)
 
     @property
     def pulse_mm(self) -> float:
@@ -81,6 +71,9 @@ class Drive:
 
 MIN_VELOCITY_MM_S, MAX_VELOCITY_MM_S = 0.1, 100.0
 """The rig's insertion velocities, mm/s (ours: around the paper's 2-30 mm/s; 140 mm at 0.1 mm/s is 1.4 M steps)."""
+
+PAPER_VELOCITY_MM_S = 12.3
+"""The insertion velocity the paper chose by its velocity study (§6): every puncture's default, mm/s."""
 
 
 @dataclass(frozen=True)
@@ -97,23 +90,21 @@ class Protocol:
     """
 
     depth_mm: float = 60.0
-    velocity_mm_s: float = 12.3
+    velocity_mm_s: float = PAPER_VELOCITY_MM_S
     rotation: bool = True
     rotation_frequency_hz: float = 1.32
     rotation_angle_deg: float = 202.88
     dwell_s: float = 1.5
 
     def __post_init__(self):
-        _check("depth_mm", self.depth_mm)
-        _check("velocity_mm_s", self.velocity_mm_s)
+        _check(self, ("depth_mm", "velocity_mm_s"))
         if not MIN_VELOCITY_MM_S <= self.velocity_mm_s <= MAX_VELOCITY_MM_S:
             raise InputError(f"insertion velocity {self.velocity_mm_s:g} mm/s (--velocity, velocity_mm_s) is "
                              f"outside the rig's {MIN_VELOCITY_MM_S:g} to {MAX_VELOCITY_MM_S:g} mm/s")
         if not isinstance(self.rotation, (bool, np.bool_)):
             raise InputError(f"rotation must be true or false, got {self.rotation!r}")
-        _check("rotation_frequency_hz", self.rotation_frequency_hz)
-        _check("rotation_angle_deg", self.rotation_angle_deg, strict=False)
-        _check("dwell_s", self.dwell_s, strict=False)
+        _check(self, ("rotation_frequency_hz",))
+        _check(self, ("rotation_angle_deg", "dwell_s"), strict=False)
 
 
 class Command(NamedTuple):
