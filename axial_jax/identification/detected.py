@@ -72,7 +72,7 @@ LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
 """What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
 (the exponential law's stiffening stays the tip's)."""
 
-LAYER_STIFFNESS_FACTOR = 2.5
+LAYER_STIFFNESS_FACTOR = 5.0
 """A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
 
 
