@@ -227,16 +227,23 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
     Returns:
       (new state, :class:`Force` on the needle).
     """
+    layered = p.layer_depth.shape[-1] > 0
     layer_depth, layer_force, layer_stiffness, layer_stiffening = _next_layer(p, s.layer, xp)
-    loading = s.ruptured & (depth >= layer_depth)  # the tip indents the next layer, along its law
-    k_tip = xp.where(loading, layer_stiffness, p.tip_stiffness)
-    b = xp.where(loading, layer_stiffening, p.tip_stiffening)
+    if layered:
+        loading = s.ruptured & (depth >= layer_depth)  # the tip indents the next layer, along its law
+        k_tip = xp.where(loading, layer_stiffness, p.tip_stiffness)
+        b = xp.where(loading, layer_stiffening, p.tip_stiffening)
+    else:  # static: the tip's law throughout, which the where above picks, as a loop invariant (the yields'
+        # compressions below then hoist out of a rollout's time loop instead of being recomputed each step)
+        shape = np.broadcast_shapes(xp.shape(s.ruptured), xp.shape(depth), xp.shape(p.tip_stiffness),
+                                    xp.shape(p.tip_stiffening))
+        k_tip, b = xp.broadcast_to(p.tip_stiffness, shape), xp.broadcast_to(p.tip_stiffening, shape)
     compression = lambda force: tip_compression(force, k_tip, b, xp, p.tip_quadratic)
     cut = compression(p.cutting_force)
-    if p.layer_depth.shape[-1]:
+    if layered:
         u_layer = xp.minimum(compression(layer_force), cut + xp.maximum(depth - layer_depth, 0.0))
         moved = _moved(s, depth, layer_depth, k_tip, b, p.tip_quadratic, xp)
-    else:  # static: with no layer the law never changes and the yield after rupture is the cutting force's
+    else:  # with no layer the law never changes and the yield after rupture is the cutting force's
         u_layer, moved = cut, s.compression + (depth - s.depth)
     u_yield = xp.where(s.ruptured, u_layer, compression(p.puncture_force))
     u = xp.clip(moved, 0.0, xp.minimum(u_yield, xp.maximum(depth, 0.0)))
