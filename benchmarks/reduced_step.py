@@ -12,6 +12,7 @@ call s, ns per rollout-step, and the ratios to the first tree.
 """
 
 import argparse
+import hashlib
 import json
 import os
 import subprocess
@@ -42,7 +43,8 @@ def _child(args):
     scene = scene_lib.Scene()
     cfg = scene.default_config()
     with sharding.on_host():
-        engine = reduced.ReducedEngine(scene, cfg.drive, devices=sharding.host_devices())
+        devices = jax.devices("cpu")[:args.devices] if args.devices else sharding.host_devices()
+        engine = reduced.ReducedEngine(scene, cfg.drive, devices=devices)
         pset = params_lib.choose(cfg, scene.gap_mm, ("k_N_per_mm", "c_Ns_per_mm", "friction_scale"))
         n, dt = args.steps, scene.dt
         t = np.arange(n) * dt
@@ -77,7 +79,8 @@ def _child(args):
     best = min(times)
     print(json.dumps({"compile_s": compile_s, "call_s": best, "calls_s": times,
                       "ns_per_rollout_step": best / (rows * args.particles * n) * 1e9,
-                      "fitness_head": [float(v) for v in out[:4]]}))
+                      "fitness_head": [float(v) for v in out[:4]], "fitness_sum": float(np.sum(out.astype(np.float64))),
+                      "fitness_hash": hashlib.sha1(out.tobytes()).hexdigest()[:12]}))
 
 
 def main(argv=None):
@@ -90,6 +93,7 @@ def main(argv=None):
     p.add_argument("--depth", type=float, default=80.0)
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--hlo", default="", help=argparse.SUPPRESS)
+    p.add_argument("--devices", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:

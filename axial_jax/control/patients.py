@@ -132,10 +132,11 @@ def _pooled(entries) -> dict:
     return {"value": value, "ci95": [value - half, value + half], "identifiable": True, "recordings": len(good)}
 
 
-def _patient(result, p: int, cohort: Cohort, needles: trials_lib.Trials, controller) -> dict:
-    """Patient p's record from its recordings' identification: the pooled parameters and the k, c used."""
+def _patient(result, p: int, cohort: Cohort, needles: trials_lib.Trials, controller, first: int = 0) -> dict:
+    """Patient p's record from its recordings' identification (its rows from ``first`` + p·m on): the pooled
+    parameters and the k, c used."""
     m = cohort.identify_needles
-    tables = [identifiability(result, r) for r in range(p * m, (p + 1) * m)]
+    tables = [identifiability(result, r) for r in range(first + p * m, first + (p + 1) * m)]
     identified = {name: _pooled([t[name] for t in tables]) for name in cohort.fit}
     kk, cc = identified["k_N_per_mm"], identified.get("c_Ns_per_mm", {"identifiable": False})
     fallback = not kk["identifiable"]
@@ -157,40 +158,46 @@ def identify_patients(twin: Twin, trial_config: trials_lib.TrialConfig, cohort: 
     The first ``identify_needles`` needles of each patient (of the cohort's ``needles``) are punctured
     directly on the servo twin along ``planned.cmd`` and recorded with their sensor noise
     (:func:`~axial_jax.control.punctures.record`); each depth's recordings are one identification (one swarm
-    per recording, on ``identifier``, default the exact reduced engine on the host CPU). A patient's
+    per recording, on ``identifier``, default the exact reduced engine on the host CPU's devices, which
+    share the swarms). A patient's
     parameters pool its recordings (:func:`_pooled`). It compensates with its identified k and a settle
     time of one identified time constant c/k; when k is not determined (or not finite) it falls back to
     the controller's nominal k and c, and c alone undetermined falls back to the nominal c.
 
+    Every depth's identification is one group of a single batch (:func:`~axial_jax.identification.driver.identify`
+    ``groups``: one compiled step and one loop for all depths, each depth's swarms searching as they
+    would alone).
+
     Returns k (N/mm) and settle times (s), each (depths, patients), one record per (depth,
-    patient) and one per identification batch (``wall_s``: the swarms, their compile and the
-    intervals, for all patients of the depth at once; ``swarm_wall_s``: the swarms and compile).
+    patient) and one of the identification batch (``wall_s``: the swarms, their compile and the
+    intervals, for all patients and depths at once; ``swarm_wall_s``: the swarms and compile; per swarm,
+    depth-major, its ``iterations``).
     Nothing here reads a needle's truth but the twin's recording and the record's ``truth``.
     """
     placed = contextlib.nullcontext
     if identifier is None:  # a few small swarms, chains of small steps: on the host CPU
         placed = sharding.on_host
         with placed():
-            identifier = ReducedEngine(twin.scene, twin.scene_config.drive, devices=sharding.host_devices())
+            identifier = ReducedEngine(twin.scene, twin.scene_config.drive, devices=sharding.host_cores())
     p_n, m, depths_mm, cmd = cohort.patients, cohort.identify_needles, planned.depths_mm, planned.cmd
     first = take(needles, [p * cohort.needles + j for p in range(p_n) for j in range(m)])
     rows = jax.tree_util.tree_map(lambda a: np.concatenate([a] * len(depths_mm)), first)
     along = drive.Command(cmd.t, np.repeat(cmd.x, p_n * m, axis=0), np.repeat(cmd.theta, p_n * m, axis=0))
     refs = record(twin.engine, twin.scene_config, trial_config, rows, along, cohort.deformation)
     k, settle = np.empty((len(depths_mm), p_n)), np.empty((len(depths_mm), p_n))
-    records, batches = [], []
+    start = time.perf_counter()
+    with placed():
+        result = identify_lib.identify(refs, twin.scene, twin.scene_config, cohort.identify_config(),
+                                       engine=identifier, progress=False, groups=len(depths_mm))
+    wall_s = time.perf_counter() - start
+    batches = [{"depths_mm": [float(d) for d in depths_mm], "swarms": len(result.fitness), "wall_s": wall_s,
+                "swarm_wall_s": result.wall_s, "compile_s": result.compile_s,
+                "diagnostics_s": result.diagnostics_s, "iterations": result.iterations,
+                "stop_reasons": result.stop_counts(), "warnings": result.warnings}]
+    records = []
     for d, depth_mm in enumerate(depths_mm):
-        start = time.perf_counter()
-        with placed():
-            result = identify_lib.identify(refs[d * p_n * m:(d + 1) * p_n * m], twin.scene, twin.scene_config,
-                                           cohort.identify_config(), engine=identifier, progress=False)
-        wall_s = time.perf_counter() - start
-        batches.append({"depth_mm": float(depth_mm), "swarms": len(result.fitness), "wall_s": wall_s,
-                        "swarm_wall_s": result.wall_s, "compile_s": result.compile_s,
-                        "iterations": result.iterations, "stop_reasons": result.stop_counts(),
-                        "warnings": result.warnings})
         for p in range(p_n):
-            r = _patient(result, p, cohort, needles, twin.controller)
+            r = _patient(result, p, cohort, needles, twin.controller, d * p_n * m)
             k[d, p], settle[d, p] = r["k_N_per_mm"], r["settle_s"]
             records.append({"patient": p, "depth_mm": float(depth_mm), **r, "identify_wall_s": wall_s})
     return k, settle, records, batches

@@ -13,7 +13,10 @@ Pure NumPy, on the recording alone (no model):
   the capsule's first, each with the onset of the rise that ends in it.
 """
 
+import functools
+import inspect
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +89,38 @@ def quantum(values) -> float:
     return float(steps.min()) if steps.size else 0.0
 
 
+_MEMO = {}
+"""{id(reference): {(function, args): value}} of the recordings alive: what :func:`_per_recording` computed."""
+
+
+def _per_recording(fn):
+    """``fn(reference, *args)`` computed once per recording and arguments while the recording lives: a
+    recording (frozen) says the same each time, and an identification asks its noise and contact of
+    each recording several times (the fit target, the information criteria, the misfit notes)."""
+
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def once(reference, *args, **kwargs):
+        bound = signature.bind(reference, *args, **kwargs)
+        bound.apply_defaults()
+        asked = (fn, bound.args[1:])
+        key = id(reference)
+        memo = _MEMO.get(key)
+        if memo is None:
+            try:
+                weakref.finalize(reference, _MEMO.pop, key, None)
+            except TypeError:  # not weakly referable: nothing tells when the id is reused
+                return fn(reference, *args, **kwargs)
+            memo = _MEMO[key] = {}
+        if asked not in memo:
+            memo[asked] = fn(*bound.args)
+        return memo[asked]
+
+    return once
+
+
+@_per_recording
 def noise_std(reference: Reference, channel: str = "force_N") -> float:
     """The per-sample noise standard deviation of a channel (``force_N`` or ``deformation_mm``).
 
@@ -103,6 +138,7 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
     return max(sigma, quantum(values) / math.sqrt(12.0))
 
 
+@_per_recording
 def contact_mm(reference: Reference) -> float:
     """Recorded x at which the sustained force rise begins (the tip meets the tissue)."""
     x, f = _binned(reference)

@@ -82,6 +82,37 @@ def host_devices():
     return None if cpu is None else [cpu]
 
 
+def host_cores():
+    """``devices`` for an engine on every host CPU device (:func:`use_host_cores`; None, all devices, where
+    there is no CPU backend): for work an identification splits between them (its swarms)."""
+    return None if host() is None else jax.devices("cpu")
+
+
+HOST_CORES_MAX = 8
+"""Most CPU devices :func:`use_host_cores` makes (a batch padded to a multiple of many devices wastes more)."""
+
+
+def use_host_cores(cores: int = None) -> int:
+    """Before JAX starts its backends: one host CPU device per core (``jax_num_cpu_devices``; at most
+    :data:`HOST_CORES_MAX`), so work on the host runs on every core, as on several accelerators (XLA runs a
+    device's program on one thread): an identification's swarms (:func:`host_cores`) and, where the CPU
+    is the only platform, every engine's batches. Left as it is where JAX already started, or where the user set the CPU device count
+    (``XLA_FLAGS`` ``--xla_force_host_platform_device_count``, ``JAX_NUM_CPU_DEVICES``). Returns the CPU
+    devices asked for (0: left as it is)."""
+    import os
+
+    from jax._src import xla_bridge
+
+    if (xla_bridge.backends_are_initialized() or "xla_force_host_platform_device_count" in os.environ.get(
+            "XLA_FLAGS", "") or "JAX_NUM_CPU_DEVICES" in os.environ):
+        return 0
+    cores = cores or min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1,
+                         HOST_CORES_MAX)
+    if cores > 1:
+        jax.config.update("jax_num_cpu_devices", cores)
+    return cores if cores > 1 else 0
+
+
 def on_host():
     """Arrays and computations made inside go to the host CPU (the default device where there is none).
 

@@ -78,9 +78,10 @@ def _r2(recorded, fitted):
 
 
 @functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=16)
 def _recorded(engine, objective):
-    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows), compiled
-    quickly: it runs once per estimate."""
+    """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows and
+    identifications: one jit, so one trace per shape), compiled quickly: it runs once per estimate."""
     return jax.jit(lambda p, xs: engine.batch(p, xs, objective, prescribed=True, record=True),
                    compiler_options=rollout.quick_compile_options())
 

@@ -26,10 +26,13 @@ The pieces beside it: what is asked (:mod:`~axial_jax.identification.config`), w
 """
 
 import concurrent.futures
+import copy
 import functools
+import math
 import sys
 import time
 import warnings
+import weakref
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -142,15 +145,108 @@ class _Problem(NamedTuple):
     base: object
 
 
-def _traceable_step(problem: _Problem, pso_config, states):
-    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time."""
-    engine, pset, lay, rows = problem.engine, problem.pset, problem.lay, problem.rows
-    xs = engine.inputs(problem.signals)
+def _traceable_step(problem: _Problem, pso_config, states, xs=None, device=None):
+    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time
+    (``xs``: the scan inputs of ``states``' rows, default every row's; ``device``: where its inputs are put)."""
+    engine, pset, lay, base = problem.engine, problem.pset, problem.lay, problem.base
+    xs = engine.inputs(problem.signals) if xs is None else xs
+    rows = problem.rows if xs[0].ndim == 1 else xs[0].shape[0]
     box = joint_lib.row_boxes(problem.search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
+    if device is not None:
+        xs, base, box, states = jax.device_put((xs, base, box, states), device)
     one = rollout.CandidateFitness(engine, problem.objective, pset.free, pset.gap_mm)
-    fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if rows == 1 else RowFitness(one, rows)
-    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, problem.base, box))
-    return (lambda s: compiled(s, xs, problem.base, box)), compile_s
+    fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if xs[0].ndim == 1 else RowFitness(one, rows)
+    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
+    return (lambda s: compiled(s, xs, base, box)), compile_s
+
+
+COMPACT_BELOW = 0.5
+"""The swarms still running, as a share of those stepped, at or below which the loop steps only those
+(:class:`_Parts`)."""
+
+COMPACT_SMALLEST = 0.25
+"""The fewest swarms the loop steps, as a share of a device's part: each smaller size is one more compile."""
+
+_ON_DEVICE = weakref.WeakKeyDictionary()
+"""{engine: {device: the engine on that device alone}} (:func:`_one_device`)."""
+
+
+def _one_device(engine, device):
+    """``engine`` with its batches on ``device`` alone (one per engine and device, so its steps compile once)."""
+    clones = _ON_DEVICE.setdefault(engine, {})
+    if device not in clones:
+        clone = copy.copy(engine)
+        clone.mesh, clone._compiled = sharding.mesh([device]), {}
+        clones[device] = clone
+    return clones[device]
+
+
+def _devices(engine) -> list:
+    """The host CPU devices of a batched engine laid over several of them, else [] (its own layout kept)."""
+    devices = list(getattr(getattr(engine, "mesh", None), "devices", np.empty(0)).flat)
+    return devices if len(devices) > 1 and all(d.platform == "cpu" for d in devices) else []
+
+
+class _Parts:
+    """The swarm step of a batch of one swarm per row, in parts, and of only the swarms still running.
+
+    Over several host CPU devices (:func:`_devices`), each device steps its own consecutive part of the
+    swarms with the engine on it alone (:func:`_one_device`): the parts run side by side, one program each,
+    where one batch laid over the devices would run one program split between them. In each part, once
+    the swarms still running are at most :data:`COMPACT_BELOW` of those stepped, only they are stepped
+    (padded with copies of one of them to a size that halves each time, down to :data:`COMPACT_SMALLEST`
+    of the part, and two rows): gathered with their rows' scan inputs, stepped by the step compiled for that size,
+    and put back. A stopped swarm's step leaves it as it is (but for its tell counter, which only the
+    stop test of a swarm at the iteration cap reads, and that swarm has passed it), and each swarm's step
+    reads only its own state and row, so every swarm searches as in the one batch on one device, bit for
+    bit; the stopped swarms' rollouts are no longer computed. ``compile_s``: the steps' compiles."""
+
+    def __init__(self, problem: _Problem, pso_config, n: int, devices):
+        self.problem, self.pso = problem, pso_config
+        self.devices = (devices or [None])[:max(1, n // 2)]  # parts of at least two rows (below)
+        self.parts = np.array_split(np.arange(n), len(self.devices))
+        self.size = [len(p) for p in self.parts]
+        self.pick, self.step = [None] * len(self.parts), [None] * len(self.parts)
+        self.xs = tuple(np.asarray(a) for a in problem.engine.inputs(problem.signals))
+        self.compile_s = 0.0
+
+    def __call__(self, states, running):
+        host = jax.tree.map(np.asarray, states)
+        pending = []
+        for i, (rows, device) in enumerate(zip(self.parts, self.devices)):
+            live = rows[running[rows]]
+            if not len(live):
+                continue
+            smallest = min(len(rows), max(2, math.ceil(COMPACT_SMALLEST * len(rows))))  # a 1-row step compiles
+            # otherwise (the row axis gone), to other roundings
+            while len(live) <= COMPACT_BELOW * self.size[i] and -(-self.size[i] // 2) >= smallest:
+                self.size[i] = -(-self.size[i] // 2)
+            if self.size[i] == len(rows):
+                pick, put = rows, rows
+            else:
+                pick, put = np.concatenate([live, np.full(self.size[i] - len(live), live[0])]), live
+            part = jax.tree.map(lambda a: a[pick], host)
+            if self.pick[i] is None or not np.array_equal(pick, self.pick[i]):
+                problem = self.problem
+                if device is not None:
+                    problem = problem._replace(engine=_one_device(problem.engine, device))
+                xs = tuple(a[pick] for a in self.xs)
+                self.step[i], compile_s = _traceable_step(problem, self.pso, part, xs, device)
+                self.pick[i], self.compile_s = pick, self.compile_s + compile_s
+            if device is not None:
+                part = jax.device_put(part, device)
+            pending.append((put, self.step[i](part)))  # dispatched: the parts run side by side
+        for put, stepped in pending:
+            stepped = jax.tree.map(np.asarray, stepped)
+            host = jax.tree.map(lambda a, b: _put(a, put, b[:len(put)]), host, stepped)
+        return host
+
+
+def _put(a, rows, values):
+    """``a`` with ``rows`` set to ``values`` (a copy)."""
+    a = a.copy()
+    a[rows] = values
+    return a
 
 
 def _objective(objective: Objective, force_only: bool) -> Objective:
@@ -249,15 +345,25 @@ def _host_step(problem: _Problem, config, signals_rows):
 
 
 def identify(references, scene: Scene, scene_config: Config, config: IdentifyConfig,
-             engine=None, progress=True) -> Result:
+             engine=None, progress=True, groups: int = 1) -> Result:
     """Identify ``config.fit`` from one reference (or a list, one row each), ``config.repeats`` swarms each.
 
     ``engine``: the rollouts of the swarm and the diagnostics; None for :func:`axial_jax.engines.choice.engine` ``"auto"``
     (the exact reduced engine where the scene admits it, MJX otherwise).
+
+    ``groups``: the references are that many equal consecutive groups, identified in one batch (one
+    compiled step, one loop) as if each were identified alone: each group's swarms start as
+    ``identify`` of that group alone starts them (from ``config.seed``), so each swarm's search is the
+    one it would have had there (the loop runs until the last group's swarms stop; a stopped swarm
+    stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
     refs = [references] if isinstance(references, Reference) else list(references)
     if not refs:
         raise InputError("identify needs at least one reference")
+    if not isinstance(groups, int) or groups < 1 or len(refs) % groups:
+        raise InputError(f"groups must be a positive integer dividing the {len(refs)} reference(s), got {groups!r}")
+    if groups > 1 and (config.joint or config.restart_factor is not None):
+        raise InputError("groups identify each group's references alone: not with a joint fit or restarts")
     found = {}
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
@@ -276,7 +382,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     repeats = config.repeats
     start = time.perf_counter()
     states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
-                                                  np.repeat(runs, repeats), signals_rows, progress)
+                                                  np.repeat(runs, repeats), signals_rows, progress, groups)
     history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
@@ -304,7 +410,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         context=_context(config, engine, scene, scene_config, refs, found),
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
-        _diagnosed(result, problem, progress)
+        devices = _devices(engine)  # one recording at a time: on one device, as the swarms' parts
+        _diagnosed(result, problem._replace(engine=_one_device(engine, devices[0])) if devices else problem, progress)
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
@@ -354,24 +461,39 @@ def _targets(refs, signals_rows, objective: Objective, config: IdentifyConfig, j
     return runs, target
 
 
-def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_rows, progress) -> tuple:
+def _started(seed, n, dims, pso_config, target, groups=1):
+    """:func:`_start` of ``groups`` equal consecutive groups of the ``n`` swarms, each as if started alone."""
+    if groups == 1:
+        return _start(seed, n, dims, pso_config, target)
+    per = n // groups
+    parts = [_start(seed, per, dims, pso_config, target[g * per:(g + 1) * per]) for g in range(groups)]
+    return jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
+
+
+def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_rows, progress, groups=1) -> tuple:
     """Run one swarm per ``target`` (n,) to its stop, restarting the stalled ones far above their ``floors``:
-    (final states, the :class:`_Search` with its history and restarts, each stop reason, the compile time)."""
+    (final states, the :class:`_Search` with its history and restarts, each stop reason, the compile time);
+    ``groups``: :func:`identify`'s."""
     n = len(target)
-    states = _start(config.seed, n, problem.search.size, config.pso, target.astype(np.float32))
+    states = _started(config.seed, n, problem.search.size, config.pso, target.astype(np.float32), groups)
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
     bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
               + (f" × {problem.rows} recordings" if problem.lay else ""))
-    if isinstance(problem.engine, rollout.TraceableEngine):
+    parts = None
+    if not isinstance(problem.engine, rollout.TraceableEngine):
+        step, compile_s, note = _host_step(problem, config.pso, signals_rows), 0.0, ""
+    elif problem.lay is None and problem.rows == n > 1 and config.repeats == 1 and config.restart_factor is None:
+        parts = _Parts(problem, config.pso, n, _devices(problem.engine))  # its steps compile as they come
+        step, compile_s, note = None, 0.0, "the step compiles on its first call"
+    else:
         step, compile_s = _traceable_step(problem, config.pso, states)
         note = f"compiled in {compile_s:.1f} s" if compile_s else "compiled before"
-    else:
-        step, compile_s, note = _host_step(problem, config.pso, signals_rows), 0.0, ""
     bar.running(note)
     search_run = _Search(config, floors, problem.search.size)
-    while not np.asarray(_done(states, config.pso)).all():
-        states = search_run.restart(step(states))
+    while not (done := np.asarray(_done(states, config.pso))).all():
+        states = search_run.restart(parts(states, ~done) if parts else step(states))
         bar.update(1, f"best J {float(search_run.history[-1][0].min()):.4g}")
+    compile_s += parts.compile_s if parts else 0.0
     reasons = np.asarray(_stop_reason(states, config.pso))
     stop = [pso_lib.STOP_REASONS[int(r)] for r in reasons]
     bar.close(f"stopped at {len(search_run.history)}/{config.pso.max_iterations}: "
