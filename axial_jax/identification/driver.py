@@ -104,9 +104,10 @@ _COMPILED = {}
 
 
 def _compiled_step(fitness_fn, pso_config, states, args):
-    """The compiled swarm step for these shapes, and its compile time (0 when cached)."""
+    """The compiled swarm step for these shapes and devices, and its compile time (0 when cached)."""
+    where = frozenset(states.x.devices()) if isinstance(states.x, jax.Array) else None
     key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape,
-           tuple(a.shape for a in jax.tree_util.tree_leaves(args)))
+           tuple(a.shape for a in jax.tree_util.tree_leaves(args)), where)
     if key in _COMPILED:
         return _COMPILED[key], 0.0
     start = time.perf_counter()
@@ -152,8 +153,7 @@ def _traceable_step(problem: _Problem, pso_config, states, xs=None, device=None)
     xs = engine.inputs(problem.signals) if xs is None else xs
     rows = problem.rows if xs[0].ndim == 1 else xs[0].shape[0]
     box = joint_lib.row_boxes(problem.search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
-    if device is not None:
-        xs, base, box, states = jax.device_put((xs, base, box, states), device)
+    xs, base, box, states = jax.device_put((xs, base, box, states), device)  # once, not at every call
     one = rollout.CandidateFitness(engine, problem.objective, pset.free, pset.gap_mm)
     fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if xs[0].ndim == 1 else RowFitness(one, rows)
     compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
@@ -168,17 +168,17 @@ COMPACT_SMALLEST = 0.25
 """The fewest swarms the loop steps, as a share of a device's part: each smaller size is one more compile."""
 
 _ON_DEVICE = weakref.WeakKeyDictionary()
-"""{engine: {device: the engine on that device alone}} (:func:`_one_device`)."""
+"""{engine: the engine with its batches on one device} (:func:`_one_device`)."""
 
 
-def _one_device(engine, device):
-    """``engine`` with its batches on ``device`` alone (one per engine and device, so its steps compile once)."""
-    clones = _ON_DEVICE.setdefault(engine, {})
-    if device not in clones:
+def _one_device(engine):
+    """``engine`` with its batches on one device, not laid over several: its programs run on the device
+    their inputs are on (one such engine per engine, so each program traces once for all devices)."""
+    if engine not in _ON_DEVICE:
         clone = copy.copy(engine)
-        clone.mesh, clone._compiled = sharding.mesh([device]), {}
-        clones[device] = clone
-    return clones[device]
+        clone.mesh, clone._compiled = sharding.mesh(list(engine.mesh.devices.flat)[:1]), {}
+        _ON_DEVICE[engine] = clone
+    return _ON_DEVICE[engine]
 
 
 def _devices(engine) -> list:
@@ -191,12 +191,12 @@ class _Parts:
     """The swarm step of a batch of one swarm per row, in parts, and of only the swarms still running.
 
     Over several host CPU devices (:func:`_devices`), each device steps its own consecutive part of the
-    swarms with the engine on it alone (:func:`_one_device`): the parts run side by side, one program each,
+    swarms, its inputs put there, with the engine on one device (:func:`_one_device`): the parts run side by side, one program each,
     where one batch laid over the devices would run one program split between them. In each part, once
     the swarms still running are at most :data:`COMPACT_BELOW` of those stepped, only they are stepped
     (padded with copies of one of them to a size that halves each time, down to :data:`COMPACT_SMALLEST`
-    of the part, and two rows): gathered with their rows' scan inputs, stepped by the step compiled for that size,
-    and put back. A stopped swarm's step leaves it as it is (but for its tell counter, which only the
+    of the part and two rows): gathered with their rows' scan inputs, stepped by the step compiled for
+    that size, and put back. A stopped swarm's step leaves it as it is (but for its tell counter, which only the
     stop test of a swarm at the iteration cap reads, and that swarm has passed it), and each swarm's step
     reads only its own state and row, so every swarm searches as in the one batch on one device, bit for
     bit; the stopped swarms' rollouts are no longer computed. ``compile_s``: the steps' compiles."""
@@ -217,8 +217,8 @@ class _Parts:
             live = rows[running[rows]]
             if not len(live):
                 continue
-            smallest = min(len(rows), max(2, math.ceil(COMPACT_SMALLEST * len(rows))))  # a 1-row step compiles
-            # otherwise (the row axis gone), to other roundings
+            # not one row: its step (the row axis gone) compiles to other roundings
+            smallest = min(len(rows), max(2, math.ceil(COMPACT_SMALLEST * len(rows))))
             while len(live) <= COMPACT_BELOW * self.size[i] and -(-self.size[i] // 2) >= smallest:
                 self.size[i] = -(-self.size[i] // 2)
             if self.size[i] == len(rows):
@@ -229,7 +229,7 @@ class _Parts:
             if self.pick[i] is None or not np.array_equal(pick, self.pick[i]):
                 problem = self.problem
                 if device is not None:
-                    problem = problem._replace(engine=_one_device(problem.engine, device))
+                    problem = problem._replace(engine=_one_device(problem.engine))
                 xs = tuple(a[pick] for a in self.xs)
                 self.step[i], compile_s = _traceable_step(problem, self.pso, part, xs, device)
                 self.pick[i], self.compile_s = pick, self.compile_s + compile_s
@@ -410,8 +410,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         context=_context(config, engine, scene, scene_config, refs, found),
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
-        devices = _devices(engine)  # one recording at a time: on one device, as the swarms' parts
-        _diagnosed(result, problem._replace(engine=_one_device(engine, devices[0])) if devices else problem, progress)
+        _diagnosed(result, problem, progress)
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
@@ -525,7 +524,10 @@ def _diagnosed(result: Result, problem: _Problem, progress):
     started = time.perf_counter()
     with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
         stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
-        diagnose(result, problem.engine, problem.pset, problem.base, problem.objective, stage)
+        devices = _devices(problem.engine)  # one recording at a time, each on one device, as the swarms' parts
+        engines = [(_one_device(problem.engine), d) for d in devices] or None
+        diagnose(result, engines[0][0] if engines else problem.engine, problem.pset, problem.base,
+                 problem.objective, stage, engines)
         stage.close("done")
     result.warnings.extend(identifiability_notes(result))
     missed = misfit_notes(result, problem.objective)
