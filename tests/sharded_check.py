@@ -8,6 +8,7 @@ import numpy as np
 
 from axial_jax.data.signals import signals_from_command
 from axial_jax.engines import rollout, twin
+from axial_jax.engines.reduced import ReducedEngine
 from axial_jax.identification import driver as identification
 from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, fitness, interaction
@@ -34,7 +35,17 @@ def main():
     config = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=4, fit_target=0.0), repeats=3)
     r1 = identification.identify(ref, scene, cfg, config, engine=one, progress=False)
     r4 = identification.identify(ref, scene, cfg, config, engine=four, progress=False)
+    # the patients' swarms: in parts over the devices (one program each), the stopped ones no longer stepped
+    refs = [twin.simulate(scene, cfg, protocol, 0.01, 0.005, seed=s, engine=one) for s in range(12)]
+    rc = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=10, stall_iterations=2), repeats=1)
+    p1, p4 = (identification.identify(refs, scene, cfg, rc, engine=ReducedEngine(scene, cfg.drive, devices=d),
+                                      progress=False, groups=2) for d in (1, 4))
+    parts_bitwise = all(np.array_equal(getattr(p1, a), getattr(p4, a))
+                        for a in ("estimates", "fitness", "iterations", "history_fitness"))
+    parts_bitwise &= all(np.array_equal(u1["ci95"], u4["ci95"]) for u1, u4 in zip(p1.uncertainty, p4.uncertainty))
     json.dump({
+        "parts_bitwise": bool(parts_bitwise),
+        "parts_iterations": p1.iterations.tolist(),
         "devices": len(jax.devices()),
         "fitness_max_rel_diff": float(np.max(np.abs(j1 - j4) / np.abs(j1))),
         "fitness_bitwise": bool(np.array_equal(j1, j4)),

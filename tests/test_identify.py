@@ -47,6 +47,23 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
         assert abs(table[name]["value"] + table[name]["to_minimum"] - truth) < 1e-3 * truth  # the step's end
 
 
+def test_groups_in_one_batch_search_as_each_group_alone(scene, scene_config, engine, reduced):
+    """identify's groups: each group's swarms as that group identified alone, bit for bit, also once the
+    stopped swarms are no longer stepped (the stall rule stops them at different iterations)."""
+    refs = [_reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=s) for s in range(6)]
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=12, stall_iterations=2), seed=4)
+    run = lambda refs, groups=1: identification.identify(refs, scene, scene_config, config, engine=reduced,
+                                                         progress=False, groups=groups)
+    both, alone = run(refs, 2), [run(refs[:3]), run(refs[3:])]
+    for name in ("estimates", "fitness", "iterations", "stop_reason"):
+        np.testing.assert_array_equal(getattr(both, name), np.concatenate([getattr(a, name) for a in alone]))
+    assert len(set(both.iterations.tolist())) > 1  # some stopped before others: the loop stepped fewer
+    for r in range(6):
+        np.testing.assert_array_equal(both.uncertainty[r]["ci95"], alone[r // 3].uncertainty[r % 3]["ci95"])
+    with pytest.raises(InputError, match="groups"):
+        run(refs, 4)
+
+
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
     ref = _reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=1)
     result = identification.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)

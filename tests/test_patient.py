@@ -132,7 +132,7 @@ def test_an_undetermined_patient_falls_back_to_the_nominal_k(monkeypatch, engine
 
     def failing(*args, **kwargs):
         result = original(*args, **kwargs)
-        result.estimates[0] = np.nan  # patient 0's swarm
+        result.estimates[::len(result.estimates) // kwargs.get("groups", 1)] = np.nan  # patient 0's swarm, each depth
         return result
 
     monkeypatch.setattr(patients.identify_lib, "identify", failing)

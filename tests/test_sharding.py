@@ -1,4 +1,5 @@
-"""Sharded batches over 4 host devices agree with one device (bit for bit), padding included."""
+"""Sharded batches over 4 host devices agree with one device (bit for bit), padding included; so do an
+identification's swarms split over them."""
 
 import json
 import os
@@ -22,6 +23,7 @@ def test_sharded_rollouts_and_identification_match_one_device():
     assert report["shapes"][0] == [7] and report["shapes"][1][0] == 7
     assert report["fitness_bitwise"] and report["traces_bitwise"]
     assert report["k_max_abs_diff"] == 0.0 and report["c_max_abs_diff"] == 0.0
+    assert report["parts_bitwise"], report["parts_iterations"]
 
 
 def test_device_choice_is_checked():

@@ -147,6 +147,7 @@ def check_batch(scene, experiment, depth_mm, rollouts):
 
 
 def run(args):
+    sharding.use_host_cores()  # before JAX starts: the patients' swarms and the punctures on every core
     if not 0 <= args.seed < 2**32:
         raise InputError(f"--seed must be in [0, 2**32), got {args.seed}")
     toml = common.load_toml(args.config)

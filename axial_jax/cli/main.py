@@ -74,9 +74,6 @@ def _run(commands, argv) -> int:
         if args.distributed:
             _distributed()
         compile_cache()
-        from axial_jax.engines import sharding  # JAX: imported with the command already
-
-        sharding.use_host_cores()
         status = args.func(args) or 0
         interrupt.check()
         return status

@@ -96,7 +96,8 @@ def use_host_cores(cores: int = None) -> int:
     """Before JAX starts its backends: one host CPU device per core (``jax_num_cpu_devices``; at most
     :data:`HOST_CORES_MAX`), so work on the host runs on every core, as on several accelerators (XLA runs a
     device's program on one thread): an identification's swarms (:func:`host_cores`) and, where the CPU
-    is the only platform, every engine's batches. Left as it is where JAX already started, or where the user set the CPU device count
+    is the only platform, every engine's batches (``axial-jax compensate`` calls it: its results are
+    those of one device, bit for bit; a batch laid over the devices by ``shard_map`` need not be). Left as it is where JAX already started, or where the user set the CPU device count
     (``XLA_FLAGS`` ``--xla_force_host_platform_device_count``, ``JAX_NUM_CPU_DEVICES``). Returns the CPU
     devices asked for (0: left as it is)."""
     import os

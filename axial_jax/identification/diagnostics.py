@@ -5,7 +5,6 @@ determines, and the warnings when it does not (a misfit, an undetermined paramet
 The functions take an identification's :class:`~axial_jax.identification.result.Result` (which uses them for
 its ``result.json`` and summary)."""
 
-import concurrent.futures
 import functools
 import math
 
@@ -129,28 +128,9 @@ def information(references, fits, objective: Objective, n_free: int) -> dict:
             "bic": n_free * math.log(n) + minus_two_log_l if ok else None}
 
 
-def _each(engines, fn, items):
-    """``fn(engine, item)`` of each item, the items dealt in turn to ``engines`` ((engine, device) pairs, one
-    thread each, its arrays made on its device: the devices work side by side); in order."""
-    if len(engines) == 1 or len(items) == 1:
-        return [fn(engines[0][0], item) for item in items]
-
-    def deal(k):
-        engine, device = engines[k]
-        with jax.default_device(device):  # thread-local: this thread's arrays and programs on its device
-            return {i: fn(engine, items[i]) for i in range(k, len(items), len(engines))}
-
-    with concurrent.futures.ThreadPoolExecutor(len(engines)) as pool:
-        done = {}
-        for part in pool.map(deal, range(len(engines))):
-            done.update(part)
-    return [done[i] for i in range(len(items))]
-
-
-def diagnose(result, engine, pset, base, objective, stage, engines=None):
+def diagnose(result, engine, pset, base, objective, stage):
     """A :class:`~axial_jax.identification.result.Result`'s fit to each recording, its information criteria, and the Gauss–Newton intervals at the best estimate
-    (a joint fit's over every recording at once). ``engines``: (engine, device) pairs the recordings of
-    fits one by one are dealt to, side by side (default ``engine`` alone)."""
+    (a joint fit's over every recording at once)."""
     refs, lay = result.references, result.layout
     if lay:
         theta = result.row_best(0)
@@ -160,15 +140,13 @@ def diagnose(result, engine, pset, base, objective, stage, engines=None):
         stage.update(1, "fit done")
         result.uncertainty = [joint_lib.intervals(engine, refs, pset, lay, base, objective, theta)]
     else:
-        engines = engines or [(engine, None)]
-        rows = list(enumerate(refs))
-        result.fits = _each(engines, lambda e, rr: fit_quality(e, rr[1], pset, base, objective,
-                                                                result.row_best(rr[0])), rows)
+        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
+                       for r, ref in enumerate(refs)]
         for ref, fit in zip(refs, result.fits):
             fit.update(information([ref], [fit], objective, pset.size))
         stage.update(1, "fit done")
-        result.uncertainty = _each(engines, lambda e, rr: uncertainty.at(e, rr[1], pset, base, objective,
-                                                                         result.row_best(rr[0])), rows)
+        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
+                              for r, ref in enumerate(refs)]
     stage.update(1)
 
 

@@ -207,8 +207,13 @@ class _Parts:
         self.parts = np.array_split(np.arange(n), len(self.devices))
         self.size = [len(p) for p in self.parts]
         self.pick, self.step = [None] * len(self.parts), [None] * len(self.parts)
-        self.xs = tuple(np.asarray(a) for a in problem.engine.inputs(problem.signals))
         self.compile_s = 0.0
+
+    def _inputs(self, rows):
+        """The scan inputs of ``rows`` (made from their signals: the batch's own are not kept)."""
+        sig = self.problem.signals
+        return self.problem.engine.inputs(sig._replace(**{f: getattr(sig, f)[rows] for f in sig._fields
+                                                         if np.ndim(getattr(sig, f)) == 2}))
 
     def __call__(self, states, running):
         host = jax.tree.map(np.asarray, states)
@@ -230,8 +235,7 @@ class _Parts:
                 problem = self.problem
                 if device is not None:
                     problem = problem._replace(engine=_one_device(problem.engine))
-                xs = tuple(a[pick] for a in self.xs)
-                self.step[i], compile_s = _traceable_step(problem, self.pso, part, xs, device)
+                self.step[i], compile_s = _traceable_step(problem, self.pso, part, self._inputs(pick), device)
                 self.pick[i], self.compile_s = pick, self.compile_s + compile_s
             if device is not None:
                 part = jax.device_put(part, device)
@@ -524,10 +528,9 @@ def _diagnosed(result: Result, problem: _Problem, progress):
     started = time.perf_counter()
     with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
         stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
-        devices = _devices(problem.engine)  # one recording at a time, each on one device, as the swarms' parts
-        engines = [(_one_device(problem.engine), d) for d in devices] or None
-        diagnose(result, engines[0][0] if engines else problem.engine, problem.pset, problem.base,
-                 problem.objective, stage, engines)
+        engine = _one_device(problem.engine) if _devices(problem.engine) else problem.engine
+        diagnose(result, engine, problem.pset, problem.base, problem.objective, stage)  # one recording at a
+        # time: on one device, as the swarms' parts
         stage.close("done")
     result.warnings.extend(identifiability_notes(result))
     missed = misfit_notes(result, problem.objective)
