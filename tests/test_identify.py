@@ -69,7 +69,9 @@ def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, eng
     result = identification.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
     k_err, c_err = _errors(result)
     assert k_err < 0.05 and c_err < 0.05
-    assert result.compile_s == 0.0  # the step compiled for the noise-free test is reused
+    again = identification.identify(_reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=2),
+                                    scene, scene_config, CONFIG, engine=engine, progress=False)
+    assert again.compile_s == 0.0  # another recording of the same shape reuses the compiled step
 
 
 def test_identify_recording_compiles_the_swarm_while_the_reference_is_recorded(scene, scene_config, engine, reduced):
