@@ -119,7 +119,8 @@ def _safe_norm(vel, xp=jnp):
 
 
 def bristle_step(z, vel, dt, fc, fs, vs, sigma0, xp=jnp):
-    """Advance the bristle state exactly over dt at constant velocity.
+    """Advance the bristle state exactly over dt at constant velocity (an inner-loop kernel: the state, the
+    velocity, the step and the Stribeck levels as plain arrays).
 
     With ``a = σ0·|v|/g(|v|)``: ``z ← z·e^(−a·dt) + v·(1 − e^(−a·dt))/a``.
     Returns the new state and its mean rate over the step.

@@ -212,7 +212,8 @@ def tissue_force(frc: Force, tissue_velocity):
 
 
 def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
-    """Advance the interaction by one step.
+    """Advance the interaction by one step (the engines' inner loop: each argument is one of the step's
+    kinematic quantities, so they stay plain positional arrays rather than a record built every step).
 
     Args:
       p: physical parameters.
