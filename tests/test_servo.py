@@ -116,3 +116,17 @@ def test_summaries_are_the_traces_at_every_length(servo, scene, scene_config):
         tr = servo.traces(p, signals)
         np.testing.assert_array_equal(x * 1e3, tr.x_mm[np.arange(n), index])
         np.testing.assert_array_equal(peak, np.abs(tr.force_N).max(1))
+
+
+def test_summary_chunks_are_small_on_a_cpu_and_fill_an_accelerator():
+    from types import SimpleNamespace
+
+    from axial_jax.engines import rollout
+
+    cpu, gpu = [SimpleNamespace(platform="cpu")] * 2, [SimpleNamespace(platform="gpu")]
+    assert rollout.summary_chunk(cpu, 1890, 12_132) == rollout.SUMMARY_CHUNK
+    assert rollout.summary_chunk(cpu, 10, 12_132) == 10
+    assert rollout.summary_chunk(gpu, 1890, 12_132) == 1890  # all of them: 1.5 GB of steps
+    held = rollout.summary_chunk(gpu, 10 ** 6, 12_132) * 12_132 * 64
+    assert rollout.ACCELERATOR_SUMMARY_BYTES - 12_132 * 64 < held <= rollout.ACCELERATOR_SUMMARY_BYTES
+    assert rollout.summary_chunk(gpu, 10 ** 6, 10 ** 9) == rollout.SUMMARY_CHUNK  # never fewer

@@ -272,7 +272,20 @@ def quick_compile_options():
 
 
 SUMMARY_CHUNK = 32
-"""Rollouts whose per-step outputs :meth:`Batched.summaries` holds at once."""
+"""Rollouts whose per-step outputs :meth:`Batched.summaries` holds at once on a CPU."""
+
+ACCELERATOR_SUMMARY_BYTES = 2 ** 31
+"""… and the per-step outputs it may hold at once on an accelerator, where a chunk of 32 would leave the
+device idle between thousands of small sequential scans."""
+
+
+def summary_chunk(devices, n: int, steps: int) -> int:
+    """Rollouts per chunk of :meth:`Batched.summaries`: :data:`SUMMARY_CHUNK` on CPUs, else as many as
+    :data:`ACCELERATOR_SUMMARY_BYTES` of recorded steps allow (never fewer, never more than ``n``)."""
+    if all(d.platform == "cpu" for d in devices):
+        return min(SUMMARY_CHUNK, n)
+    fit = ACCELERATOR_SUMMARY_BYTES // max(steps * sharding.TRACE_STEP_BYTES, 1)
+    return min(max(SUMMARY_CHUNK, fit), n)
 
 
 def _chunked(tree, chunk: int):
@@ -330,7 +343,7 @@ class Batched:
         """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
         :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
         time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
-        :meth:`traces` holds the whole batch's). The scan inputs are made on the device, a chunk at a time,
+        :meth:`traces` holds the whole batch's; :func:`summary_chunk`). The scan inputs are made on the device, a chunk at a time,
         from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
         self.check_mode(False)
         weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
@@ -355,7 +368,8 @@ class Batched:
         shared = [None if i in rows else a for i, a in enumerate(arrays)]
         per_row = tuple(arrays[i] for i in rows)
         args = (interaction.broadcast(params, n, xp=np), per_row, controller_state, np.asarray(index))
-        out = self._compiled[key](shared, _chunked(args, min(SUMMARY_CHUNK, n)))
+        chunk = summary_chunk(self.mesh.devices.flat, n, arrays[0].shape[-1])
+        out = self._compiled[key](shared, _chunked(args, chunk))
         return jax.tree_util.tree_map(lambda a: np.asarray(a[:n]), out)
 
     def traces(self, params, signals, prescribed=False, controller=None, controller_state=None) -> Trace:
