@@ -1,6 +1,18 @@
-"""JAX's persistent compilation cache, shared by the command line, the benchmarks and the notebooks."""
+"""The persistent caches, shared by the command line, the benchmarks and the notebooks: JAX's compiled
+programs, and the twin's noise-free references (:mod:`axial_jax.engines.twin`) beside them."""
 
+import functools
+import hashlib
 import os
+from pathlib import Path
+
+DEFAULT = os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax")
+"""The compile cache's directory where ``AXIAL_JAX_CACHE`` is not set."""
+
+
+def directory():
+    """The compile cache's directory: ``AXIAL_JAX_CACHE``, else the default; None where it is empty."""
+    return os.environ.get("AXIAL_JAX_CACHE", DEFAULT) or None
 
 
 def compile_cache():
@@ -8,8 +20,32 @@ def compile_cache():
     the compiles."""
     import jax
 
-    path = os.environ.get("AXIAL_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "axial_jax", "jax"))
+    path = directory()
     if path:
         jax.config.update("jax_compilation_cache_dir", path)
         # every compile, also the small ones: uncached, each costs a process about 50 ms
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+def twin_directory():
+    """Where the twin's references are cached: ``twin/`` in the compile cache's directory. That is
+    ``AXIAL_JAX_CACHE`` where it is set (empty: no cache), else the directory JAX's compile cache was given
+    in this process (:func:`compile_cache`, as the command line does); None for no cache. A library user who
+    turned no cache on writes none."""
+    path = os.environ.get("AXIAL_JAX_CACHE")
+    if path is None:
+        import jax
+
+        path = jax.config.jax_compilation_cache_dir
+    return os.path.join(path, "twin") if path else None
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of the package's own source (every ``.py`` file, by path and content): a cached result made by
+    other code is never taken for this code's."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()

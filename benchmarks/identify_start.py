@@ -1,0 +1,88 @@
+"""Where the default ``axial-jax identify`` spends its wall time (issue 27: the whole process ≤ 5 s on a
+2-core CPU with warm caches).
+
+    python benchmarks/identify_start.py [--out DIR] [--repeats N] [--process N]
+
+In this process: the imports (the command's module, and with it JAX, MuJoCo, MJX), the twin reference
+(:func:`axial_jax.engines.twin.simulate`), the swarm's compile (overlapped with the reference, on another
+thread), the identification (swarm, intervals) and the writes (result.json, history.npz, fit.csv, figures),
+each timed by wrapping the function the command calls. With ``--process N``, also N whole processes of
+``python -m axial_jax identify --quiet`` timed from outside (interpreter start and teardown included). Run it
+twice: the first run fills the caches (``AXIAL_JAX_CACHE``), the second shows the warm start.
+"""
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+START = time.perf_counter()
+
+
+def _timed(owner, name, phases, label):
+    """``owner.name`` wrapped to add its wall time to ``phases[label]``."""
+    inner = getattr(owner, name)
+
+    def wrapper(*a, **k):
+        t = time.perf_counter()
+        try:
+            return inner(*a, **k)
+        finally:
+            phases[label] = phases.get(label, 0.0) + time.perf_counter() - t
+
+    setattr(owner, name, wrapper)
+
+
+def in_process(out) -> dict:
+    """The default command run here once, its phases' wall times (s)."""
+    phases = {}
+    t = time.perf_counter()
+    from axial_jax.cli import identify  # noqa: F401  (what ``main`` imports for the command)
+    from axial_jax.cli import main
+    phases["imports"] = time.perf_counter() - t
+    from axial_jax.engines import twin
+    from axial_jax.identification import driver
+    from axial_jax.identification.result import Result
+
+    _timed(twin, "simulate", phases, "twin reference")
+    _timed(driver, "compile_ahead", phases, "swarm compile (overlapped)")
+    _timed(driver, "identify", phases, "swarm + intervals")
+    _timed(Result, "save", phases, "writes + figures")
+    t = time.perf_counter()
+    status = main.main(["identify", "--quiet", "--out", out])
+    phases["command"] = time.perf_counter() - t
+    assert status == 0, status
+    return phases
+
+
+def whole_processes(n, out) -> list:
+    """Wall times (s) of ``n`` whole processes of the default command."""
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "axial_jax", "identify", "--quiet", "--out", out], check=True,
+                       stdout=subprocess.DEVNULL)
+        times.append(time.perf_counter() - t)
+    return times
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default=None, help="result directory (default: a temporary one)")
+    p.add_argument("--process", type=int, default=0, help="also time N whole processes")
+    args = p.parse_args()
+    out = args.out or tempfile.mkdtemp(prefix="identify_start_")
+    phases = in_process(out)
+    print(f"cache: {os.environ.get('AXIAL_JAX_CACHE', '(default ~/.cache/axial_jax/jax)')!r}")
+    for name, s in phases.items():
+        print(f"  {name:28s} {s:6.2f} s")
+    print(f"  {'in-process total':28s} {time.perf_counter() - START:6.2f} s")
+    if args.process:
+        times = whole_processes(args.process, out)
+        print("whole processes: " + ", ".join(f"{s:.2f}" for s in times) + f" s (min {min(times):.2f})")
+
+
+if __name__ == "__main__":
+    main()
