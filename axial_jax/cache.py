@@ -27,17 +27,46 @@ def compile_cache():
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
-def twin_directory():
-    """Where the twin's references are cached: ``twin/`` in the compile cache's directory. That is
-    ``AXIAL_JAX_CACHE`` where it is set (empty: no cache), else the directory JAX's compile cache was given
-    in this process (:func:`compile_cache`, as the command line does); None for no cache. A library user who
-    turned no cache on writes none."""
+def entries(kind: str):
+    """Where the package caches its own results of ``kind`` (``twin``: the twin's references, ``mjx_data``: the
+    size of a model's MJX data): that folder in the compile cache's directory. That is ``AXIAL_JAX_CACHE``
+    where it is set (empty: no cache), else the directory JAX's compile cache was given in this process
+    (:func:`compile_cache`, as the command line does); None for no cache. A library user who turned no cache
+    on writes none."""
     path = os.environ.get("AXIAL_JAX_CACHE")
     if path is None:
         import jax
 
         path = jax.config.jax_compilation_cache_dir
-    return os.path.join(path, "twin") if path else None
+    return os.path.join(path, kind) if path else None
+
+
+def twin_directory():
+    """Where the twin's references are cached (:func:`entries` ``twin``), or None."""
+    return entries("twin")
+
+
+def store(folder, name, write):
+    """A cache entry ``folder/name`` written atomically by ``write(file)`` (into a temporary file in ``folder``,
+    then renamed, readable by all as the compile cache's files are); a cache that cannot be written is no
+    error, and no partial entry is left."""
+    import tempfile
+
+    tmp = None
+    try:
+        os.makedirs(folder, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".tmp-", suffix=os.path.splitext(name)[1],
+                                         delete=False) as f:
+            tmp = f.name
+            write(f)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, os.path.join(folder, name))
+    except OSError:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 @functools.cache
@@ -49,3 +78,13 @@ def source_digest() -> str:
     for path in sorted(root.rglob("*.py")):
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+def model_digest(model) -> str:
+    """SHA-256 of a compiled MjModel (MuJoCo's binary of it: every array and option the model holds)."""
+    import mujoco
+    import numpy as np
+
+    buf = np.zeros(mujoco.mj_sizeModel(model), np.uint8)
+    mujoco.mj_saveModel(model, None, buf)
+    return hashlib.sha256(buf.tobytes()).hexdigest()

@@ -133,3 +133,30 @@ def test_an_empty_cache_setting_turns_it_off(monkeypatch, tmp_path, scene, scene
         jax.config.update("jax_compilation_cache_dir", before)
     monkeypatch.setenv("AXIAL_JAX_CACHE", str(tmp_path))
     assert cache.twin_directory() == os.path.join(str(tmp_path), "twin")
+
+
+def test_the_mjx_data_size_is_cached_and_a_broken_entry_measured_afresh(monkeypatch, tmp_path, scene):
+    from axial_jax.engines import sharding
+
+    monkeypatch.setattr(sharding, "_DATA_BYTES", {})
+    monkeypatch.setenv("AXIAL_JAX_CACHE", "")
+    measured = sharding.data_bytes(scene.model)
+    monkeypatch.setenv("AXIAL_JAX_CACHE", str(tmp_path))
+    for damage in (None, b"{not json", b'{"bytes": -3}', b'{"bytes": true}'):
+        monkeypatch.setattr(sharding, "_DATA_BYTES", {})
+        if damage is not None:
+            (entry,) = (tmp_path / "mjx_data").iterdir()
+            entry.write_bytes(damage)
+        assert sharding.data_bytes(scene.model) == measured
+    monkeypatch.setattr(sharding, "_DATA_BYTES", {})
+    monkeypatch.setattr(sharding.jax, "eval_shape", lambda *a: pytest.fail("a hit measures nothing"))
+    assert sharding.data_bytes(scene.model) == measured
+
+
+def test_the_command_line_imports_no_mjx_until_it_runs_it():
+    import subprocess
+    import sys
+
+    code = ("import sys, axial_jax.cli.identify, axial_jax.engines.reduced, axial_jax.engines.twin; "
+            "assert 'mujoco.mjx' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)

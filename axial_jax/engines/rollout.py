@@ -25,10 +25,9 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from axial_jax.data.signals import Measurement, Signals, Trace, neighbours, step_inputs, trace_from_si
-from axial_jax.engines import sharding
+from axial_jax.engines import load_mjx, sharding
 from axial_jax.errors import InputError
 from axial_jax.model import drive as drive_lib
 from axial_jax.model import fitness as fitness_lib
@@ -217,7 +216,7 @@ class ConstantSolves:
 
     def acceleration(self, m, d):
         """``mjx.fwd_acceleration`` with the solve by M0 as a product with its constant inverse."""
-        qfrc_applied = d.qfrc_applied + mjx.xfrc_accumulate(m, d)
+        qfrc_applied = d.qfrc_applied + load_mjx().xfrc_accumulate(m, d)
         qfrc_smooth = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + qfrc_applied
         return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_matvec(self.inverse, qfrc_smooth))
 
@@ -237,17 +236,30 @@ def _actuator_velocity(m, d):
     return d.tree_replace({"_impl.actuator_velocity": d._impl.actuator_moment @ d.qvel})
 
 
-LEAN_FORWARD = (("kinematics", mjx.kinematics), ("com_pos", mjx.com_pos), ("transmission", mjx.transmission),
-                ("sensor_pos", mjx.sensor_pos), ("actuator_velocity", _actuator_velocity), ("com_vel", mjx.com_vel),
-                ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation))
-"""The stages of :func:`lean_forward` before the acceleration, each under its own name in profiles."""
+def lean_forward_stages() -> tuple:
+    """The stages of :func:`lean_forward` before the acceleration, each under its own name in profiles."""
+    mjx = load_mjx()
+    return (("kinematics", mjx.kinematics), ("com_pos", mjx.com_pos), ("transmission", mjx.transmission),
+            ("sensor_pos", mjx.sensor_pos), ("actuator_velocity", _actuator_velocity), ("com_vel", mjx.com_vel),
+            ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation))
 
 
-def lean_forward(m, d, acceleration=mjx.fwd_acceleration):
+def __getattr__(name):
+    """``LEAN_FORWARD`` (:func:`lean_forward_stages`) and ``mjx``, made on first use: importing this module
+    imports no MJX (:func:`axial_jax.engines.load_mjx`)."""
+    if name == "LEAN_FORWARD":
+        return lean_forward_stages()
+    if name == "mjx":
+        return load_mjx()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def lean_forward(m, d, acceleration=None):
     """``mjx.forward`` less what :func:`constant_inertia` makes constant: the inertia and its factor
     and the (vanishing) bias forces stay as the initial data computed them. ``acceleration``: the
-    last stage (MJX's solve, or :meth:`ConstantSolves.acceleration`)."""
-    for name, stage in LEAN_FORWARD + (("fwd_acceleration", acceleration),):
+    last stage (MJX's solve, the default, or :meth:`ConstantSolves.acceleration`)."""
+    acceleration = acceleration or load_mjx().fwd_acceleration
+    for name, stage in lean_forward_stages() + (("fwd_acceleration", acceleration),):
         with jax.named_scope(name):
             d = stage(m, d)
     return d.replace(qacc=d.qacc_smooth)
@@ -381,6 +393,7 @@ class MjxEngine(Batched):
         wherever its premises hold; True: required; False: MJX's, e.g. to compare); ``quick_compile``: as
         :class:`Batched`."""
         super().__init__(scene, drive, devices, quick_compile)
+        mjx = load_mjx()
         model = scene.tuned_model(drive)
         if lean is None:
             lean = constant_inertia(model)
@@ -425,6 +438,7 @@ class MjxEngine(Batched):
 
     def _step(self, objective, prescribed, record, controller):
         """One timestep of one puncture, ``(carry, inp, m, p) -> (carry, outputs if record)``."""
+        mjx = load_mjx()
         s, dt = self.scene, self.scene.dt
         fq, fv, rq, rv, tq, tv, needle, tissue = s.step_addresses
         lo, hi = s.feed_range

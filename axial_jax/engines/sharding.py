@@ -15,7 +15,9 @@ A batch too large for the devices' memory is refused before anything is allocate
 (:func:`check_batch`), with the numbers, instead of failing in XLA after the compile.
 """
 
+import hashlib
 import math
+import os
 
 import jax
 import numpy as np
@@ -49,10 +51,50 @@ def device_name() -> str:
 
 def rollout_bytes(model, steps=0) -> int:
     """Bytes one rollout holds at least: its ``mjx.Data`` (measured) and ``steps`` recorded steps."""
-    from mujoco import mjx
+    return data_bytes(model) + steps * TRACE_STEP_BYTES
 
-    data = jax.eval_shape(lambda: mjx.make_data(model))  # shapes only: nothing runs or compiles
-    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree_util.tree_leaves(data)) + steps * TRACE_STEP_BYTES
+
+_DATA_BYTES = {}
+
+
+def data_bytes(model) -> int:
+    """Bytes of the model's ``mjx.Data``, measured by its shapes; kept on disk beside the compile cache
+    (:func:`axial_jax.cache.entries`), so a command that runs no MJX does not import it (a second)."""
+    import json
+
+    from axial_jax import cache
+
+    key = hashlib.sha256("\n".join((
+        "mjx data bytes 1", cache.model_digest(model), cache.source_digest(), f"jax {jax.__version__}",
+        f"mujoco {_mujoco_version()}", f"x64 {bool(jax.config.jax_enable_x64)}")).encode()).hexdigest()
+    if key in _DATA_BYTES:
+        return _DATA_BYTES[key]
+    folder = cache.entries("mjx_data")
+    found = None
+    if folder is not None:
+        try:
+            with open(os.path.join(folder, key + ".json")) as f:
+                found = json.load(f)["bytes"]
+        except Exception:  # none yet, unreadable or corrupt: measured afresh
+            found = None
+        if isinstance(found, bool) or not isinstance(found, int) or found <= 0:
+            found = None
+    if found is None:
+        from axial_jax.engines import load_mjx
+
+        mjx = load_mjx()
+        data = jax.eval_shape(lambda: mjx.make_data(model))  # shapes only: nothing runs or compiles
+        found = sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree_util.tree_leaves(data))
+        if folder is not None:
+            cache.store(folder, key + ".json", lambda f: f.write(json.dumps({"bytes": found}).encode()))
+    _DATA_BYTES[key] = found
+    return found
+
+
+def _mujoco_version():
+    import mujoco
+
+    return mujoco.__version__
 
 
 def check_batch(n_rollouts: int, bytes_per_rollout: int):

@@ -9,7 +9,6 @@ puncture is the computed one bit for bit; the noise is drawn after the cache, so
 import hashlib
 import os
 import platform
-import tempfile
 
 import numpy as np
 
@@ -80,8 +79,6 @@ def key(scene: Scene, config: Config, protocol: drive.Protocol) -> str:
     import jaxlib
     import mujoco
 
-    model = np.zeros(mujoco.mj_sizeModel(scene.model), np.uint8)
-    mujoco.mj_saveModel(scene.model, None, model)
     try:
         scene_file = hashlib.sha256(scene.path.read_bytes()).hexdigest()
     except OSError:
@@ -91,7 +88,7 @@ def key(scene: Scene, config: Config, protocol: drive.Protocol) -> str:
              f"mujoco {mujoco.__version__}", f"numpy {np.__version__}", f"x64 {bool(jax.config.jax_enable_x64)}",
              f"host {platform.machine()} {host.platform if host else None} {host.device_kind if host else None}",
              f"XLA_FLAGS {os.environ.get('XLA_FLAGS', '')}", "engine MjxEngine host quick_compile",
-             f"model {hashlib.sha256(model.tobytes()).hexdigest()}", f"file {scene_file}",
+             f"model {cache.model_digest(scene.model)}", f"file {scene_file}",
              f"config {config!r}", f"protocol {protocol!r}")
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
@@ -109,25 +106,6 @@ def _load(path, steps):
     return rows
 
 
-def _store(folder, path, rows):
-    """``rows`` written to ``path`` atomically (a temporary file in ``folder``, then renamed); a cache that
-    cannot be written is no error."""
-    tmp = None
-    try:
-        os.makedirs(folder, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=folder, prefix=".tmp-", suffix=".npz", delete=False) as f:
-            tmp = f.name
-            np.savez(f, **rows)
-        os.chmod(tmp, 0o644)  # readable as the compile cache's files are
-        os.replace(tmp, path)
-    except OSError:
-        if tmp is not None:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-
-
 def _cached(scene, config, protocol) -> dict:
     """The noise-free MJX puncture's channels, from the cache where it holds them, else computed (and cached)."""
     folder = cache.twin_directory()
@@ -137,5 +115,5 @@ def _cached(scene, config, protocol) -> dict:
     rows = _load(path, len(drive.command(protocol, scene.gap_mm, scene.dt).t))
     if rows is None:
         rows = _rows(_traces(scene, config, protocol))
-        _store(folder, path, rows)
+        cache.store(folder, os.path.basename(path), lambda f: np.savez(f, **rows))
     return rows
