@@ -1,10 +1,10 @@
 """Where the default ``axial-jax identify`` spends its wall time (issue 27: the whole process ≤ 5 s on a
 2-core CPU with warm caches).
 
-    python benchmarks/identify_start.py [--out DIR] [--repeats N] [--process N]
+    python benchmarks/identify_start.py [--out DIR] [--process N]
 
-In this process: the imports (the command's module, and with it JAX, MuJoCo, MJX), the twin reference
-(:func:`axial_jax.engines.twin.simulate`), the swarm's compile (overlapped with the reference, on another
+In this process: the library's imports (JAX, MuJoCo), then the command as ``python -m axial_jax`` runs it,
+and in it the twin reference (:func:`axial_jax.engines.twin.simulate`), the swarm's compile (overlapped with the reference, on another
 thread), the identification (swarm, intervals) and the writes (result.json, history.npz, fit.csv, figures),
 each timed by wrapping the function the command calls. With ``--process N``, also N whole processes of
 ``python -m axial_jax identify --quiet`` timed from outside (interpreter start and teardown included). Run it
@@ -13,6 +13,7 @@ twice: the first run fills the caches (``AXIAL_JAX_CACHE``), the second shows th
 
 import argparse
 import os
+import runpy
 import subprocess
 import sys
 import tempfile
@@ -39,9 +40,6 @@ def in_process(out) -> dict:
     """The default command run here once, its phases' wall times (s)."""
     phases = {}
     t = time.perf_counter()
-    from axial_jax.cli import identify  # noqa: F401  (what ``main`` imports for the command)
-    from axial_jax.cli import main
-    phases["imports"] = time.perf_counter() - t
     from axial_jax.engines import twin
     from axial_jax.identification import driver
     from axial_jax.identification.result import Result
@@ -50,10 +48,14 @@ def in_process(out) -> dict:
     _timed(driver, "compile_ahead", phases, "swarm compile (overlapped)")
     _timed(driver, "identify", phases, "swarm + intervals")
     _timed(Result, "save", phases, "writes + figures")
+    phases["imports (the library's)"] = time.perf_counter() - t
     t = time.perf_counter()
-    status = main.main(["identify", "--quiet", "--out", out])
+    sys.argv = ["axial-jax", "identify", "--quiet", "--out", out]
+    try:  # the command as ``python -m axial_jax`` runs it: its public entry, not the command line's modules
+        runpy.run_module("axial_jax", run_name="__main__")
+    except SystemExit as stop:
+        assert not stop.code, stop.code
     phases["command"] = time.perf_counter() - t
-    assert status == 0, status
     return phases
 
 
