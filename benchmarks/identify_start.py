@@ -8,7 +8,8 @@ in it the twin reference (:func:`axial_jax.engines.twin.simulate`), the swarm's 
 reference, on another thread), the identification (swarm, intervals) and the writes (result.json, history.npz,
 fit.csv, figures), each timed by wrapping the function the command calls. With ``--process N``, also N whole
 processes of ``python -m axial_jax identify --quiet`` timed from outside (interpreter start and teardown
-included). Run it twice: the first run fills the caches (``AXIAL_JAX_CACHE``), the second shows the warm start.
+included). Run it twice: the first run fills the caches (``AXIAL_JAX_CACHE``), the second shows the warm
+start.
 """
 
 import argparse
