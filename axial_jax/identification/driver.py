@@ -371,13 +371,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     one it would have had there (the loop runs until the last group's swarms stop; a stopped swarm
     stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
-    refs = [references] if isinstance(references, Reference) else list(references)
-    if not refs:
-        raise InputError("identify needs at least one reference")
-    if not isinstance(groups, int) or groups < 1 or len(refs) % groups:
-        raise InputError(f"groups must be a positive integer dividing the {len(refs)} reference(s), got {groups!r}")
-    if groups > 1 and (config.joint or config.restart_factor is not None):
-        raise InputError("groups identify each group's references alone: not with a joint fit or restarts")
+    refs = _references(references, config, groups)
     found = {}
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
@@ -429,6 +423,19 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     for note in notes:
         warnings.warn(note, stacklevel=2)
     return result
+
+
+def _references(references, config: IdentifyConfig, groups) -> list:
+    """:func:`identify`'s references as a list, refused in one line where there are none or ``groups``
+    cannot split them."""
+    refs = [references] if isinstance(references, Reference) else list(references)
+    if not refs:
+        raise InputError("identify needs at least one reference")
+    if not isinstance(groups, int) or groups < 1 or len(refs) % groups:
+        raise InputError(f"groups must be a positive integer dividing the {len(refs)} reference(s), got {groups!r}")
+    if groups > 1 and (config.joint or config.restart_factor is not None):
+        raise InputError("groups identify each group's references alone: not with a joint fit or restarts")
+    return refs
 
 
 def _force_only(refs, scene: Scene, pset) -> bool:
