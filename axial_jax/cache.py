@@ -80,6 +80,19 @@ def source_digest() -> str:
     return h.hexdigest()
 
 
+def digest(*parts) -> str:
+    """SHA-256 (hex) of a cached result's ``parts`` together with what any result depends on: the package's
+    source and the versions of JAX, jaxlib, MuJoCo and NumPy, and the float width."""
+    import jax
+    import jaxlib
+    import mujoco
+    import numpy as np
+
+    common = (source_digest(), f"jax {jax.__version__}", f"jaxlib {jaxlib.__version__}",
+              f"mujoco {mujoco.__version__}", f"numpy {np.__version__}", f"x64 {bool(jax.config.jax_enable_x64)}")
+    return hashlib.sha256("\n".join(map(str, (*parts, *common))).encode()).hexdigest()
+
+
 def model_digest(model) -> str:
     """SHA-256 of a compiled MjModel (MuJoCo's binary of it: every array and option the model holds)."""
     import mujoco

@@ -15,7 +15,6 @@ A batch too large for the devices' memory is refused before anything is allocate
 (:func:`check_batch`), with the numbers, instead of failing in XLA after the compile.
 """
 
-import hashlib
 import math
 import os
 
@@ -64,9 +63,7 @@ def data_bytes(model) -> int:
 
     from axial_jax import cache
 
-    key = hashlib.sha256("\n".join((
-        "mjx data bytes 1", cache.model_digest(model), cache.source_digest(), f"jax {jax.__version__}",
-        f"mujoco {_mujoco_version()}", f"x64 {bool(jax.config.jax_enable_x64)}")).encode()).hexdigest()
+    key = cache.digest("mjx data bytes 1", cache.model_digest(model))
     if key in _DATA_BYTES:
         return _DATA_BYTES[key]
     folder = cache.entries("mjx_data")
@@ -89,12 +86,6 @@ def data_bytes(model) -> int:
             cache.store(folder, key + ".json", lambda f: f.write(json.dumps({"bytes": found}).encode()))
     _DATA_BYTES[key] = found
     return found
-
-
-def _mujoco_version():
-    import mujoco
-
-    return mujoco.__version__
 
 
 def check_batch(n_rollouts: int, bytes_per_rollout: int):
@@ -142,8 +133,6 @@ def use_host_cores(cores: int = None) -> int:
     those of one device, bit for bit; a batch laid over the devices by ``shard_map`` need not be). Left as it is where JAX already started, or where the user set the CPU device count
     (``XLA_FLAGS`` ``--xla_force_host_platform_device_count``, ``JAX_NUM_CPU_DEVICES``). Returns the CPU
     devices asked for (0: left as it is)."""
-    import os
-
     from jax._src import xla_bridge
 
     if (xla_bridge.backends_are_initialized() or "xla_force_host_platform_device_count" in os.environ.get(

@@ -75,22 +75,16 @@ def _rows(tr) -> dict:
 
 def key(scene: Scene, config: Config, protocol: drive.Protocol) -> str:
     """The cache key (SHA-256, hex) of the noise-free MJX puncture of ``protocol`` on ``scene`` with ``config``."""
-    import jax
-    import jaxlib
-    import mujoco
-
     try:
         scene_file = hashlib.sha256(scene.path.read_bytes()).hexdigest()
     except OSError:
         scene_file = "unreadable"
     host = sharding.host()
-    parts = (KEY_VERSION, cache.source_digest(), f"jax {jax.__version__}", f"jaxlib {jaxlib.__version__}",
-             f"mujoco {mujoco.__version__}", f"numpy {np.__version__}", f"x64 {bool(jax.config.jax_enable_x64)}",
-             f"host {platform.machine()} {host.platform if host else None} {host.device_kind if host else None}",
-             f"XLA_FLAGS {os.environ.get('XLA_FLAGS', '')}", "engine MjxEngine host quick_compile",
-             f"model {cache.model_digest(scene.model)}", f"file {scene_file}",
-             f"config {config!r}", f"protocol {protocol!r}")
-    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+    device = f"{host.platform} {host.device_kind}" if host else "None None"
+    return cache.digest(KEY_VERSION, f"host {platform.machine()} {device}",
+                        f"XLA_FLAGS {os.environ.get('XLA_FLAGS', '')}", "engine MjxEngine host quick_compile",
+                        f"model {cache.model_digest(scene.model)}", f"file {scene_file}",
+                        f"config {config!r}", f"protocol {protocol!r}")
 
 
 def _load(path, steps):
@@ -112,7 +106,7 @@ def _cached(scene, config, protocol) -> dict:
     if folder is None:
         return _rows(_traces(scene, config, protocol))
     path = os.path.join(folder, key(scene, config, protocol) + ".npz")
-    rows = _load(path, len(drive.command(protocol, scene.gap_mm, scene.dt).t))
+    rows = _load(path, drive.steps(protocol, scene.gap_mm, scene.dt))
     if rows is None:
         rows = _rows(_traces(scene, config, protocol))
         cache.store(folder, os.path.basename(path), lambda f: np.savez(f, **rows))
