@@ -244,16 +244,6 @@ def lean_forward_stages() -> tuple:
             ("passive", mjx.passive), ("fwd_actuation", mjx.fwd_actuation))
 
 
-def __getattr__(name):
-    """``LEAN_FORWARD`` (:func:`lean_forward_stages`) and ``mjx``, made on first use: importing this module
-    imports no MJX (:func:`axial_jax.engines.load_mjx`)."""
-    if name == "LEAN_FORWARD":
-        return lean_forward_stages()
-    if name == "mjx":
-        return load_mjx()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def lean_forward(m, d, acceleration=None):
     """``mjx.forward`` less what :func:`constant_inertia` makes constant: the inertia and its factor
     and the (vanishing) bias forces stay as the initial data computed them. ``acceleration``: the
@@ -355,8 +345,8 @@ class Batched:
         """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
         :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
         time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
-        :meth:`traces` holds the whole batch's; :func:`summary_chunk`). The scan inputs are made on the device, a chunk at a time,
-        from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
+        :meth:`traces` holds the whole batch's; :func:`summary_chunk`). The scan inputs are made on the
+        device, a chunk at a time, from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
         self.check_mode(False)
         weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
         arrays = [np.asarray(a, self.dtype) for a in (signals.t, signals.x, signals.theta, signals.force,

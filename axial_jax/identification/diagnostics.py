@@ -78,7 +78,6 @@ def _r2(recorded, fitted):
 
 
 @functools.lru_cache(maxsize=32)
-@functools.lru_cache(maxsize=16)
 def _recorded(engine, objective):
     """The jitted recorded rollout of a batch (one compile per engine and objective, reused across rows and
     identifications: one jit, so one trace per shape), compiled quickly: it runs once per estimate."""

@@ -555,9 +555,9 @@ def _diagnosed(result: Result, problem: _Problem, progress):
     started = time.perf_counter()
     with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
         stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
+        # one recording at a time: on one device, as the swarms' parts
         engine = _one_device(problem.engine) if _devices(problem.engine) else problem.engine
-        diagnose(result, engine, problem.pset, problem.base, problem.objective, stage)  # one recording at a
-        # time: on one device, as the swarms' parts
+        diagnose(result, engine, problem.pset, problem.base, problem.objective, stage)
         stage.close("done")
     result.warnings.extend(identifiability_notes(result))
     missed = misfit_notes(result, problem.objective)
