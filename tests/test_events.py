@@ -112,14 +112,19 @@ def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     assert set(found[0]) == {"depth_mm", "x_mm", "force_N", "drop_N"}
     assert abs(result["contact_detected_mm"] - truth["contact_mm"]) < 0.7
     free = result["parameter_set"]["free"]
-    assert {f"layer{i}_{n}" for i in (1, 2) for n in ("depth_mm", "force_N", "stiffness_N_per_mm")} <= set(free)
+    assert {f"layer{i}_{n}" for i in (1, 2) for n in ("depth_mm", "rupture_mm", "force_N")} <= set(free)
+    bounds = result["parameter_set"]["bounds"]
+    for i, (f, t) in enumerate(zip(found, truth["layers"]), start=1):  # the rupture boxed around the drop
+        lo, hi = bounds[f"layer{i}_rupture_mm"]  # in the recording's x against the detected contact
+        assert lo < t["x_mm"] - result["contact_detected_mm"] < hi and hi - lo <= 2.5
+        assert lo >= bounds[f"layer{i}_depth_mm"][1]
     lo, hi = result["parameter_set"]["bounds"]["contact_mm"]
     assert lo < truth["contact_mm"] < hi and hi - lo <= 4.0
     assert result["noise_std"]["force_N"] == pytest.approx(truth["noise_std_N"], rel=0.5)
     assert result["parameter_set"]["bounds"]["k_N_per_mm"] == list(detected.FORCE_ONLY_K_BOX)  # force alone
     anchors = result["parameter_set"]["anchors"]  # the layers' depths searched in the recording's x
-    assert anchors == {f"layer{i}_depth_mm": {"anchor": "contact_mm", "at": result["contact_detected_mm"]}
-                       for i in (1, 2)}
+    assert anchors == {f"layer{i}_{what}": {"anchor": "contact_mm", "at": result["contact_detected_mm"]}
+                       for i in (1, 2) for what in ("depth_mm", "rupture_mm")}
 
 
 def test_a_layers_depth_searched_in_the_recordings_frame_stays_where_the_recording_has_it():

@@ -66,7 +66,7 @@ def _old_step(p, s, depth, xp):
 
 def _new_step(p, s, depth, xp):
     s, _ = interaction.step(p, s, depth, (depth - s.depth) / DT, 0.0 * depth, RADIUS, DT, xp)
-    return s, interaction.tip_force(s.compression, s.law_stiffness, s.law_stiffening, xp)
+    return s, interaction.tip_force(s.compression, s.law_stiffness, s.law_stiffening, xp, p.tip_quadratic)
 
 
 def _tip_forces(step, p, s, depths, xp=np):
@@ -187,22 +187,64 @@ def test_a_stiff_layer_after_a_soft_capsule_peaks_at_its_force_over_its_own_trav
         assert slope == pytest.approx(k_layer, rel=0.02)
 
 
-def _own_law_layers():
+def _own_law_layers(*more):
     return _stack(Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(5.0, 1.6, 1.5, 0.6),)),
-                  Tissue(cutting_force_N=0.25, tip_law="quadratic", layers=(Layer(4.0, 1.2, 12.0),)))
+                  Tissue(cutting_force_N=0.25, tip_law="quadratic", layers=(Layer(4.0, 1.2, 12.0),)), *more)
+
+
+@pytest.mark.parametrize("tip_law", ["linear", "exponential", "quadratic"])
+def test_a_layer_given_by_its_rupture_depth_ruptures_there_as_its_stiffness_would(tip_law):
+    """A layer at 5 mm rupturing at 2 N given by its rupture depth 5.6 mm: the stiffness that sets is the one
+    whose curve from the cutting level (0.3 N) reaches 2 N over 0.6 mm (for the linear law 1.7/0.6 N/mm); the
+    same tip force at every step as the layer given by that stiffness, and the drop at 5.6 mm."""
+    curve = {"linear": None, "exponential": 0.8, "quadratic": 1.5}[tip_law]
+    by_depth = Tissue(tip_stiffness_N_per_mm=0.5, puncture_force_N=1.0, cutting_force_N=0.3, tip_law=tip_law,
+                      tip_stiffening_per_mm=0.1, layers=(Layer(5.0, 2.0, stiffening_per_mm=curve, rupture_mm=5.6),))
+    b = 0.0 if curve is None else curve * 1e3
+    k = float(interaction.layer_stiffness(0.6e-3, 2.0, 0.3, b, np, float(tip_law == "quadratic")))
+    reach = lambda f: interaction.tip_compression(f, k, b, np, float(tip_law == "quadratic"))
+    assert reach(2.0) - reach(0.3) == pytest.approx(0.6e-3, rel=1e-9)
+    if tip_law == "linear":
+        assert k == pytest.approx(1.7 / 0.6e-3, rel=1e-12)
+    by_stiffness = replace(by_depth, layers=(Layer(5.0, 2.0, k / 1e3, curve),))
+    p = _stack(by_depth, by_stiffness)
+    np.testing.assert_allclose(p.layer_rupture, [[5.6e-3], [0.0]], rtol=1e-7)  # made in float32
+    depths = _path(8.0, step_mm=0.001)
+    zero = np.zeros(2)
+    state = interaction.State(np.zeros(2, bool), zero, np.zeros((2, 2)), zero, np.zeros(2, np.int32), zero, zero)
+    f = _tip_forces(_new_step, p, state, depths)
+    np.testing.assert_allclose(f[0], f[1], rtol=0, atol=1e-6)
+    peak = np.argmax(np.where(depths > 5.0e-3, f[0], 0.0))
+    assert f[0, peak] == pytest.approx(2.0, abs=1e-3) and depths[peak] == pytest.approx(5.6e-3, abs=2e-6)
+    assert f[0, peak + 1] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_a_rupture_depth_no_curve_reaches_gives_the_softest_layer_and_finite_values():
+    """An exponential law too curved to climb from 0.3 to 2 N over 6 mm (0.3·e^(1/mm·6 mm) > 2 N) gets the least
+    stiffness; a rupture at (or above) the layer's depth, or a layer weaker than cutting, stays finite."""
+    soft = interaction.layer_stiffness(6e-3, 2.0, 0.3, 1e3, np)
+    assert soft == interaction.LAYER_STIFFNESS_MIN
+    for span, force in ((0.0, 2.0), (-1e-3, 2.0), (1e-3, 0.2)):
+        for law in (0.0, 1.0):
+            k = interaction.layer_stiffness(span, force, 0.3, 500.0, np, law)
+            assert np.isfinite(k) and k >= interaction.LAYER_STIFFNESS_MIN
+    with pytest.raises(InputError, match="stiffness_N_per_mm or rupture_mm"):
+        Layer(5.0, 2.0, 3.0, rupture_mm=6.0)
+    with pytest.raises(InputError, match="rupture_mm 4 must not lie above its depth_mm 5"):
+        Layer(5.0, 2.0, rupture_mm=4.0)
 
 
 def test_native_and_reduced_agree_on_layers_of_their_own_law(reduced, scene, scene_config, command):
     """The NumPy interaction on native MuJoCo (float64) against the reduced engine (float32), to the
     tolerance of tests/test_native.py; the reduced engine against MJX: tests/test_reduced.py, "own law"."""
-    p = _own_law_layers()
+    p = _own_law_layers(Tissue(cutting_force_N=0.25, tip_law="exponential", layers=(Layer(4.5, 1.4, rupture_mm=5.1),)))
     want = reduced.traces(p, command, prescribed=True)
     native = NativeEngine(scene, scene_config.drive, nthread=2).traces(p, command, prescribed=True)
     assert np.array_equal(native.ruptured, want.ruptured)
     np.testing.assert_allclose(native.force_N, want.force_N, rtol=0, atol=5e-3)
     np.testing.assert_allclose(native.deformation_mm, want.deformation_mm, rtol=0, atol=1e-4)
     # each layer's rupture drops the tip force from its own rupture force to the cutting force
-    for i, force in enumerate((1.6, 1.2)):
+    for i, force in enumerate((1.6, 1.2, 1.4)):
         after = np.arange(len(command.t) - 1) > np.argmax(want.ruptured[i]) + 1
         drop = np.max(np.where(after, -np.diff(want.force_N[i]), 0.0))
         assert drop == pytest.approx(force - 0.25, abs=0.02)
@@ -220,12 +262,15 @@ def _law_sum(p, depths):
 _law_gradient = jax.jit(jax.grad(_law_sum))
 
 
+@pytest.mark.parametrize("given", ["stiffness", "rupture depth"])
 @pytest.mark.parametrize("tip_law", ["linear", "exponential", "quadratic"])
-def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differences(tip_law):
+def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differences(tip_law, given):
     """Into a layer of its own law (loading it, not rupturing it), back out past its depth, in again;
-    finite on a path that steps on the layer's depth exactly, and b = 0 under the linear law."""
+    finite on a path that steps on the layer's depth exactly, and b = 0 under the linear law. A layer given
+    by its rupture depth (9 mm, beyond the path) has derivatives in it and in its force, through its stiffness."""
     with jax.enable_x64():
-        t = Tissue(tip_stiffness_N_per_mm=1.0, tip_law=tip_law, layers=(Layer(7.0, 5.0, 3.0, 0.5),))
+        layer = Layer(7.0, 5.0, 3.0, 0.5) if given == "stiffness" else Layer(7.0, 5.0, None, 0.5, rupture_mm=9.0)
+        t = Tissue(tip_stiffness_N_per_mm=1.0, tip_law=tip_law, layers=(layer,))
         p = interaction.Params(*(jnp.asarray(v, jnp.float64)[0] for v in _stack(t)))
         d = float(p.layer_depth[0])
         depths = _path(7.405, 6.805, 7.505)
@@ -235,14 +280,18 @@ def test_derivatives_through_a_layers_own_law_are_finite_and_match_finite_differ
         assert all(np.all(np.isfinite(g)) for g in _law_gradient(p, tie))
         grads = _law_gradient(p, depths)
         assert all(np.all(np.isfinite(g)) for g in grads)
-        names = ["layer_stiffness", "layer_depth"] + (["layer_stiffening"] if tip_law != "linear" else [])
+        law = ["layer_stiffness"] if given == "stiffness" else ["layer_rupture", "layer_force", "cutting_force"]
+        names = law + ["layer_depth"] + (["layer_stiffening"] if tip_law != "linear" else [])
         for name in names:
             v = getattr(p, name)
             h = 1e-6 * v
             at = lambda x: float(_law_sum(p._replace(**{name: x}), depths))
-            fd = (at(v + h) - at(v - h)) / (2 * float(h[0]))
-            assert float(getattr(grads, name)[0]) == pytest.approx(fd, rel=1e-5), name
-        assert float(grads.layer_stiffness[0]) > 0  # a stiffer layer pushes back harder
+            fd = (at(v + h) - at(v - h)) / (2 * float(np.ravel(h)[0]))
+            assert float(np.ravel(getattr(grads, name))[0]) == pytest.approx(fd, rel=1e-5), name
+        if given == "stiffness":
+            assert float(grads.layer_stiffness[0]) > 0  # a stiffer layer pushes back harder
+        else:
+            assert float(grads.layer_rupture[0]) < 0  # a layer that ruptures deeper is softer
 
 
 def test_the_fitness_derivative_in_a_layers_stiffness_matches_finite_differences(reduced, command):
@@ -267,8 +316,8 @@ def test_a_layers_law_is_named_parameters_with_values_boxes_and_apply(scene, sce
                                                   layers=(Layer(5.0, 1.2), Layer(8.0, 2.0, 3.0, 0.5))))
     gap = scene.gap_mm
     names = parameters.names(config)
-    assert names[-8:] == tuple(f"layer{i}_{what}" for i in (1, 2) for what in
-                               ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm"))
+    assert names[-10:] == tuple(f"layer{i}_{what}" for i in (1, 2) for what in
+                                ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm", "rupture_mm"))
     values = parameters.values(config, gap)
     assert (values["layer1_stiffness_N_per_mm"], values["layer1_stiffening_per_mm"]) == (5.0, 0.2)  # the tip's
     assert (values["layer2_stiffness_N_per_mm"], values["layer2_stiffening_per_mm"]) == (3.0, 0.5)
@@ -291,6 +340,37 @@ def test_a_layers_law_is_named_parameters_with_values_boxes_and_apply(scene, sce
             parameters.choose(cfg, gap, fit)
     with pytest.raises(InputError, match="layer1_stiffness_N_per_mm value 1e\\+06 is outside the plausible range"):
         parameters.with_values(config, {"layer1_stiffness_N_per_mm": 1e6})
+
+
+def test_a_layers_rupture_depth_is_a_named_parameter_that_sets_its_stiffness(scene, scene_config):
+    """Each layer's stiffness and rupture depth imply each other in ``values``; freeing one clears the other, freeing
+    both is refused, and a depth box that would reach past the rupture depth's is cut where they meet."""
+    config = replace(scene_config, tissue=replace(scene_config.tissue, tip_law="exponential", cutting_force_N=0.3,
+                                                  layers=(Layer(5.0, 1.2, 2.0), Layer(8.0, 2.0, rupture_mm=9.0))))
+    gap = scene.gap_mm
+    values = parameters.values(config, gap)
+    b = values["tip_stiffening_per_mm"]
+    assert values["layer1_rupture_mm"] == pytest.approx(5.0 + np.log((2.0 + b * 1.2) / (2.0 + b * 0.3)) / b, rel=1e-9)
+    k2 = values["layer2_stiffness_N_per_mm"]
+    assert (np.log((k2 + b * 2.0) / (k2 + b * 0.3)) / b) == pytest.approx(1.0, rel=1e-6)  # 8 → 9 mm
+    pset = parameters.choose(config, gap, ("layer1_rupture_mm", "layer2_depth_mm", "layer2_stiffness_N_per_mm"))
+    assert pset.upper[1] == 9.0  # layer 2's depth box [3, 13] cut at its rupture depth, which is held
+    p = pset.apply(parameters.base_params(config, gap), jnp.array([[5.5, 7.0, 4.0]]))
+    np.testing.assert_allclose(p.layer_rupture, [[5.5e-3, 0.0]], rtol=1e-6)  # layer 2 now by its stiffness
+    np.testing.assert_allclose(p.layer_stiffness, [[2000.0, 4000.0]], rtol=1e-6)
+    fitted = parameters.config_at(config, pset, [5.5, 7.0, 4.0]).tissue.layers
+    assert fitted == (Layer(5.0, 1.2, rupture_mm=5.5), Layer(7.0, 2.0, 4.0))
+    both = parameters.choose(config, gap, ("layer1_depth_mm", "layer1_rupture_mm"))
+    assert both.upper[0] == both.lower[1] == pytest.approx(0.5 * (5.0 + values["layer1_rupture_mm"]))
+    for fit, bounds, message in [
+        (("layer1_stiffness_N_per_mm", "layer1_rupture_mm"), {}, "both set layer 1's stiffness: free one"),
+        (("layer2_depth_mm", "layer2_rupture_mm"), {"layer2_depth_mm": (7.0, 9.5), "layer2_rupture_mm": (9.0, 10.0)},
+         "layer2_depth_mm may reach 9.5 mm, below layer2_rupture_mm's 9 mm"),
+    ]:
+        with pytest.raises(InputError, match=message):
+            parameters.choose(config, gap, fit, bounds)
+    with pytest.raises(InputError, match="both set layer 1's stiffness: give one"):
+        parameters.with_values(config, {"layer1_stiffness_N_per_mm": 1.0, "layer1_rupture_mm": 6.0})
 
 
 def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(tmp_path, scene, reduced):

@@ -31,12 +31,14 @@ def recorded(engine, scene, scene_config):
 def case(name, scene_config, recorded, dtype=jnp.float32):
     """(params at the (k, c) corners, signals): "plain" (the scene's tissue, rotating needle), "layered"
     (an internal layer, exponential tip law, contact shift and force tare, no rotation, uneven weights),
-    "own law" (the same with the layer on a tip law of its own) or "quadratic" (that on the quadratic law)."""
+    "own law" (the same with the layer on a tip law of its own), "quadratic" (that on the quadratic law) or
+    "rupture depth" (a layer given by the depth it ruptures at, its stiffness derived)."""
     if name == "plain":
         base = interaction.make_params(scene_config.tissue, scene_config.friction, dtype=dtype)
         signals = recorded
     else:
-        layer = Layer(5.0, 1.2) if name == "layered" else Layer(5.0, 1.6, 1.5, 0.6)
+        layer = {"layered": Layer(5.0, 1.2), "rupture depth": Layer(5.0, 1.6, stiffening_per_mm=0.6, rupture_mm=5.7)
+                 }.get(name, Layer(5.0, 1.6, 1.5, 0.6))
         law = "quadratic" if name == "quadratic" else "exponential"
         tissue = Tissue(cutting_force_N=0.25, layers=(layer,), tip_law=law)
         base = interaction.make_params(tissue, scene_config.friction, dtype=dtype, contact_shift_mm=0.1,
@@ -57,7 +59,7 @@ def phases(tr, gap_mm, i):
                     (slice(a, b) for a, b in zip(bounds, bounds[1:]))))
 
 
-@pytest.mark.parametrize("name", ["plain", "layered", "own law", "quadratic"])
+@pytest.mark.parametrize("name", ["plain", "layered", "own law", "quadratic", "rupture depth"])
 def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scene, scene_config, recorded):
     params, signals = case(name, scene_config, recorded)
     want = engine.traces(params, signals, prescribed=True)

@@ -65,15 +65,17 @@ LAYER_BEFORE_MM = 2.0
 LAYER_AFTER_MM = 0.25
 """… and this far after it (never past its rupture), mm."""
 
+RUPTURE_AFTER_MM = 0.5
+"""A layer's rupture-depth box reaches this far after the drop's x (read up to 0.3 mm early: the smoothing), mm."""
+
 LAYER_FORCE_MARGIN = 0.2
 """A layer's force box: from (1 − this) × its drop to its peak above the tare plus this × its drop."""
 
-LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm")
-"""What each detected layer frees (``layerI_<name>``): its depth, rupture force and own loading stiffness
-(the exponential law's stiffening stays the tip's)."""
-
-LAYER_STIFFNESS_FACTOR = 5.0
-"""A layer's stiffness is searched within this factor of its rise's secant (its drop over the rise's length)."""
+LAYER_NAMES = ("depth_mm", "rupture_mm", "force_N")
+"""What each detected layer frees (``layerI_<name>``): its depth, the depth at which it ruptures and its
+rupture force, which set its own loading stiffness (the exponential law's stiffening stays the tip's). A
+rupture's depth, where the recording drops, is sharp; searched by stiffness, a layer's slope and start
+trade against each other along a narrow valley that a swarm rarely follows."""
 
 
 @dataclass(frozen=True)
@@ -227,22 +229,22 @@ def _cutting(config, fit, bounds, held, level):
 
 
 def _layers(config, fit, bounds, capsule, internal, contact, tare):
-    """One layer per rupture, its depth, force and stiffness freed in narrow boxes."""
+    """One layer per rupture, its depth, rupture depth and force freed in narrow boxes (each depth's from
+    :data:`LAYER_BEFORE_MM` before where the recording shows it to :data:`LAYER_AFTER_MM`, the rupture's
+    :data:`RUPTURE_AFTER_MM`, after; the start's never past the rupture's)."""
     cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
     for i, rupture in enumerate(internal, start=1):
         onset, depth = rupture.onset_mm - contact, rupture.depth_mm
         lo, hi = max(previous, onset - LAYER_BEFORE_MM), min(depth, onset + LAYER_AFTER_MM)
         if not lo < hi:
             lo, hi = previous, depth
+        breaks = (max(hi, depth - LAYER_BEFORE_MM), depth + RUPTURE_AFTER_MM)
         force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
                      rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
-        low, high = params_lib.FIXED_BOXES["tip_stiffness_N_per_mm"]
-        secant = float(np.clip(rupture.drop_N / max(depth - onset, 0.1), low, high))
-        layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)),
-                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box)), stiffness_N_per_mm=secant))
-        bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_force_N"] = (lo, hi), force_box
-        bounds[f"layer{i}_stiffness_N_per_mm"] = (max(low, secant / LAYER_STIFFNESS_FACTOR),
-                                                  min(high, secant * LAYER_STIFFNESS_FACTOR))
+        layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)), rupture_mm=float(depth),
+                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box))))
+        bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_rupture_mm"] = (lo, hi), breaks
+        bounds[f"layer{i}_force_N"] = force_box
         fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)
         previous = depth
     return replace(config, tissue=replace(config.tissue, layers=tuple(layers))), fit, bounds

@@ -231,7 +231,7 @@ def misfit_notes(result, objective: Objective = None) -> list:
     if not layers:
         untried.append("internal layers (--layers auto, or [[tissue.layers]])")
     elif not set(layers) & free:
-        untried.append("layerI_depth_mm, layerI_force_N, layerI_stiffness_N_per_mm")
+        untried.append("layerI_depth_mm, layerI_rupture_mm, layerI_force_N")
     remedy = f"free more parameters ({', '.join(untried)}) or check the model" if untried else "check the model"
     return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
             f"{remedy}"]

@@ -319,10 +319,11 @@ def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
 
 
 def _anchored(pset, found: dict, rows: int):
-    """On one recording with detected layers and a free contact, the layers' depths searched in the
-    recording's frame (:func:`axial_jax.model.parameters.anchored`): their boxes are read from its x against
-    the detected contact, so a contact the swarm moves no longer moves every layer with it."""
-    depths = [f"layer{i}_depth_mm" for i in range(1, len(found.get("layers_detected", ())) + 1)]
+    """On one recording with detected layers and a free contact, the layers' depths (where each starts and
+    ruptures) searched in the recording's frame (:func:`axial_jax.model.parameters.anchored`): their boxes are
+    read from its x against the detected contact, so a contact the swarm moves no longer moves every layer."""
+    depths = [f"layer{i}_{what}" for i in range(1, len(found.get("layers_detected", ())) + 1)
+              for what in ("depth_mm", "rupture_mm")]
     if rows != 1 or not depths or "contact_mm" not in pset.free:
         return pset
     return params_lib.anchored(pset, depths, "contact_mm", found["contact_detected_mm"])

@@ -28,7 +28,10 @@ continuously in d (its derivative in d is the layer's ramp); once it reaches the
 layer's rupture force the layer ruptures and the yield falls back to the cutting
 force (a force drop, as at the capsule). The carried compression keeps the law it is
 measured along; where the law changes (into a layer, out of it) it is carried over
-at the same tip force, so with a layer on the tip's law nothing changes at all.
+at the same tip force, so with a layer on the tip's law nothing changes at all. A layer
+may be given by the depth at which it ruptures instead of its stiffness: its stiffness
+is then the one whose curve from the cutting level reaches the rupture force over that
+span (:func:`layer_stiffness`), which a recording shows far more sharply than a slope.
 """
 
 from typing import NamedTuple
@@ -40,7 +43,7 @@ import numpy as np
 from axial_jax import units
 from axial_jax.model import friction
 
-LAYER_FIELDS = ("layer_depth", "layer_force", "layer_stiffness", "layer_stiffening")
+LAYER_FIELDS = ("layer_depth", "layer_force", "layer_stiffness", "layer_stiffening", "layer_rupture")
 """Params fields with a trailing layer axis (L,)."""
 
 
@@ -65,6 +68,7 @@ class Params(NamedTuple):
     layer_force: jnp.ndarray  # (L,) rupture force of each internal layer, N
     layer_stiffness: jnp.ndarray  # (L,) each internal layer's own k_tip, N/m (0: tip_stiffness)
     layer_stiffening: jnp.ndarray  # (L,) each internal layer's own b, 1/m (0: tip_stiffening)
+    layer_rupture: jnp.ndarray  # (L,) depth at which each layer ruptures, m (0: from its stiffness)
     contact_shift: jnp.ndarray  # prescribed runs: scene feed position minus recorded x, m
     force_bias: jnp.ndarray  # force-sensor tare added to the simulated reading, N
 
@@ -97,6 +101,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         [layer.force_N for layer in tissue.layers],
         [own(layer.stiffness_N_per_mm) for layer in tissue.layers],
         [own(layer.stiffening_per_mm if curved else None) for layer in tissue.layers],
+        [0.0 if layer.rupture_mm is None else units.mm_to_m(layer.rupture_mm) for layer in tissue.layers],
         units.mm_to_m(contact_shift_mm),
         force_bias_N,
     )
@@ -155,6 +160,31 @@ def tip_compression(force, k_tip, b, xp=jnp, quadratic=0.0):
     return force / k_tip * xp.where(quadratic > 0, root, psi)
 
 
+LAYER_STIFFNESS_MIN = 1.0
+"""The least stiffness a layer given by its rupture depth gets, N/m: where no curve of its stiffening from the
+cutting level reaches its force within the span (an exponential's e^(b·u) outgrows it), the layer ruptures as
+soon as its softest curve lets it."""
+
+
+def layer_stiffness(span, force, cutting, b, xp=jnp, quadratic=0.0):
+    """The k_tip whose tip law (stiffening ``b``) climbs from ``cutting`` to ``force`` over a compression
+    ``span`` (m): ``u(force) − u(cutting) = span``, in closed form, so it is differentiable.
+
+    Exponential: ``k = (ΔF − F_cut·b·R·φ) / (R·φ)`` with φ = (e^(b·R) − 1)/(b·R); quadratic: the positive root
+    of ``k²(1 − (b·R/2)²) + k·b·(F + F_cut) − (ΔF/R)² = 0``; both ``ΔF/R`` at b = 0.
+    """
+    span = xp.maximum(span, 1e-6)
+    x = b * span
+    small = xp.abs(x) < 1e-4
+    safe = xp.where(small, 1.0, x)
+    phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
+    rise = force - cutting
+    exponential = (rise - cutting * x * phi) / (span * phi)
+    slope, both = rise / span, b * (force + cutting)
+    curved = 2 * slope * slope / (both + xp.sqrt(xp.maximum(both * both + (4 - x * x) * slope * slope, 0.0)) + 1e-30)
+    return xp.maximum(xp.where(quadratic > 0, curved, exponential), LAYER_STIFFNESS_MIN)
+
+
 NO_LAYER_FORCE = 1e6
 """The rupture force that stands for "no layer left": beyond any needle insertion, finite (so its tangents
 stay finite), and small enough that its square, which the compiler may form inside the tip law's series,
@@ -162,8 +192,9 @@ stays finite in float32."""
 
 
 def _next_layer(p: Params, layer, xp):
-    """(depth, force, stiffness, stiffening) of the next unruptured layer, its law's 0s resolved to the tip's;
-    (inf, NO_LAYER_FORCE, the tip's law) when none is left."""
+    """(depth, force, stiffness, stiffening) of the next unruptured layer, its law's 0s resolved to the tip's
+    and a rupture depth's stiffness derived (:func:`layer_stiffness`); (inf, NO_LAYER_FORCE, the tip's law)
+    when none is left."""
     count = p.layer_depth.shape[-1]
     if count == 0:
         return xp.inf, NO_LAYER_FORCE, p.tip_stiffness, p.tip_stiffening
@@ -172,9 +203,11 @@ def _next_layer(p: Params, layer, xp):
     pick = lambda v: xp.sum(xp.where(hit, v, 0.0), axis=-1)
     depth = pick(p.layer_depth) + xp.where(none, xp.inf, 0.0)
     force = pick(p.layer_force) + xp.where(none, NO_LAYER_FORCE, 0.0)
-    stiffness, stiffening = pick(p.layer_stiffness), pick(p.layer_stiffening)
-    return (depth, force, xp.where(stiffness > 0, stiffness, p.tip_stiffness),
-            xp.where(stiffening > 0, stiffening, p.tip_stiffening))
+    stiffness, stiffening, rupture = pick(p.layer_stiffness), pick(p.layer_stiffening), pick(p.layer_rupture)
+    stiffening = xp.where(stiffening > 0, stiffening, p.tip_stiffening)
+    derived = layer_stiffness(rupture - depth, force, p.cutting_force, stiffening, xp, p.tip_quadratic)
+    stiffness = xp.where(rupture > 0, derived, xp.where(stiffness > 0, stiffness, p.tip_stiffness))
+    return depth, force, stiffness, stiffening
 
 
 def _moved(s: State, depth, boundary, k_tip, b, quadratic, xp):

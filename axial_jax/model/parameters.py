@@ -20,9 +20,12 @@ name                           what it is                                      d
 ``layerI_force_N``             rupture force of internal layer I               value ÷ 2 … value × 2
 ``layerI_stiffness_N_per_mm``  k_tip of layer I's own tip law                  [0.05, 50] (log)
 ``layerI_stiffening_per_mm``   b of layer I's own exponential (quadratic) law  as the tip's (log)
+``layerI_rupture_mm``          depth at which layer I ruptures (sets its       value ± 5 mm
+                               stiffness)
 =============================  ==============================================  =====================
 
-A layer's stiffness and stiffening are the tip's unless the layer has its own.
+A layer's stiffness and stiffening are the tip's unless the layer has its own; a layer given by its
+rupture depth has the stiffness that ruptures it there, so it frees that or its stiffness, not both.
 
 The k box is E ∈ [53.73, 105.45] kPa with A/L = 30 mm (ours); the others are ours,
 wide enough for soft tissues and phantoms. The swarm searches the unit cube: a
@@ -75,9 +78,10 @@ PHYSICAL = {
     "force_N": (0.0, 100.0),
     "stiffness_N_per_mm": (1e-3, 1e4),
     "stiffening_per_mm": (1e-4, 100.0),
+    "rupture_mm": (0.0, 1000.0),
 }
 """What a needle insertion into soft tissue can plausibly have (ours, wide): values and boxes beyond
-these are slips (units, exponents), refused rather than searched. Layers use the last four."""
+these are slips (units, exponents), refused rather than searched. Layers use the last five."""
 
 CONTACT_SPAN_MM = 10.0
 """Half-width of contact_mm's default box around its value."""
@@ -100,13 +104,16 @@ DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
 PAPER_TRUTH = {"k_N_per_mm": PAPER_K_N_PER_MM, "c_Ns_per_mm": PAPER_C_NS_PER_MM}
 """The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
 
-LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm")
+LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm", "rupture_mm")
 """Each internal layer's parameters, ``layerI_`` + these (the :class:`~axial_jax.model.tissue.Layer` fields)."""
 
 _LAYER = re.compile(rf"^layer([1-9][0-9]*)_({'|'.join(LAYER_NAMES)})$")
 
 _LAYER_LAW = {"stiffness_N_per_mm": "tip_stiffness_N_per_mm", "stiffening_per_mm": "tip_stiffening_per_mm"}
 """A layer's own tip-law parameters and the tip's, whose value and box they take by default."""
+
+_EITHER = {"stiffness_N_per_mm": "layerI_rupture_mm", "rupture_mm": "layerI_stiffness_N_per_mm"}
+"""The two ways of giving a layer's stiffness: setting one clears the other."""
 
 
 def names(config: Config) -> tuple:
@@ -137,10 +144,26 @@ def values(config: Config, gap_mm: float) -> dict:
            "force_bias_N": config.rig.force_bias_N,
            "contact_mm": gap_mm if config.rig.contact_mm is None else config.rig.contact_mm}
     for i, layer in enumerate(t.layers, start=1):
-        for what in LAYER_NAMES:
+        for what in ("depth_mm", "force_N", *_LAYER_LAW):
             own = getattr(layer, what)
             out[f"layer{i}_{what}"] = out[_LAYER_LAW[what]] if own is None else own
+        stiffness, rupture = _layer_law(t, out, i)
+        out[f"layer{i}_stiffness_N_per_mm"], out[f"layer{i}_rupture_mm"] = stiffness, rupture
     return out
+
+
+def _layer_law(tissue, vals: dict, i: int) -> tuple:
+    """(stiffness N/mm, rupture depth mm) of layer ``i`` (1-based): the one it is given by, the other implied."""
+    layer, quadratic = tissue.layers[i - 1], float(tissue.tip_law == "quadratic")
+    b = units.per_mm_to_per_m_divided(vals[f"layer{i}_stiffening_per_mm"]) if tissue.tip_law != "linear" else 0.0
+    force, cutting = layer.force_N, tissue.cutting_force_N
+    if layer.rupture_mm is not None:
+        span = units.mm_to_m(layer.rupture_mm - layer.depth_mm)
+        k = interaction.layer_stiffness(span, force, cutting, b, np, quadratic)
+        return float(k) / units.per_mm_to_per_m_divided(1.0), layer.rupture_mm
+    k = units.per_mm_to_per_m_divided(vals[f"layer{i}_stiffness_N_per_mm"])
+    reach = lambda f: interaction.tip_compression(f, k, b, np, quadratic)
+    return vals[f"layer{i}_stiffness_N_per_mm"], layer.depth_mm + units.m_to_mm(float(reach(force) - reach(cutting)))
 
 
 def physical_range(name: str) -> tuple:
@@ -169,8 +192,12 @@ def with_values(config: Config, new: dict) -> Config:
     for name, v in new.items():
         m = _LAYER.match(name)
         if m:
-            i = int(m.group(1)) - 1
-            layers[i] = replace(layers[i], **{m.group(2): float(v)})
+            i, what = int(m.group(1)) - 1, m.group(2)
+            if what in _EITHER and _EITHER[what].replace("I", str(i + 1)) in new:
+                raise InputError(f"{name} and {_EITHER[what].replace('I', str(i + 1))} both set layer {i + 1}'s "
+                                 f"stiffness: give one")
+            other = {_EITHER[what].split("_", 1)[1]: None} if what in _EITHER else {}
+            layers[i] = replace(layers[i], **{what: float(v)}, **other)
     tissue = replace(t, **tissue_fields, layers=tuple(layers))
     if "friction_scale" in new:
         s = float(new["friction_scale"])  # positive: its plausible range is
@@ -191,7 +218,7 @@ def default_box(name: str, value: float, tip_law: str = "linear") -> tuple:
         return FIXED_BOXES[name]
     if name == "contact_mm":
         return (value - CONTACT_SPAN_MM, value + CONTACT_SPAN_MM)
-    if name.endswith("_depth_mm"):
+    if name.endswith(("_depth_mm", "_rupture_mm")):
         return (max(0.1, value - LAYER_DEPTH_SPAN_MM), value + LAYER_DEPTH_SPAN_MM)
     return (value / LAYER_FORCE_FACTOR, value * LAYER_FORCE_FACTOR)
 
@@ -312,6 +339,7 @@ _LAYER_FIELDS = {
     "force_N": ("layer_force", lambda v: v),
     "stiffness_N_per_mm": ("layer_stiffness", units.per_mm_to_per_m_divided),
     "stiffening_per_mm": ("layer_stiffening", units.per_mm_to_per_m_divided),
+    "rupture_mm": ("layer_rupture", units.mm_to_m),
 }
 
 
@@ -326,6 +354,8 @@ def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> intera
             field, to_si = _LAYER_FIELDS[m.group(2)]
             current = fields.get(field, getattr(p, field))
             fields[field] = current.at[:, int(m.group(1)) - 1].set(to_si(v))
+            if m.group(2) == "stiffness_N_per_mm":  # a free stiffness, not a rupture depth, sets the layer's law
+                fields["layer_rupture"] = fields.get("layer_rupture", p.layer_rupture).at[:, int(m.group(1)) - 1].set(0.0)
         elif name == "friction_scale":
             fields.update(fc=p.fc * v, fs=p.fs * v, sigma2=p.sigma2 * v)
         elif name == "contact_mm":
@@ -366,6 +396,10 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         if name not in fit:
             raise InputError(f"bounds given for {name!r}, which is not identified (add it to --fit)")
     for name in fit:
+        m = _LAYER.match(name)
+        if m and m.group(2) in _EITHER and _EITHER[m.group(2)].replace("I", m.group(1)) in fit:
+            raise InputError(f"{name} and {_EITHER[m.group(2)].replace('I', m.group(1))} both set layer "
+                             f"{m.group(1)}'s stiffness: free one")
         if name.endswith("stiffening_per_mm") and config.tissue.tip_law == "linear":
             raise InputError(f"{name} is the exponential and quadratic tip laws'; set tip_law=exponential "
                              f"or tip_law=quadratic to fit it")
@@ -383,10 +417,35 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         lower.append(lo)
         upper.append(hi)
         log.append(bool(lo > 0 and hi / lo >= LOG_RATIO))
+    _ordered(config, fit, lower, upper, vals, bounds)
     for name, lo, hi in zip(fit, lower, upper):
         if not lo <= vals[name] <= hi:
             vals[name] = _inside(lo, hi)
     return ParameterSet(fit, tuple(lower), tuple(upper), tuple(log), tuple(sorted(vals.items())), float(gap_mm))
+
+
+def _ordered(config, fit, lower, upper, vals, bounds):
+    """Each layer's depth box kept above its rupture depth's (in place), since a layer ruptures below where
+    it starts: default boxes that cross are split halfway between the two values, or cut at the edge of the
+    user's box; user's boxes that cross are refused."""
+    for i, layer in enumerate(config.tissue.layers, start=1):
+        depth, rupture = f"layer{i}_depth_mm", f"layer{i}_rupture_mm"
+        if rupture not in fit and layer.rupture_mm is None:
+            continue
+        deepest = upper[fit.index(depth)] if depth in fit else vals[depth]
+        shallowest = lower[fit.index(rupture)] if rupture in fit else vals[rupture]
+        if deepest <= shallowest:
+            continue
+        mine = [n in fit and n not in bounds for n in (depth, rupture)]
+        split = (0.5 * (vals[depth] + vals[rupture]) if all(mine) else shallowest if mine[0] else deepest)
+        if not any(mine) or (mine[0] and split <= lower[fit.index(depth)]) or (
+                mine[1] and split >= upper[fit.index(rupture)]):
+            raise InputError(f"{depth} may reach {deepest:g} mm, below {rupture}'s {shallowest:g} mm: a layer "
+                             f"ruptures below where it starts; give boxes that do not overlap")
+        if mine[0]:
+            upper[fit.index(depth)] = split
+        if mine[1]:
+            lower[fit.index(rupture)] = split
 
 
 def anchored(pset: ParameterSet, names, to: str, at: float) -> ParameterSet:

@@ -41,32 +41,43 @@ class Layer:
     Attributes:
       depth_mm: depth below the tissue surface (a material point of the tissue) at which the tip meets it.
       force_N: tip force at which it ruptures; the tip force then falls back to the cutting force.
-      stiffness_N_per_mm: its own k_tip; None: the tissue's ``tip_stiffness_N_per_mm``.
+      stiffness_N_per_mm: its own k_tip; None: the tissue's ``tip_stiffness_N_per_mm`` (or, with
+        ``rupture_mm``, the one that ruptures it there).
       stiffening_per_mm: its own b of the exponential tip law (ignored by the linear one); None: the
         tissue's ``tip_stiffening_per_mm``.
+      rupture_mm: depth below the surface at which it ruptures, instead of a stiffness: its stiffness is
+        then the one whose curve from the cutting force reaches ``force_N`` there (a recording shows where
+        a layer ruptures far more sharply than its slope).
     """
 
     depth_mm: float
     force_N: float
     stiffness_N_per_mm: float = None
     stiffening_per_mm: float = None
+    rupture_mm: float = None
 
     def __post_init__(self):
         _positive("layer depth_mm", self.depth_mm)
         _positive("layer force_N", self.force_N)
-        for name in ("stiffness_N_per_mm", "stiffening_per_mm"):
+        for name in ("stiffness_N_per_mm", "stiffening_per_mm", "rupture_mm"):
             if getattr(self, name) is not None:
                 _positive(f"layer {name}", getattr(self, name))
+        if self.rupture_mm is not None and self.stiffness_N_per_mm is not None:
+            raise InputError(f"a tissue layer takes stiffness_N_per_mm or rupture_mm (which sets its stiffness), "
+                             f"not both (layer at depth_mm {self.depth_mm:g})")
+        if self.rupture_mm is not None and self.rupture_mm < self.depth_mm:
+            raise InputError(f"a tissue layer's rupture_mm {self.rupture_mm:g} must not lie above its depth_mm "
+                             f"{self.depth_mm:g}")
 
 
-LAYER_KEYS = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm")
+LAYER_KEYS = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm", "rupture_mm")
 """A ``[[tissue.layers]]`` table's keys; the first two are required."""
 
 
 def _layers(value):
-    """Layers from Layer objects or TOML tables ({depth_mm, force_N[, stiffness_N_per_mm, stiffening_per_mm]}),
-    by increasing depth."""
-    table = "{depth_mm, force_N[, stiffness_N_per_mm, stiffening_per_mm]}"
+    """Layers from Layer objects or TOML tables ({depth_mm, force_N[, stiffness_N_per_mm | rupture_mm,
+    stiffening_per_mm]}), by increasing depth."""
+    table = "{depth_mm, force_N[, stiffness_N_per_mm | rupture_mm, stiffening_per_mm]}"
     if isinstance(value, (Layer, dict)):
         value = (value,)
     try:
@@ -78,7 +89,7 @@ def _layers(value):
         if isinstance(item, dict):
             if not set(item) <= set(LAYER_KEYS) or not {"depth_mm", "force_N"} <= set(item):
                 raise InputError(f"a tissue layer needs depth_mm and force_N, and may have stiffness_N_per_mm "
-                                 f"and stiffening_per_mm, got {sorted(item)}")
+                                 f"or rupture_mm, and stiffening_per_mm, got {sorted(item)}")
             item = Layer(**item)
         if not isinstance(item, Layer):
             raise InputError(f"a tissue layer must be a {table} table, got {item!r}")
