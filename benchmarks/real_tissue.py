@@ -9,8 +9,9 @@ layers of their own stiffness, coloured noise, irregular sampling, quantisation,
   ``--bounds``, the command line's recording defaults): force R², RMS against the true noise, each detected
   rupture's depth against the truth, the noise estimate against the true noise, wall time;
 * ``before``: the same recording cut before its first internal rupture, identified with no ``--layers``;
-* ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly, each one's R²
-  and contact error.
+* ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly, the friction's
+  velocity dependence (``friction_static_ratio``, ``friction_viscous_Ns_per_mm2``) free as well under LuGre, each
+  one's R² and contact error.
 
     python benchmarks/real_tissue.py --seeds 0,1,2,3,4 --out results/real_tissue
 """
@@ -30,6 +31,7 @@ from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import IdentifyConfig
 from axial_jax.inputs import positive_int
+from axial_jax.model import parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
 
@@ -55,13 +57,13 @@ def parser():
     return p
 
 
-def _identify(refs, scene, cfg, args, layers=None, joint=False):
+def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE):
     """(result, wall s) of one fit as the command line makes it on recordings (:meth:`IdentifyConfig.recording`:
     the start read from the recordings, several swarms, restarts)."""
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=FREE, repeats=args.swarms, joint=joint, layers=layers)
+        fit=fit, repeats=args.swarms, joint=joint, layers=layers)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's
@@ -107,7 +109,8 @@ def joint(seed, scene, cfg, args) -> dict:
     pairs = [generator.record(dataclasses.replace(base, contact_mm=c, tare_N=tare, velocity_mm_s=v), seed + i)
              for i, (c, tare, v) in enumerate(rigs)]
     refs = [ref for ref, _ in pairs]
-    result, wall = _identify(refs, scene, cfg, args, joint=True)
+    shape = parameters.FRICTION_SHAPE if cfg.friction.model == "lugre" else ()  # several speeds see it
+    result, wall = _identify(refs, scene, cfg, args, joint=True, fit=FREE + shape)
     best = result.row_best(0)
     contacts = [float(best[result.names.index(f"contact_mm[{i + 1}]")]) for i in range(len(refs))]
     return {"seed": seed, "recordings": [dict(_fit(result, i), contact_error_mm=abs(contacts[i] - truth["contact_mm"]))

@@ -230,3 +230,42 @@ def test_each_recording_of_a_joint_fit_searches_its_own_tare():
     for (lo, hi), (_, truth) in zip(setup.own_boxes["force_bias_N"], pairs):
         assert lo <= truth["tare_N"] <= hi
     assert setup.bounds["force_bias_N"][0] <= -0.05 and setup.bounds["force_bias_N"][1] >= 0.3
+
+
+def test_the_search_starts_on_the_capsules_curve_and_at_the_friction_the_cutting_shows():
+    """The start the detection gives a free tip law (fitted to the capsule's rise) draws the generator's quadratic
+    rise closer than the start at the rise's mean slope; a free friction scale starts where the scene's friction at
+    the recording's speed draws the generator's friction along the inserted length."""
+    from dataclasses import replace
+
+    from axial_jax.model import interaction, parameters
+
+    base = Scene().default_config()
+    config = replace(base, tissue=replace(base.tissue, tip_law="exponential"))
+    fit = FREE + ("tip_stiffening_per_mm", "friction_scale")
+    for seed in SEEDS:
+        ins = generator.draw(seed, 2)
+        ref, truth = generator.record(ins, seed)
+        setup = detected.from_recording(ref, config, fit, {}, (), "auto")
+        values = parameters.values(setup.config, 0.0)
+        x = ins.contact_mm + np.linspace(0.0, ins.capsule_mm(), 200)
+        depth = x - ins.contact_mm
+        want = ins.capsule_linear_N_per_mm * depth + ins.capsule_quadratic_N_per_mm2 * depth**2
+        found = np.maximum(x - setup.contact_mm, 0.0)  # from the detected contact
+        start = interaction.tip_force(found, values["tip_stiffness_N_per_mm"], values["tip_stiffening_per_mm"], np)
+        slope = (truth["capsule"]["force_N"] - truth["tare_N"]) / truth["capsule"]["depth_mm"]
+        mean_slope = interaction.tip_force(found, slope, base.tissue.tip_stiffening_per_mm, np)
+        rms = lambda f: float(np.sqrt(np.mean((f - want) ** 2)))
+        assert rms(start) < 0.06 and rms(start) < rms(mean_slope) / 10, (seed, rms(start), rms(mean_slope))
+        drawn = setup.start["friction_scale"] * config.friction.per_length_N_per_mm(ins.velocity_mm_s)
+        friction = ins.coulomb_N_per_mm + ins.viscous_Ns_per_mm2 * ins.velocity_mm_s
+        assert drawn == pytest.approx(friction, rel=0.3), seed
+
+
+def test_the_friction_per_inserted_length_is_the_steady_sliding_level():
+    from axial_jax.model.friction import Friction
+
+    lugre = Friction()
+    assert lugre.per_length_N_per_mm(0.0) == pytest.approx(lugre.static_N_per_mm)
+    assert lugre.per_length_N_per_mm(100.0) == pytest.approx(lugre.coulomb_N_per_mm + lugre.viscous_Ns_per_mm2 * 100)
+    assert Friction(model="coulomb").per_length_N_per_mm(7.0) == Friction().coulomb_N_per_mm

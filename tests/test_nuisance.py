@@ -245,3 +245,32 @@ def test_a_detected_contact_moves_only_a_free_contact(scene, scene_config):
     assert scene.contact_mm(free.config.rig) == pytest.approx(held.contact_mm)
     lo, hi = free.bounds["contact_mm"]
     assert lo < held.contact_mm < hi
+
+
+def test_the_frictions_velocity_dependence_is_named_parameters_that_several_speeds_recover(scene, scene_config,
+                                                                                          engine, reduced):
+    """Stiction ratio and viscous friction: values, boxes, the same levels from ``apply`` as from the configuration,
+    refused under Coulomb friction; from twin recordings at 5 and 15 mm/s, fitted jointly, both recovered."""
+    gap = scene.gap_mm
+    fit = ("friction_scale", "friction_static_ratio", "friction_viscous_Ns_per_mm2")
+    pset = parameters.choose(scene_config, gap, fit)
+    f = scene_config.friction
+    assert pset.nominal() == pytest.approx([1.0, f.static_N_per_mm / f.coulomb_N_per_mm, f.viscous_Ns_per_mm2])
+    assert (pset.lower, pset.upper, pset.log) == ((0.1, 1.0, 1e-5), (10.0, 20.0, 0.1), (True, False, True))
+    theta = np.array([0.5, 2.0, 0.002])
+    applied = pset.apply(parameters.base_params(scene_config, gap), theta[None])
+    configured = parameters.base_params(parameters.config_at(scene_config, pset, theta), gap)
+    for name in ("fc", "fs", "sigma2"):
+        assert float(getattr(applied, name)[0]) == pytest.approx(float(getattr(configured, name)), rel=1e-6), name
+    coulomb = replace(scene_config, friction=replace(f, model="coulomb"))
+    with pytest.raises(InputError, match="friction_static_ratio is LuGre friction's"):
+        parameters.choose(coulomb, gap, ("friction_static_ratio",))
+    truth = dict(friction_static_ratio=3.0, friction_viscous_Ns_per_mm2=0.002)
+    refs = [twin.simulate(scene, parameters.with_values(scene_config, truth), replace(PUNCTURE, velocity_mm_s=v),
+                          seed=3, engine=engine, force_noise_N=0.005) for v in (5.0, 15.0)]
+    settings = IdentifyConfig(pso=pso.PSOConfig(n_particles=16, max_iterations=40, stall_iterations=15),
+                              fit=tuple(truth), seed=1, joint=True)
+    result = identification.identify(refs, scene, scene_config, settings, engine=reduced, progress=False)
+    est = dict(zip(result.names, result.estimates[0]))
+    assert _relative(est, truth, "friction_static_ratio") < 0.05
+    assert _relative(est, truth, "friction_viscous_Ns_per_mm2") < 0.1

@@ -24,6 +24,7 @@ import numpy as np
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.errors import InputError
+from axial_jax.model import interaction
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.scene import Config
 from axial_jax.model.tissue import Layer
@@ -89,6 +90,7 @@ class Setup:
     layers: tuple  # the Rupture of each detected layer, by depth
     contacts_mm: tuple = ()  # with several recordings, each one's detected contact
     own_boxes: dict = None  # {name: each recording's own box}: where a joint fit's copies of an offset search
+    start: dict = None  # {name: value} where a search starts that the configuration does not hold (friction_scale)
 
 
 def layers_request(value, source: str):
@@ -130,8 +132,9 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
     if layers is None:
         if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
             config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
-                                           found[0], _tare(reference, contact))
-        return Setup(config, fit, bounds, contact, ())
+                                           found[0], _tare(reference, contact), reference, contact)
+        start = _friction(config, fit, bounds, held, reference, found[-1]) if found else {}
+        return Setup(config, fit, bounds, contact, (), start=start)
     if not found:
         raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
     capsule, internal = found[0], found[1:]
@@ -141,9 +144,10 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                              f"capsule (force drops above its noise)")
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
     tare = _tare(reference, contact)
-    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare)
+    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare, reference, contact)
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
-    return Setup(config, fit, bounds, contact, tuple(internal))
+    return Setup(config, fit, bounds, contact, tuple(internal), start=_friction(config, fit, bounds, held, reference,
+                                                                                   found[-1]))
 
 
 def from_recordings(references, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
@@ -189,11 +193,69 @@ CAPSULE = ("puncture_force_N", "tip_stiffness_N_per_mm", "cutting_force_N")
 """What the capsule's rupture boxes: its peak, its rise's mean slope, the level after its drop."""
 
 
-def _capsule(config, fit, bounds, held, capsule, tare):
-    """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture."""
+def _capsule(config, fit, bounds, held, capsule, tare, reference, contact):
+    """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture, and the tip
+    law's start fitted to its rise (:func:`_rise_law`)."""
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
     config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
+    config = _rise_law(config, fit, bounds, held, reference, contact, capsule, tare)
     return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare)
+
+
+FRICTION_SPAN_MM = 3.0
+"""The friction's slope is read from the cutting after the last rupture where it spans at least this much, mm."""
+
+
+def _friction(config, fit, bounds, held, reference, last) -> dict:
+    """``{"friction_scale": value}``, a free friction scale's start: where the scene's friction per inserted length
+    at the recording's speed draws the slope of the cutting force after the ``last`` rupture (the friction grows
+    with the inserted length at that slope); ``{}`` where it is not free or the recording shows no such slope."""
+    name = "friction_scale"
+    if name not in fit or name in held:
+        return {}
+    end = int(np.argmax(reference.x_mm))
+    after = np.arange(len(reference.x_mm)) <= end
+    after &= reference.x_mm > last.x_mm + events.MERGE_MM
+    x, t, f = reference.x_mm[after], reference.t_s[after], reference.force_N[after]
+    if x.size < 3 or x[-1] - x[0] < FRICTION_SPAN_MM or t[-1] <= t[0]:
+        return {}
+    slope, speed = float(np.polyfit(x, f, 1)[0]), (x[-1] - x[0]) / (t[-1] - t[0])
+    per_mm = config.friction.per_length_N_per_mm(speed)
+    if slope <= 0 or per_mm <= 0:
+        return {}
+    return {name: float(np.clip(slope / per_mm, *(bounds.get(name) or RECORDING_FRICTION_BOX)))}
+
+
+RISE_STIFFENINGS = 48
+"""Stiffenings tried (log-spaced over the free stiffening's box) when the tip law is fitted to the capsule's rise."""
+
+
+def _rise_law(config, fit, bounds, held, reference, contact, capsule, tare):
+    """A free tip stiffness (and stiffening) started at the tip law that fits the capsule's rise best, by least
+    squares from the detected contact to the peak with the tissue taken as fixed (at a needle's speeds its damper
+    holds it nearly still while the capsule loads): a start on the rise's curve, where its mean slope alone (under
+    a law that stiffens) draws it far off."""
+    names = [n for n in ("tip_stiffness_N_per_mm", "tip_stiffening_per_mm") if n in fit and n not in held]
+    if "tip_stiffness_N_per_mm" not in names:
+        return config
+    law, values = config.tissue.tip_law, params_lib.values(config, 0.0)
+    box = lambda n: bounds.get(n) or params_lib.default_box(n, values[n], law)
+    if law == "linear":
+        stiffenings = np.zeros(1)
+    elif "tip_stiffening_per_mm" in names:
+        stiffenings = np.geomspace(*box("tip_stiffening_per_mm"), RISE_STIFFENINGS)
+    else:
+        stiffenings = np.array([values["tip_stiffening_per_mm"]])
+    rise = (reference.x_mm > contact) & (reference.x_mm < capsule.x_mm)
+    s, y = reference.x_mm[rise] - contact, reference.force_N[rise] - tare
+    if s.size < 3:
+        return config
+    quadratic = float(law == "quadratic")
+    shapes = [interaction.tip_force(s, 1.0, b, np, quadratic) for b in stiffenings]
+    ks = [float(np.clip(g @ y / (g @ g), *box("tip_stiffness_N_per_mm"))) for g in shapes]
+    best = int(np.argmin([np.sum((k * g - y) ** 2) for k, g in zip(ks, shapes)]))
+    seed = {"tip_stiffness_N_per_mm": ks[best], "tip_stiffening_per_mm": float(stiffenings[best])}
+    return params_lib.with_values(config, {n: seed[n] for n in names if law != "linear" or n == names[0]})
 
 
 def _puncture(config, fit, bounds, held, peak):

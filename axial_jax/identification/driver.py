@@ -309,6 +309,8 @@ def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
     found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
     if setup.own_boxes:
         found["own_boxes"] = setup.own_boxes  # each recording's own, for a joint fit's copies
+    if setup.start:
+        found["start"] = setup.start  # where the search starts that the configuration does not hold
     if config.layers is not None:
         found["layers_detected"] = [r.to_dict() for r in setup.layers]
         if say:
@@ -378,6 +380,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         scene_config, config, found = _detected(refs, scene_config, config, progress)
     pset = _anchored(params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items())), found,
                      len(refs))
+    pset = replace(pset, values=tuple(sorted({**dict(pset.values), **found.pop("start", {})}.items())))
     force_only = _force_only(refs, scene, pset)
     objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
     unsupported, spanned = _too_few_particles(config.pso.n_particles, pset.size)

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from math import pi
 
 import jax.numpy as jnp
+import numpy as np
 
 from axial_jax import inputs, units
 from axial_jax.errors import InputError
@@ -79,6 +80,13 @@ class Friction:
                 f"static_N_per_mm must be >= coulomb_N_per_mm={self.coulomb_N_per_mm}, "
                 f"got {self.static_N_per_mm}"
             )
+
+    def per_length_N_per_mm(self, speed_mm_s: float) -> float:
+        """Steady sliding friction per mm of inserted needle at a speed, N/mm: ``g(v) + σ2·v`` (Coulomb: Fc)."""
+        if self.model == "coulomb":
+            return self.coulomb_N_per_mm
+        g = float(stribeck(speed_mm_s, self.coulomb_N_per_mm, self.static_N_per_mm, self.stribeck_mm_s, np))
+        return g + self.viscous_Ns_per_mm2 * speed_mm_s
 
     def si(self):
         """(Fc, Fs, vs, σ0, σ1, σ2) in SI, per metre of needle; Coulomb folds Fs and the damping."""

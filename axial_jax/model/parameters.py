@@ -14,6 +14,8 @@ name                           what it is                                      d
 ``tip_stiffness_N_per_mm``     k_tip of the tissue ahead of the tip            [0.05, 50] (log)
 ``tip_stiffening_per_mm``      b of the exponential (quadratic) tip law        [0.01, 2] ([0.01, 20]) (log)
 ``friction_scale``             factor on the friction levels (Fc, Fs, σ2)      [0.1, 10] (log)
+``friction_static_ratio``      stiction over Coulomb level Fs/Fc (LuGre)       [1, 20]
+``friction_viscous_Ns_per_mm2``  viscous friction σ2 per mm of needle (LuGre)  [1e-5, 0.1] (log)
 ``contact_mm``                 recorded x at which the tip meets the surface   value ± 10 mm
 ``force_bias_N``               force-sensor tare added to the simulated force  [−0.5, 0.5]
 ``layerI_depth_mm``            depth of internal layer I (1-based)             value ± 5 mm
@@ -56,6 +58,8 @@ FIXED_BOXES = {
     "tip_stiffness_N_per_mm": (0.05, 50.0),
     "tip_stiffening_per_mm": (0.01, 2.0),
     "friction_scale": (0.1, 10.0),
+    "friction_static_ratio": (1.0, 20.0),
+    "friction_viscous_Ns_per_mm2": (1e-5, 0.1),
     "force_bias_N": (-0.5, 0.5),
 }
 """Default boxes that do not depend on the value."""
@@ -72,6 +76,8 @@ PHYSICAL = {
     "tip_stiffness_N_per_mm": (1e-3, 1e4),
     "tip_stiffening_per_mm": (1e-4, 100.0),
     "friction_scale": (1e-3, 1e3),
+    "friction_static_ratio": (1.0, 1e3),
+    "friction_viscous_Ns_per_mm2": (0.0, 10.0),
     "force_bias_N": (-10.0, 10.0),
     "contact_mm": (-1000.0, 1000.0),
     "depth_mm": (0.0, 1000.0),
@@ -112,6 +118,10 @@ _LAYER = re.compile(rf"^layer([1-9][0-9]*)_({'|'.join(LAYER_NAMES)})$")
 _LAYER_LAW = {"stiffness_N_per_mm": "tip_stiffness_N_per_mm", "stiffening_per_mm": "tip_stiffening_per_mm"}
 """A layer's own tip-law parameters and the tip's, whose value and box they take by default."""
 
+FRICTION_SHAPE = ("friction_static_ratio", "friction_viscous_Ns_per_mm2")
+"""LuGre's velocity dependence, freed apart from its level (``friction_scale``): recordings at several speeds see
+it; the ratio keeps the stiction at or above the Coulomb level."""
+
 _EITHER = {"stiffness_N_per_mm": "layerI_rupture_mm", "rupture_mm": "layerI_stiffness_N_per_mm"}
 """The two ways of giving a layer's stiffness: setting one clears the other."""
 
@@ -141,6 +151,8 @@ def values(config: Config, gap_mm: float) -> dict:
     out = {"k_N_per_mm": t.k_N_per_mm, "c_Ns_per_mm": t.c_Ns_per_mm, "puncture_force_N": t.puncture_force_N,
            "cutting_force_N": t.cutting_force_N, "tip_stiffness_N_per_mm": t.tip_stiffness_N_per_mm,
            "tip_stiffening_per_mm": t.tip_stiffening_per_mm, "friction_scale": 1.0,
+           "friction_static_ratio": config.friction.static_N_per_mm / config.friction.coulomb_N_per_mm,
+           "friction_viscous_Ns_per_mm2": config.friction.viscous_Ns_per_mm2,
            "force_bias_N": config.rig.force_bias_N,
            "contact_mm": gap_mm if config.rig.contact_mm is None else config.rig.contact_mm}
     for i, layer in enumerate(t.layers, start=1):
@@ -203,6 +215,10 @@ def with_values(config: Config, new: dict) -> Config:
         s = float(new["friction_scale"])  # positive: its plausible range is
         f = replace(f, coulomb_N_per_mm=f.coulomb_N_per_mm * s, static_N_per_mm=f.static_N_per_mm * s,
                     viscous_Ns_per_mm2=f.viscous_Ns_per_mm2 * s)
+    if "friction_static_ratio" in new:
+        f = replace(f, static_N_per_mm=f.coulomb_N_per_mm * float(new["friction_static_ratio"]))
+    if "friction_viscous_Ns_per_mm2" in new:
+        f = replace(f, viscous_Ns_per_mm2=float(new["friction_viscous_Ns_per_mm2"]))
     rig = replace(rig, **{n: float(new[n]) for n in OFFSETS if n in new})
     return replace(config, tissue=tissue, friction=f, rig=rig)
 
@@ -356,8 +372,8 @@ def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> intera
             fields[field] = current.at[:, int(m.group(1)) - 1].set(to_si(v))
             if m.group(2) == "stiffness_N_per_mm":  # a free stiffness, not a rupture depth, sets the layer's law
                 fields["layer_rupture"] = fields.get("layer_rupture", p.layer_rupture).at[:, int(m.group(1)) - 1].set(0.0)
-        elif name == "friction_scale":
-            fields.update(fc=p.fc * v, fs=p.fs * v, sigma2=p.sigma2 * v)
+        elif name in FRICTION_SHAPE or name == "friction_scale":
+            continue  # below, in a fixed order
         elif name == "contact_mm":
             fields["contact_shift"] = units.mm_to_m(gap_mm - v)
         elif name == "force_bias_N":
@@ -365,7 +381,23 @@ def apply(free: tuple, gap_mm: float, base: interaction.Params, theta) -> intera
         else:
             field, to_si = _TISSUE_FIELDS[name]
             fields[field] = to_si(v)
+    fields.update(_friction_fields(free, p, theta))
     return p._replace(**{k: v.astype(getattr(p, k).dtype) for k, v in fields.items()})
+
+
+def _friction_fields(free, p, theta) -> dict:
+    """The friction levels of free friction parameters: Fc and Fs scaled by ``friction_scale``, then Fs set to
+    ``friction_static_ratio`` × Fc and σ2 to ``friction_viscous_Ns_per_mm2`` where those are free (as
+    :func:`with_values` sets them)."""
+    given = {n: theta[:, free.index(n)] for n in ("friction_scale", *FRICTION_SHAPE) if n in free}
+    if not given:
+        return {}
+    scale = given.get("friction_scale", 1.0)
+    fc = p.fc * scale
+    fs = fc * given["friction_static_ratio"] if "friction_static_ratio" in given else p.fs * scale
+    viscous = given.get("friction_viscous_Ns_per_mm2")
+    sigma2 = p.sigma2 * scale if viscous is None else units.per_mm2_to_per_m2(viscous)
+    return {"fc": fc, "fs": fs, "sigma2": sigma2}
 
 
 
@@ -400,6 +432,9 @@ def choose(config: Config, gap_mm: float, fit=DEFAULT_FIT, bounds: dict = None, 
         if m and m.group(2) in _EITHER and _EITHER[m.group(2)].replace("I", m.group(1)) in fit:
             raise InputError(f"{name} and {_EITHER[m.group(2)].replace('I', m.group(1))} both set layer "
                              f"{m.group(1)}'s stiffness: free one")
+        if name in FRICTION_SHAPE and config.friction.model != "lugre":
+            raise InputError(f"{name} is LuGre friction's; the {config.friction.model} model has no stiction or "
+                             f"viscous term")
         if name.endswith("stiffening_per_mm") and config.tissue.tip_law == "linear":
             raise InputError(f"{name} is the exponential and quadratic tip laws'; set tip_law=exponential "
                              f"or tip_law=quadratic to fit it")
