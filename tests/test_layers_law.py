@@ -418,3 +418,26 @@ def test_the_quadratic_law_is_okamuras_polynomial_with_the_exponentials_slope_an
         f = lambda x: interaction.tip_force(x, k, b, np, quadratic=law)
         assert (f(h) - f(0.0)) / h == pytest.approx(k, rel=1e-3)  # slope k_tip at contact
         assert (f(2 * h) - 2 * f(h) + f(0.0)) / h**2 == pytest.approx(k * b, rel=1e-3)  # curvature k_tip·b
+
+
+def test_the_intervals_see_where_a_rupture_moves_by_a_difference_not_a_derivative(reduced, scene, scene_config, command):
+    """A layer's rupture depth and force and the capsule's puncture force move a drop by whole steps: their Jacobian
+    columns are central differences of the residuals (a derivative is zero there), so the drop's steps count."""
+    from axial_jax.optim import uncertainty
+
+    tissue = Tissue(tip_stiffness_N_per_mm=0.5, puncture_force_N=1.0, cutting_force_N=0.3,
+                    layers=(Layer(5.0, 2.0, rupture_mm=5.6),))
+    config = replace(scene_config, tissue=tissue)
+    pset = parameters.choose(config, scene.gap_mm, ("k_N_per_mm", "layer1_rupture_mm", "layer1_force_N",
+                                                    "puncture_force_N"))
+    base = parameters.base_params(config, scene.gap_mm)
+    signals = command._replace(force=reduced.traces(interaction.broadcast(base, 1), command, prescribed=True).force_N[0])
+    theta = np.array([[2.165, 5.6, 2.0, 1.0]])
+    r, jac, _ = uncertainty.residuals(reduced, signals, theta, Objective(), base, pset)
+    for i, h in ((1, uncertainty.EVENT_STEP_MM), (2, 0.02), (3, 0.01)):
+        step = np.zeros_like(theta)
+        step[0, i] = h
+        plus, _, _ = uncertainty.residuals(reduced, signals, theta + step, Objective(), base, pset)
+        minus, _, _ = uncertainty.residuals(reduced, signals, theta - step, Objective(), base, pset)
+        np.testing.assert_allclose(jac[0, :, i], (plus - minus)[0] / (2 * h), rtol=1e-4, atol=1e-3)
+        assert np.abs(jac[0, :, i]).max() > 10 * np.abs(jac[0, :, 0]).max()  # the drop's steps, against k's

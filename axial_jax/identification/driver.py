@@ -501,7 +501,7 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
     ``groups``: :func:`identify`'s."""
     n = len(target)
     states = _started(config.seed, n, problem.search.size, config.pso, target.astype(np.float32), groups)
-    if config.detect and problem.rows == 1:
+    if config.detect and (problem.rows == 1 or problem.lay is not None):
         states = _seeded(states, problem.search)
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
     bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
@@ -531,7 +531,8 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
 
 def _seeded(states, pset):
     """The first swarm's first particle at the values read from the recording (``pset``'s nominal: the detected
-    contact, tare, capsule and layers): one swarm starts from what the file shows, the others explore."""
+    contact, tare, capsule and layers; in a joint fit each recording's own contact and tare): one swarm starts from
+    what the files show, the others explore."""
     u = jnp.clip(pset.box(states.x.dtype).to_unit(jnp.asarray(pset.nominal(), states.x.dtype)), 0.0, 1.0)
     return states._replace(x=states.x.at[0, 0].set(u))
 

@@ -67,14 +67,19 @@ def layout(pset: params_lib.ParameterSet, per_recording, rows: int) -> Layout:
 
 def joint_set(pset: params_lib.ParameterSet, lay: Layout, own_boxes: dict = None) -> params_lib.ParameterSet:
     """The joint vector as a parameter set: each copy with its parameter's box and scale, or the box
-    ``own_boxes`` gives that copy (a recording's own contact or tare, read from it)."""
+    ``own_boxes`` gives that copy (a recording's own contact or tare, read from it), and its nominal value: its
+    own box's centre, or its parameter's."""
     where = {n: i for i, n in enumerate(pset.free)}
     base = [where[params_lib.base_name(n)] for n in lay.names]
     pick = lambda values: tuple(values[i] for i in base)
     own = own_boxes or {}
     lower = tuple(own[n][0] if n in own else lo for n, lo in zip(lay.names, pick(pset.lower)))
     upper = tuple(own[n][1] if n in own else hi for n, hi in zip(lay.names, pick(pset.upper)))
-    return params_lib.ParameterSet(lay.names, lower, upper, pick(pset.log), pset.values, pset.gap_mm)
+    values = dict(pset.values)
+    copies = {n: 0.5 * sum(own[n]) if n in own else values[params_lib.base_name(n)]
+              for n in lay.names if n not in values}
+    return params_lib.ParameterSet(lay.names, lower, upper, pick(pset.log), tuple(sorted({**values, **copies}.items())),
+                                   pset.gap_mm)
 
 
 def row_boxes(search: params_lib.ParameterSet, lay: Layout, dtype) -> params_lib.Box:

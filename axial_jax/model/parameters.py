@@ -178,6 +178,17 @@ def _layer_law(tissue, vals: dict, i: int) -> tuple:
     return vals[f"layer{i}_stiffness_N_per_mm"], layer.depth_mm + units.m_to_mm(float(reach(force) - reach(cutting)))
 
 
+LAYER_EVENTS = ("depth_mm", "rupture_mm", "force_N")
+"""A layer's parameters that move where it ruptures (a drop moves by whole steps: a derivative sees none of it)."""
+
+
+def moves_a_rupture(name: str) -> bool:
+    """Whether a (possibly per-recording) parameter moves where the capsule (``puncture_force_N``) or an internal
+    layer (:data:`LAYER_EVENTS`) ruptures."""
+    m = _LAYER.match(base_name(name))
+    return base_name(name) == "puncture_force_N" or (bool(m) and m.group(2) in LAYER_EVENTS)
+
+
 def physical_range(name: str) -> tuple:
     """The plausible range of a parameter (:data:`PHYSICAL`)."""
     m = _LAYER.match(name)

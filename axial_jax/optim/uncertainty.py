@@ -6,7 +6,10 @@ recorded samples, scaled as in the objective: ``(F_sim − F)/F_s`` and
 objective weight w (w̃ the median weight: 1 on a recording sampled at or below the grid's
 rate; above it a step's residual is the mean of its samples, and so is the noise reported). Their Jacobian
 in the free parameters (mm·s·N) comes from forward mode (one ``jax.jvp`` tangent per
-parameter of the recorded rollout).
+parameter of the recorded rollout), but for the parameters that move where the capsule or a layer
+ruptures (:func:`~axial_jax.model.parameters.moves_a_rupture`): a drop moves by whole steps, which
+a derivative does not see, so theirs is a central difference over :data:`EVENT_STEP_MM` of depth or
+:data:`EVENT_STEP_FRACTION` of force.
 
 With one group this is the textbook estimate (and mujoco.sysid's ``calculate_intervals``):
 ``σ² = rᵀr/(n − p)``, ``Cov = σ²·(JᵀJ)⁻¹``. Force and deformation sensors have their
@@ -36,6 +39,13 @@ from axial_jax.model import parameters as params_lib
 CONDITION_WARNING = 1e4
 """Condition numbers above this get a warning (ours): the best- and worst-determined relative
 combinations of k and c differ by more than 100× in standard deviation."""
+
+
+EVENT_STEP_MM = 0.05
+"""Central-difference step of a layer's depth or rupture depth, mm: tens of steps of travel at a needle's speeds."""
+
+EVENT_STEP_FRACTION = 0.01
+"""… and of a rupture force (the capsule's, a layer's), as a fraction of it."""
 
 
 class Uncertainty(NamedTuple):
@@ -126,7 +136,14 @@ def _channels(candidate: rollout.CandidateFitness, xs, recorded, base, estimate)
 
     p = estimate.shape[1]
     directions = jnp.stack([jnp.zeros_like(estimate).at[:, i].set(1.0) for i in range(p)])
-    return jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
+    r, tangents = jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
+    for i, name in enumerate(candidate.free):
+        if params_lib.moves_a_rupture(name):
+            h = (jnp.full_like(estimate[:, i], EVENT_STEP_MM) if name.split("[")[0].endswith("_mm")
+                 else EVENT_STEP_FRACTION * jnp.abs(estimate[:, i]))
+            step = jnp.zeros_like(estimate).at[:, i].set(h)
+            tangents = tangents.at[i].set((channels(estimate + step) - channels(estimate - step)) / (2 * h[:, None]))
+    return r, tangents
 
 
 @functools.cache
