@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 27's GPU goals in one run: the compensate job on both presets (all three modes, both experiments) cold and
 # warm against a baseline tree, and many recordings in one batched job (benchmarks/recordings.py).
-# Usage: RECORDINGS=10,100,1000 COMPENSATE='phantom pig_kidney' REAL_TISSUE=0,1 benchmarks/gpu_studies.sh OUT_DIR [BASE_TREE]
+# Usage: RECORDINGS=10,100,1000 COMPENSATE='phantom pig_kidney' REAL_TISSUE=0,1 [REAL_TISSUE_PARTS=whole,joint]
+#        benchmarks/gpu_studies.sh OUT_DIR [BASE_TREE]
 # (each part only when its variable is set; BASE_TREE: a `git archive` of the baseline commit)
 set -uo pipefail
 out=${1:?usage: gpu_studies.sh OUT_DIR [BASE_TREE]}
@@ -38,7 +39,7 @@ fi
 if [ -n "${REAL_TISSUE:-}" ]; then
   echo "=== real_tissue"
   (cd benchmarks && AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python real_tissue.py --seeds "$REAL_TISSUE" \
-     --quiet --out "$work/real_tissue" 2> "$work/real_tissue.time")
+     --parts "${REAL_TISSUE_PARTS:-whole}" --quiet --out "$work/real_tissue" 2> "$work/real_tissue.time")
   grep -E "Elapsed|Maximum resident" "$work/real_tissue.time"
 fi
 tar czf "$out/gpu.tgz" -C "$work" --exclude='cache_*' .
