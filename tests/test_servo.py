@@ -105,8 +105,12 @@ def _last(out, index):
     return x[jnp.arange(x.shape[0]), index], jnp.abs(force).max(1)
 
 
-def test_summaries_are_the_traces_at_every_length(servo, scene, scene_config):
-    """One compiled summary serves batches of other sizes and step counts (chunks of 32, padded)."""
+def test_summaries_are_the_traces_at_every_length(servo, scene, scene_config, monkeypatch):
+    """One compiled summary serves batches of other sizes and step counts (here in chunks of 3, padded)."""
+    from axial_jax.engines import rollout
+
+    monkeypatch.setattr(rollout, "SUMMARY_CHUNK", 3)
+    monkeypatch.setattr(rollout, "CPU_SUMMARY_BYTES", 1)
     params, _ = batch(scene_config)
     for protocol, n in ((SHORT, len(K)), (LOOP, 2 * len(K))):
         signals = signals_from_command(drive.command(protocol, scene.gap_mm, scene.dt))
@@ -118,15 +122,19 @@ def test_summaries_are_the_traces_at_every_length(servo, scene, scene_config):
         np.testing.assert_array_equal(peak, np.abs(tr.force_N).max(1))
 
 
-def test_summary_chunks_are_small_on_a_cpu_and_fill_an_accelerator():
+def test_summary_chunks_fill_the_platforms_budget_in_equal_parts():
     from types import SimpleNamespace
 
     from axial_jax.engines import rollout
 
     cpu, gpu = [SimpleNamespace(platform="cpu")] * 2, [SimpleNamespace(platform="gpu")]
-    assert rollout.summary_chunk(cpu, 1890, 12_132) == rollout.SUMMARY_CHUNK
+    cap = rollout.CPU_SUMMARY_BYTES // (12_132 * 64)  # 172 rollouts of 12,132 steps in 128 MiB
+    assert rollout.summary_chunk(cpu, 1890, 12_132) == 172  # 11 chunks, 2 rows of padding
+    assert rollout.summary_chunk(cpu, 1890 + cap, 12_132) == 172  # 12 chunks
+    assert rollout.summary_chunk(cpu, 270, 12_132) == 135  # two equal chunks, not 172 + 98
     assert rollout.summary_chunk(cpu, 10, 12_132) == 10
+    assert rollout.summary_chunk(cpu, 1890, 10 ** 9) == rollout.SUMMARY_CHUNK  # never fewer
     assert rollout.summary_chunk(gpu, 1890, 12_132) == 1890  # all of them: 1.5 GB of steps
-    held = rollout.summary_chunk(gpu, 10 ** 6, 12_132) * 12_132 * 64
-    assert rollout.ACCELERATOR_SUMMARY_BYTES - 12_132 * 64 < held <= rollout.ACCELERATOR_SUMMARY_BYTES
+    fit, chunk = rollout.ACCELERATOR_SUMMARY_BYTES // (12_132 * 64), rollout.summary_chunk(gpu, 10 ** 6, 12_132)
+    assert chunk <= fit and -(-10 ** 6 // chunk) == -(-10 ** 6 // fit)  # within 2 GiB, in the fewest chunks
     assert rollout.summary_chunk(gpu, 10 ** 6, 10 ** 9) == rollout.SUMMARY_CHUNK  # never fewer

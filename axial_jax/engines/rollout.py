@@ -274,20 +274,25 @@ def quick_compile_options():
 
 
 SUMMARY_CHUNK = 32
-"""Rollouts whose per-step outputs :meth:`Batched.summaries` holds at once on a CPU."""
+"""The fewest rollouts a chunk of :meth:`Batched.summaries` holds (unless the batch is smaller)."""
+
+CPU_SUMMARY_BYTES = 2 ** 27
+"""The recorded steps a chunk of :meth:`Batched.summaries` may hold at once on a CPU, 128 MiB: a chunk of
+a few rollouts per device spends its time in the scan's per-step overhead (the pig kidney's depth batch,
+1,890 rollouts of 12,132 steps on 2 cores, ran 2.5x faster in chunks of 128 than of 32, bit for bit), …"""
 
 ACCELERATOR_SUMMARY_BYTES = 2 ** 31
-"""… and the per-step outputs it may hold at once on an accelerator, where a chunk of 32 would leave the
-device idle between thousands of small sequential scans."""
+"""… and 2 GiB on an accelerator, where a chunk of 32 would leave the device idle between thousands of
+small sequential scans."""
 
 
 def summary_chunk(devices, n: int, steps: int) -> int:
-    """Rollouts per chunk of :meth:`Batched.summaries`: :data:`SUMMARY_CHUNK` on CPUs, else as many as
-    :data:`ACCELERATOR_SUMMARY_BYTES` of recorded steps allow (never fewer, never more than ``n``)."""
-    if all(d.platform == "cpu" for d in devices):
-        return min(SUMMARY_CHUNK, n)
-    fit = ACCELERATOR_SUMMARY_BYTES // max(steps * sharding.TRACE_STEP_BYTES, 1)
-    return min(max(SUMMARY_CHUNK, fit), n)
+    """Rollouts per chunk of :meth:`Batched.summaries`: the ``n`` split into the fewest equal chunks that the
+    platform's budget of recorded steps allows (:data:`CPU_SUMMARY_BYTES`, :data:`ACCELERATOR_SUMMARY_BYTES`; at
+    least :data:`SUMMARY_CHUNK` rollouts each): the padding to whole chunks is less than one row per chunk."""
+    budget = CPU_SUMMARY_BYTES if all(d.platform == "cpu" for d in devices) else ACCELERATOR_SUMMARY_BYTES
+    fit = max(SUMMARY_CHUNK, budget // max(steps * sharding.TRACE_STEP_BYTES, 1))
+    return -(-n // -(-n // fit))
 
 
 def _chunked(tree, chunk: int):
@@ -343,9 +348,9 @@ class Batched:
 
     def summaries(self, params, signals, summary, index, controller=None, controller_state=None):
         """``summary(outputs, index)`` of each servo rollout of the batch, one program over chunks of
-        :data:`SUMMARY_CHUNK` rollouts: the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
+        rollouts (:func:`summary_chunk`): the per-step outputs (``batch``'s, SI, (chunk, T)) of one chunk at a
         time, reduced to per-rollout values with each rollout's ``index`` (B,) (O(chunk × steps) memory where
-        :meth:`traces` holds the whole batch's; :func:`summary_chunk`). The scan inputs are made on the
+        :meth:`traces` holds the whole batch's). The scan inputs are made on the
         device, a chunk at a time, from the signals (:meth:`inputs`' values). ``summary`` is hashable (a module's function)."""
         self.check_mode(False)
         weight = signals.weight if signals.weight is not None else np.full(np.shape(signals.t), self.scene.dt)
