@@ -11,6 +11,7 @@ from axial_jax.engines import twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
 from axial_jax.identification.config import Bounds, IdentifyConfig
+from axial_jax.identification import diagnostics
 from axial_jax.identification.diagnostics import identifiability, misfit_notes
 from axial_jax.model import drive
 from axial_jax.optim import pso
@@ -21,9 +22,9 @@ CONFIG = IdentifyConfig(
     pso=pso.PSOConfig(n_particles=30, max_iterations=15, fit_target=1e-3), repeats=2, seed=3)
 
 
-def _reference(scene, scene_config, engine, noise_N=0.0, noise_mm=0.0, seed=0):
+def _reference(scene, scene_config, engine, noise_N=0.0, noise_mm=0.0, seed=0, protocol=SHORT):
     cfg = dataclasses.replace(scene_config, tissue=dataclasses.replace(scene_config.tissue, **TRUTH))
-    return twin.simulate(scene, cfg, SHORT, noise_N, noise_mm, seed, engine=engine)
+    return twin.simulate(scene, cfg, protocol, noise_N, noise_mm, seed, engine=engine)
 
 
 def _errors(result):
@@ -62,6 +63,41 @@ def test_groups_in_one_batch_search_as_each_group_alone(scene, scene_config, eng
         np.testing.assert_array_equal(both.uncertainty[r]["ci95"], alone[r // 3].uncertainty[r % 3]["ci95"])
     with pytest.raises(InputError, match="groups"):
         run(refs, 4)
+
+
+def test_fits_and_intervals_of_several_recordings_in_one_batch_are_those_of_each_alone(
+        scene, scene_config, engine, reduced, monkeypatch):
+    """An accelerator's fits and intervals (every recording one batch, the shorter padded) are a CPU's (one
+    recording at a time, a row's own program) up to float32 round-off: 1e-4 N or mm on a fitted sample (the
+    round-off of a batch's program, grown where the tissue ruptures), 1e-4 relative on the intervals."""
+    refs = [_reference(scene, scene_config, engine, 0.02, 0.01, seed=1),
+            _reference(scene, scene_config, engine, 0.02, 0.01, seed=2, protocol=dataclasses.replace(SHORT, dwell_s=0.2))]
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=4), seed=4)
+    run = lambda: identification.identify(refs, scene, scene_config, config, engine=reduced, progress=False)
+    assert diagnostics.rows_per_call(reduced, len(refs)) == 1
+    alone = run()
+    monkeypatch.setattr(diagnostics, "rows_per_call", lambda engine, n: n)
+    batched = run()
+    np.testing.assert_array_equal(batched.estimates, alone.estimates)
+    for a, b in zip(alone.fits, batched.fits):
+        assert a.keys() == b.keys() and len(a["force_fit_N"]) == len(b["force_fit_N"])
+        for key in a:
+            fitted = key.endswith(("_fit_N", "_fit_mm"))
+            np.testing.assert_allclose(b[key], a[key], rtol=0 if fitted else 1e-4, atol=2e-4 if fitted else 0,
+                                       err_msg=key)
+    for r, (a, b) in enumerate(zip(alone.uncertainty, batched.uncertainty)):
+        for key in ("std", "ci95", "correlation"):
+            np.testing.assert_allclose(b[key], a[key], rtol=1e-4, err_msg=key)
+        minimum = alone.row_best(r) + a["to_minimum"]  # the least-squares minimum both point to
+        np.testing.assert_allclose(alone.row_best(r) + b["to_minimum"], minimum, rtol=1e-4)
+
+
+def test_rows_per_call_one_on_a_cpu_all_on_an_accelerator():
+    from types import SimpleNamespace
+
+    on = lambda platform: SimpleNamespace(mesh=SimpleNamespace(devices=np.array([SimpleNamespace(platform=platform)])))
+    assert diagnostics.rows_per_call(on("cpu"), 80) == 1
+    assert diagnostics.rows_per_call(on("gpu"), 80) == 80
 
 
 def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):

@@ -1,5 +1,6 @@
 """Patient-specific compensation (issue 13): the cohort, patient mode, the truth it never reads, fallback, CLI."""
 
+import contextlib
 import json
 
 import jax
@@ -11,6 +12,7 @@ from test_compensation import CONTROLLER, LOOP
 from axial_jax.cli import main as cli
 from axial_jax.control import compensation, experiments, patients, planning, punctures, trials
 from axial_jax.data.signals import Measurement
+from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.optim.pso import PSOConfig
 
@@ -125,6 +127,17 @@ def test_the_controller_never_reads_the_truth(monkeypatch, patient_run, engine, 
     assert all(p["truth"]["k_N_per_mm"] == 1e3 for p in r["patients"])  # the garbage did land
     np.testing.assert_array_equal(r["patient_signed_mm"], patient_run["patient_signed_mm"])
     assert [p["k_N_per_mm"] for p in r["patients"]] == [p["k_N_per_mm"] for p in patient_run["patients"]]
+
+
+def test_the_patients_identification_runs_on_the_host_cores_of_a_cpu_and_on_an_accelerator(engine, scene,
+                                                                                           scene_config):
+    twin = punctures.Twin(engine, scene, scene_config, CONTROLLER)
+    cpu, placed = patients.identification_engine(twin, "cpu")
+    assert list(cpu.mesh.devices.flat) == jax.devices("cpu") and placed is sharding.on_host
+    gpu, placed = patients.identification_engine(twin, "gpu")  # the default devices: one batch there
+    assert list(gpu.mesh.devices.flat) == jax.devices() and placed is contextlib.nullcontext
+    assert patients.identification_engine(twin)[1] is (sharding.on_host if jax.default_backend() == "cpu"
+                                                        else contextlib.nullcontext)
 
 
 def test_an_undetermined_patient_falls_back_to_the_nominal_k(monkeypatch, engine, scene, scene_config, reduced):

@@ -151,6 +151,19 @@ def _patient(result, p: int, cohort: Cohort, needles: trials_lib.Trials, control
             "why": f"k not determined ({kk.get('why', 'not identified')}): nominal k and c" if fallback else None}
 
 
+def identification_engine(twin: Twin, platform: str = None) -> tuple:
+    """The patients' identification engine (the exact reduced one) and the context its work runs in, by the
+    default device's ``platform`` (None: this JAX's): on a CPU, every host CPU device
+    (:func:`~axial_jax.engines.sharding.host_cores`), each stepping its part of the swarms; on an accelerator, its
+    devices, the swarms of every depth one batch and the fits and intervals too
+    (:func:`~axial_jax.identification.diagnostics.rows_per_call`)."""
+    drive_config = twin.scene_config.drive
+    if (platform or jax.default_backend()) != "cpu":
+        return ReducedEngine(twin.scene, drive_config), contextlib.nullcontext
+    with sharding.on_host():
+        return ReducedEngine(twin.scene, drive_config, devices=sharding.host_cores()), sharding.on_host
+
+
 def identify_patients(twin: Twin, trial_config: trials_lib.TrialConfig, cohort: Cohort, needles: trials_lib.Trials,
                       planned: Schedule, identifier=None):
     """Each patient identified at each depth from its first needles' direct punctures there.
@@ -158,8 +171,7 @@ def identify_patients(twin: Twin, trial_config: trials_lib.TrialConfig, cohort: 
     The first ``identify_needles`` needles of each patient (of the cohort's ``needles``) are punctured
     directly on the servo twin along ``planned.cmd`` and recorded with their sensor noise
     (:func:`~axial_jax.control.punctures.record`); each depth's recordings are one identification (one swarm
-    per recording, on ``identifier``, default the exact reduced engine on the host CPU's devices, which
-    share the swarms). A patient's
+    per recording, on ``identifier``, default :func:`identification_engine`'s). A patient's
     parameters pool its recordings (:func:`_pooled`). It compensates with its identified k and a settle
     time of one identified time constant c/k; when k is not determined (or not finite) it falls back to
     the controller's nominal k and c, and c alone undetermined falls back to the nominal c.
@@ -175,10 +187,8 @@ def identify_patients(twin: Twin, trial_config: trials_lib.TrialConfig, cohort: 
     Nothing here reads a needle's truth but the twin's recording and the record's ``truth``.
     """
     placed = contextlib.nullcontext
-    if identifier is None:  # a few small swarms, chains of small steps: on the host CPU
-        placed = sharding.on_host
-        with placed():
-            identifier = ReducedEngine(twin.scene, twin.scene_config.drive, devices=sharding.host_cores())
+    if identifier is None:
+        identifier, placed = identification_engine(twin)
     p_n, m, depths_mm, cmd = cohort.patients, cohort.identify_needles, planned.depths_mm, planned.cmd
     first = take(needles, [p * cohort.needles + j for p in range(p_n) for j in range(m)])
     rows = jax.tree_util.tree_map(lambda a: np.concatenate([a] * len(depths_mm)), first)

@@ -29,6 +29,19 @@ def signals_from_command(cmd: drive_lib.Command) -> Signals:
     return Signals(cmd.t, cmd.x, cmd.theta, zeros, zeros)
 
 
+def stack_signals(signals: list) -> Signals:
+    """Several rows' signals as one batch's: one row's as they are ((T,)), several on one grid ((R, T)), the
+    shorter rows holding their last sample with zero objective weight."""
+    if len(signals) == 1:
+        return signals[0]
+    n = max(len(s.t) for s in signals)
+    dt = signals[0].t[1] - signals[0].t[0]
+    pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
+    return Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
+                   np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
+                   np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
+
+
 class Trace(NamedTuple):
     """Per-step outputs of a batch of rollouts, (B, T) each, in mm·s·N."""
 

@@ -15,7 +15,7 @@ import numpy as np
 from axial_jax import units
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
-from axial_jax.data.signals import Signals
+from axial_jax.data.signals import Signals, stack_signals
 from axial_jax.engines import rollout
 from axial_jax.identification import joint as joint_lib
 from axial_jax.model import parameters as params_lib
@@ -85,23 +85,35 @@ def _recorded(engine, objective):
                    compiler_options=rollout.quick_compile_options())
 
 
-def fit_quality(engine, reference: Reference, pset, base, objective, theta) -> dict:
-    """How well the fitted twin reproduces a recording: R² and RMS per channel, and the fitted
-    signals on the recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
-    signals = reference.signals(engine.scene.dt)
-    xs = engine.inputs(signals)
-    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype)[None])
+def rows_per_call(engine, n: int) -> int:
+    """Recordings per batch of the fits and intervals of ``n`` (:func:`diagnose`): one on a CPU, where each is a
+    chain of small steps that one core runs soonest and a row's program gives a recording's numbers as alone;
+    all ``n`` on an accelerator, where every call is thousands of kernel launches whatever its rows."""
+    return 1 if all(d.platform == "cpu" for d in engine.mesh.devices.flat) else n
+
+
+def fit_quality(engine, references, pset, base, objective, thetas) -> list:
+    """How well the fitted twin reproduces each of ``references`` at its estimate (``thetas``, one (S,) each),
+    their rollouts one batch: R² and RMS per channel, and the fitted signals on the recording's own samples
+    (``force_fit_N``, ``deformation_fit_mm``)."""
+    rows = [ref.signals(engine.scene.dt) for ref in references]
+    xs = engine.inputs(stack_signals(rows))
+    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(np.stack(thetas), xs[0].dtype))
     _, out = _recorded(engine, objective)(params, xs)
-    force = reference.resample(np.asarray(out[1][0], float), engine.scene.dt)
-    fit = {"force_r2": _r2(reference.force_N, force),
-           "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
-           "force_fit_N": force}
-    if reference.has_deformation:
-        deformation = reference.resample(units.m_to_mm(np.asarray(out[2][0], float)), engine.scene.dt)
-        fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
-                   deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
-                   deformation_fit_mm=deformation)
-    return fit
+    forces, deformations = np.asarray(out[1], float), units.m_to_mm(np.asarray(out[2], float))
+    fits = []
+    for reference, signals, force, deformation in zip(references, rows, forces, deformations):
+        force = reference.resample(force[:len(signals.t)], engine.scene.dt)
+        fit = {"force_r2": _r2(reference.force_N, force),
+               "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
+               "force_fit_N": force}
+        if reference.has_deformation:
+            deformation = reference.resample(deformation[:len(signals.t)], engine.scene.dt)
+            fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
+                       deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
+                       deformation_fit_mm=deformation)
+        fits.append(fit)
+    return fits
 
 
 def information(references, fits, objective: Objective, n_free: int) -> dict:
@@ -128,24 +140,25 @@ def information(references, fits, objective: Objective, n_free: int) -> dict:
 
 
 def diagnose(result, engine, pset, base, objective, stage):
-    """A :class:`~axial_jax.identification.result.Result`'s fit to each recording, its information criteria, and the Gauss–Newton intervals at the best estimate
-    (a joint fit's over every recording at once)."""
+    """A :class:`~axial_jax.identification.result.Result`'s fit to each recording, its information criteria, and the
+    Gauss–Newton intervals at the best estimate (a joint fit's over every recording at once); the recordings in
+    batches of :func:`rows_per_call`."""
     refs, lay = result.references, result.layout
+    thetas = list(lay.split(result.row_best(0))) if lay else [result.row_best(r) for r in range(len(refs))]
+    n = rows_per_call(engine, len(refs))
+    calls = [slice(i, i + n) for i in range(0, len(refs), n)]
+    result.fits = [fit for c in calls for fit in fit_quality(engine, refs[c], pset, base, objective, thetas[c])]
     if lay:
-        theta = result.row_best(0)
-        per = lay.split(theta)
-        result.fits = [fit_quality(engine, ref, pset, base, objective, per[r]) for r, ref in enumerate(refs)]
         result.information = information(refs, result.fits, objective, result.parameters.size)
-        stage.update(1, "fit done")
-        result.uncertainty = [joint_lib.intervals(engine, refs, pset, lay, base, objective, theta)]
     else:
-        result.fits = [fit_quality(engine, ref, pset, base, objective, result.row_best(r))
-                       for r, ref in enumerate(refs)]
         for ref, fit in zip(refs, result.fits):
             fit.update(information([ref], [fit], objective, pset.size))
-        stage.update(1, "fit done")
-        result.uncertainty = [uncertainty.at(engine, ref, pset, base, objective, result.row_best(r))
-                              for r, ref in enumerate(refs)]
+    stage.update(1, "fit done")
+    if lay:
+        result.uncertainty = [joint_lib.intervals(engine, refs, pset, lay, base, objective, result.row_best(0))]
+    else:
+        result.uncertainty = [u for c in calls for u in uncertainty.at_rows(engine, refs[c], pset, base, objective,
+                                                                            thetas[c])]
     stage.update(1)
 
 

@@ -42,7 +42,7 @@ import numpy as np
 
 from axial_jax import progress as progress_lib
 from axial_jax.data.reference import Reference
-from axial_jax.data.signals import Signals
+from axial_jax.data.signals import Signals, stack_signals
 from axial_jax.engines import choice, rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import detected
@@ -328,16 +328,6 @@ def _anchored(pset, found: dict, rows: int):
     return params_lib.anchored(pset, depths, "contact_mm", found["contact_detected_mm"])
 
 
-def stack_signals(signals: list) -> Signals:
-    """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
-    n = max(len(s.t) for s in signals)
-    dt = signals[0].t[1] - signals[0].t[0]
-    pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
-    return Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
-                   np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
-                   np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
-
-
 def _host_step(problem: _Problem, config, signals_rows):
     """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native); each row's
     candidates against its own ``signals_rows``."""
@@ -385,7 +375,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     lay, search = _joint(pset, config, len(refs), engine, found.pop("own_boxes", {}))
     signals_rows = [r.signals(scene.dt) for r in refs]
     problem = _Problem(engine, objective, pset, search, lay, len(refs),
-                       signals_rows[0] if len(refs) == 1 else stack_signals(signals_rows),
+                       stack_signals(signals_rows),
                        params_lib.base_params(scene_config, scene.gap_mm))
     runs, target = _targets(refs, signals_rows, objective, config, lay is not None)
     repeats = config.repeats

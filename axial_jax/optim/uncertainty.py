@@ -30,6 +30,7 @@ import numpy as np
 from scipy import special
 
 from axial_jax import units
+from axial_jax.data.signals import stack_signals
 from axial_jax.engines import rollout
 from axial_jax.model import parameters as params_lib
 
@@ -136,28 +137,42 @@ def _compiled_channels():
     return jax.jit(_channels, static_argnums=0, compiler_options=rollout.quick_compile_options())
 
 
-def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
-    """Scaled residuals (R, n), their Jacobian (R, n, p) and group labels (n,) at the sampled steps.
-
-    ``estimate`` is (R, p) values of ``pset.free`` (default: k N/mm, c N·s/mm); the twin is
-    driven by the reference's motion (prescribed). Groups: 0 force, 1 deformation (the terms
-    the objective uses).
-    """
+def _scaled(engine, signals, estimate, objective, base, pset):
+    """Scaled residual channels (R, G·T) and their Jacobian (R, G·T, p) of the rows of ``estimate`` (R, p) over
+    ``signals`` (T,), shared, or (R, T), one row each, and the step weights ((1 or R), T)."""
     free, gap = (pset.free, pset.gap_mm) if pset is not None else (params_lib.DEFAULT_FIT, engine.scene.gap_mm)
     xs = engine.inputs(signals)
     dtype = xs[0].dtype
     weight = xs[-1]
     f_ref, e_ref = (jnp.asarray(a, dtype) for a in (signals.force, signals.deformation))
     base = type(base)(*(jnp.asarray(v, dtype) for v in base))
-    positive = np.asarray(weight)[np.asarray(weight) > 0]
-    scale = jnp.sqrt(weight / float(np.median(positive)))
+    weights = np.atleast_2d(np.asarray(weight))
+    median = [float(np.median(w[w > 0])) for w in weights]
+    scale = jnp.sqrt(weight / (median[0] if weight.ndim == 1 else jnp.asarray(median, dtype)[:, None]))
     r, tangents = _compiled_channels()(rollout.CandidateFitness(engine, objective, free, gap), xs,
                                        (f_ref, e_ref, scale), base, jnp.asarray(estimate, dtype))
-    keep = np.asarray(weight) > 0
+    return np.asarray(r, float), np.moveaxis(np.asarray(tangents, float), 0, -1), weights
+
+
+def _sampled(r, jac, weight, objective) -> tuple:
+    """Residuals (R, n), Jacobian (R, n, p) and group labels (n,) at the steps of ``weight`` (T,) that carry
+    samples, from the channels (R, G·T) and their Jacobian."""
+    keep = weight > 0
     used = [g for g, on in enumerate((objective.use_force, objective.use_deformation)) if on]
     mask = np.concatenate([keep] * len(used))
     groups = np.concatenate([np.full(int(keep.sum()), g) for g in used])
-    return (np.asarray(r, float)[:, mask], np.moveaxis(np.asarray(tangents, float), 0, -1)[:, mask], groups)
+    return r[:, mask], jac[:, mask], groups
+
+
+def residuals(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet = None):
+    """Scaled residuals (R, n), their Jacobian (R, n, p) and group labels (n,) at the sampled steps.
+
+    ``estimate`` is (R, p) values of ``pset.free`` (default: k N/mm, c N·s/mm), each over the same ``signals``
+    (T,); the twin is driven by the reference's motion (prescribed). Groups: 0 force, 1 deformation (the
+    terms the objective uses).
+    """
+    r, jac, weights = _scaled(engine, signals, estimate, objective, base, pset)
+    return _sampled(r, jac, weights[0], objective)
 
 
 WEAK_SHARE = 0.25
@@ -201,9 +216,16 @@ def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta)
     ``weak`` lists the parameters the data fix only in combination when it exceeds
     :data:`CONDITION_WARNING`.
     """
-    signals = reference.signals(engine.scene.dt)
-    r, jac, groups = residuals(engine, signals, np.asarray(theta)[None], objective, base, pset)
-    return summary(r, jac, groups, theta, pset, objective)
+    return at_rows(engine, [reference], pset, base, objective, [theta])[0]
+
+
+def at_rows(engine, references, pset: params_lib.ParameterSet, base, objective, thetas) -> list:
+    """:func:`at` of each of ``references`` at its estimate (``thetas``, one (S,) each), their rollouts one batch
+    (:func:`~axial_jax.data.signals.stack_signals`), each recording's residuals at its own samples."""
+    signals = stack_signals([ref.signals(engine.scene.dt) for ref in references])
+    r, jac, weights = _scaled(engine, signals, np.stack(thetas), objective, base, pset)
+    return [summary(*_sampled(r[i:i + 1], jac[i:i + 1], weights[i], objective), theta, pset, objective)
+            for i, theta in enumerate(thetas)]
 
 
 def summary(r, jac, groups, theta, pset: params_lib.ParameterSet, objective) -> dict:
