@@ -7,7 +7,7 @@ import pytest
 from conftest import SHORT
 
 from axial_jax.data.reference import Reference
-from axial_jax.engines import twin
+from axial_jax.engines import sharding, twin
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identification
 from axial_jax.identification.config import Bounds, IdentifyConfig
@@ -63,6 +63,22 @@ def test_groups_in_one_batch_search_as_each_group_alone(scene, scene_config, eng
         np.testing.assert_array_equal(both.uncertainty[r]["ci95"], alone[r // 3].uncertainty[r % 3]["ci95"])
     with pytest.raises(InputError, match="groups"):
         run(refs, 4)
+
+
+def test_on_an_accelerator_the_swarms_step_as_one_batch_to_the_end_and_search_as_on_a_cpu(
+        scene, scene_config, engine, reduced, monkeypatch):
+    """Where the devices are not CPUs (here made so), the stopped swarms are stepped on in one batch (one
+    compile, not one per size), and every swarm searches as on a CPU, bit for bit."""
+    refs = [_reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=s) for s in range(4)]
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=12, stall_iterations=2), seed=4)
+    run = lambda: identification.identify(refs, scene, scene_config, config, engine=reduced, progress=False)
+    cpu, steps, step = run(), [], identification._traceable_step
+    monkeypatch.setattr(identification, "_traceable_step", lambda *a, **k: steps.append(a[2].x.shape) or step(*a, **k))
+    monkeypatch.setattr(sharding, "cpus", lambda devices: False)
+    accelerator = run()
+    assert steps == [(4, 8, 2)] and len(set(cpu.iterations.tolist())) > 1
+    for name in ("estimates", "fitness", "iterations", "stop_reason"):
+        np.testing.assert_array_equal(getattr(accelerator, name), getattr(cpu, name))
 
 
 def test_fits_and_intervals_of_several_recordings_in_one_batch_are_those_of_each_alone(

@@ -290,7 +290,7 @@ def summary_chunk(devices, n: int, steps: int) -> int:
     """Rollouts per chunk of :meth:`Batched.summaries`: the ``n`` split into the fewest equal chunks that the
     platform's budget of recorded steps allows (:data:`CPU_SUMMARY_BYTES`, :data:`ACCELERATOR_SUMMARY_BYTES`; at
     least :data:`SUMMARY_CHUNK` rollouts each): the padding to whole chunks is less than one row per chunk."""
-    budget = CPU_SUMMARY_BYTES if all(d.platform == "cpu" for d in devices) else ACCELERATOR_SUMMARY_BYTES
+    budget = CPU_SUMMARY_BYTES if sharding.cpus(devices) else ACCELERATOR_SUMMARY_BYTES
     fit = max(SUMMARY_CHUNK, budget // max(steps * sharding.TRACE_STEP_BYTES, 1))
     return -(-n // -(-n // fit))
 

@@ -101,6 +101,12 @@ def check_batch(n_rollouts: int, bytes_per_rollout: int):
                          f"({_size(bytes_per_rollout)} each), beyond {where}; make the batch smaller")
 
 
+def cpus(devices) -> bool:
+    """Whether every one of ``devices`` is a CPU: work sized for a CPU's cores, where an accelerator wants
+    larger batches and fewer programs."""
+    return all(d.platform == "cpu" for d in devices)
+
+
 def host():
     """The host CPU device, or None where JAX has no CPU backend."""
     try:

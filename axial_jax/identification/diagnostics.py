@@ -16,7 +16,7 @@ from axial_jax import units
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.data.signals import Signals, stack_signals
-from axial_jax.engines import rollout
+from axial_jax.engines import rollout, sharding
 from axial_jax.identification import joint as joint_lib
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -89,7 +89,7 @@ def rows_per_call(engine, n: int) -> int:
     """Recordings per batch of the fits and intervals of ``n`` (:func:`diagnose`): one on a CPU, where each is a
     chain of small steps that one core runs soonest and a row's program gives a recording's numbers as alone;
     all ``n`` on an accelerator, where every call is thousands of kernel launches whatever its rows."""
-    return 1 if all(d.platform == "cpu" for d in engine.mesh.devices.flat) else n
+    return 1 if sharding.cpus(engine.mesh.devices.flat) else n
 
 
 def fit_quality(engine, references, pset, base, objective, thetas) -> list:

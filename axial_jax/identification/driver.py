@@ -184,7 +184,7 @@ def _one_device(engine):
 def _devices(engine) -> list:
     """The host CPU devices of a batched engine laid over several of them, else [] (its own layout kept)."""
     devices = list(getattr(getattr(engine, "mesh", None), "devices", np.empty(0)).flat)
-    return devices if len(devices) > 1 and all(d.platform == "cpu" for d in devices) else []
+    return devices if len(devices) > 1 and sharding.cpus(devices) else []
 
 
 class _Parts:
@@ -199,13 +199,16 @@ class _Parts:
     that size, and put back. A stopped swarm's step leaves it as it is (but for its tell counter, which only the
     stop test of a swarm at the iteration cap reads, and that swarm has passed it), and each swarm's step
     reads only its own state and row, so every swarm searches as in the one batch on one device, bit for
-    bit; the stopped swarms' rollouts are no longer computed. ``compile_s``: the steps' compiles."""
+    bit; the stopped swarms' rollouts are no longer computed. On an accelerator every swarm is stepped to the
+    end: a smaller batch takes about as long there, and each size is one more compile. ``compile_s``: the
+    steps' compiles."""
 
     def __init__(self, problem: _Problem, pso_config, n: int, devices):
         self.problem, self.pso = problem, pso_config
         self.devices = (devices or [None])[:max(1, n // 2)]  # parts of at least two rows (below)
         self.parts = np.array_split(np.arange(n), len(self.devices))
         self.size = [len(p) for p in self.parts]
+        self.smallest = COMPACT_SMALLEST if sharding.cpus(problem.engine.mesh.devices.flat) else 1.0
         self.pick, self.step = [None] * len(self.parts), [None] * len(self.parts)
         self.compile_s = 0.0
 
@@ -223,7 +226,7 @@ class _Parts:
             if not len(live):
                 continue
             # not one row: its step (the row axis gone) compiles to other roundings
-            smallest = min(len(rows), max(2, math.ceil(COMPACT_SMALLEST * len(rows))))
+            smallest = min(len(rows), max(2, math.ceil(self.smallest * len(rows))))
             while len(live) <= COMPACT_BELOW * self.size[i] and -(-self.size[i] // 2) >= smallest:
                 self.size[i] = -(-self.size[i] // 2)
             if self.size[i] == len(rows):
