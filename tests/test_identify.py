@@ -84,8 +84,8 @@ def test_on_an_accelerator_the_swarms_step_as_one_batch_to_the_end_and_search_as
 def test_fits_and_intervals_of_several_recordings_in_one_batch_are_those_of_each_alone(
         scene, scene_config, engine, reduced, monkeypatch):
     """An accelerator's fits and intervals (every recording one batch, the shorter padded) are a CPU's (one
-    recording at a time, a row's own program) up to float32 round-off: 1e-4 N or mm on a fitted sample (the
-    round-off of a batch's program, grown where the tissue ruptures), 1e-4 relative on the intervals."""
+    recording at a time, a row's own program) up to float32 round-off: a batch's program rounds otherwise
+    than a row's, by up to 1e-4 N or mm on a fitted sample here and 1e-4 relative on the intervals."""
     refs = [_reference(scene, scene_config, engine, 0.02, 0.01, seed=1),
             _reference(scene, scene_config, engine, 0.02, 0.01, seed=2, protocol=dataclasses.replace(SHORT, dwell_s=0.2))]
     config = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=4), seed=4)

@@ -279,7 +279,8 @@ SUMMARY_CHUNK = 32
 CPU_SUMMARY_BYTES = 2 ** 27
 """The recorded steps a chunk of :meth:`Batched.summaries` may hold at once on a CPU, 128 MiB: a chunk of
 a few rollouts per device spends its time in the scan's per-step overhead (the pig kidney's depth batch,
-1,890 rollouts of 12,132 steps on 2 cores, ran 2.5x faster in chunks of 128 than of 32, bit for bit), …"""
+1,890 rollouts of 12,132 steps on 2 cores, ran about 2.5x faster in chunks of 128 than of 32, bit for
+bit), …"""
 
 ACCELERATOR_SUMMARY_BYTES = 2 ** 31
 """… and 2 GiB on an accelerator, where a chunk of 32 would leave the device idle between thousands of
