@@ -42,7 +42,7 @@ import numpy as np
 
 from axial_jax import progress as progress_lib
 from axial_jax.data.reference import Reference
-from axial_jax.data.signals import Signals
+from axial_jax.data.signals import Signals, stack_signals
 from axial_jax.engines import choice, rollout, sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import detected
@@ -184,7 +184,7 @@ def _one_device(engine):
 def _devices(engine) -> list:
     """The host CPU devices of a batched engine laid over several of them, else [] (its own layout kept)."""
     devices = list(getattr(getattr(engine, "mesh", None), "devices", np.empty(0)).flat)
-    return devices if len(devices) > 1 and all(d.platform == "cpu" for d in devices) else []
+    return devices if len(devices) > 1 and sharding.cpus(devices) else []
 
 
 class _Parts:
@@ -199,13 +199,16 @@ class _Parts:
     that size, and put back. A stopped swarm's step leaves it as it is (but for its tell counter, which only the
     stop test of a swarm at the iteration cap reads, and that swarm has passed it), and each swarm's step
     reads only its own state and row, so every swarm searches as in the one batch on one device, bit for
-    bit; the stopped swarms' rollouts are no longer computed. ``compile_s``: the steps' compiles."""
+    bit; the stopped swarms' rollouts are no longer computed. On an accelerator every swarm is stepped to the
+    end: a smaller batch takes about as long there, and each size is one more compile. ``compile_s``: the
+    steps' compiles."""
 
     def __init__(self, problem: _Problem, pso_config, n: int, devices):
         self.problem, self.pso = problem, pso_config
         self.devices = (devices or [None])[:max(1, n // 2)]  # parts of at least two rows (below)
         self.parts = np.array_split(np.arange(n), len(self.devices))
         self.size = [len(p) for p in self.parts]
+        self.smallest = COMPACT_SMALLEST if sharding.cpus(problem.engine.mesh.devices.flat) else 1.0
         self.pick, self.step = [None] * len(self.parts), [None] * len(self.parts)
         self.compile_s = 0.0
 
@@ -223,7 +226,7 @@ class _Parts:
             if not len(live):
                 continue
             # not one row: its step (the row axis gone) compiles to other roundings
-            smallest = min(len(rows), max(2, math.ceil(COMPACT_SMALLEST * len(rows))))
+            smallest = min(len(rows), max(2, math.ceil(self.smallest * len(rows))))
             while len(live) <= COMPACT_BELOW * self.size[i] and -(-self.size[i] // 2) >= smallest:
                 self.size[i] = -(-self.size[i] // 2)
             if self.size[i] == len(rows):
@@ -331,16 +334,6 @@ def _anchored(pset, found: dict, rows: int):
     return params_lib.anchored(pset, depths, "contact_mm", found["contact_detected_mm"])
 
 
-def stack_signals(signals: list) -> Signals:
-    """Per-row signals on one grid: shorter rows hold their last sample, with zero objective weight."""
-    n = max(len(s.t) for s in signals)
-    dt = signals[0].t[1] - signals[0].t[0]
-    pad = lambda a, fill=None: np.pad(a, (0, n - len(a)), mode="edge" if fill is None else "constant")
-    return Signals(np.arange(n) * dt, np.stack([pad(s.x) for s in signals]),
-                   np.stack([pad(s.theta) for s in signals]), np.stack([pad(s.force) for s in signals]),
-                   np.stack([pad(s.deformation) for s in signals]), np.stack([pad(s.weight, 0.0) for s in signals]))
-
-
 def _host_step(problem: _Problem, config, signals_rows):
     """ask -> engine.fitness on the host -> tell: for engines without a traceable batch (native); each row's
     candidates against its own ``signals_rows``."""
@@ -389,7 +382,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     lay, search = _joint(pset, config, len(refs), engine, found.pop("own_boxes", {}))
     signals_rows = [r.signals(scene.dt) for r in refs]
     problem = _Problem(engine, objective, pset, search, lay, len(refs),
-                       signals_rows[0] if len(refs) == 1 else stack_signals(signals_rows),
+                       stack_signals(signals_rows),
                        params_lib.base_params(scene_config, scene.gap_mm))
     runs, target = _targets(refs, signals_rows, objective, config, lay is not None)
     repeats = config.repeats
