@@ -235,10 +235,11 @@ def _rise_law(config, fit, bounds, held, reference, contact, capsule, tare):
     squares from the detected contact to the peak with the tissue taken as fixed (at a needle's speeds its damper
     holds it nearly still while the capsule loads): a start on the rise's curve, where its mean slope alone (under
     a law that stiffens) draws it far off."""
-    names = [n for n in ("tip_stiffness_N_per_mm", "tip_stiffening_per_mm") if n in fit and n not in held]
+    law, values = config.tissue.tip_law, params_lib.values(config, 0.0)
+    names = [n for n in ("tip_stiffness_N_per_mm", "tip_stiffening_per_mm")[:1 if law == "linear" else 2]
+             if n in fit and n not in held]
     if "tip_stiffness_N_per_mm" not in names:
         return config
-    law, values = config.tissue.tip_law, params_lib.values(config, 0.0)
     box = lambda n: bounds.get(n) or params_lib.default_box(n, values[n], law)
     if law == "linear":
         stiffenings = np.zeros(1)
@@ -255,7 +256,7 @@ def _rise_law(config, fit, bounds, held, reference, contact, capsule, tare):
     ks = [float(np.clip(g @ y / (g @ g), *box("tip_stiffness_N_per_mm"))) for g in shapes]
     best = int(np.argmin([np.sum((k * g - y) ** 2) for k, g in zip(ks, shapes)]))
     seed = {"tip_stiffness_N_per_mm": ks[best], "tip_stiffening_per_mm": float(stiffenings[best])}
-    return params_lib.with_values(config, {n: seed[n] for n in names if law != "linear" or n == names[0]})
+    return params_lib.with_values(config, {n: seed[n] for n in names})
 
 
 def _puncture(config, fit, bounds, held, peak):

@@ -172,7 +172,7 @@ def _layer_law(tissue, vals: dict, i: int) -> tuple:
     if layer.rupture_mm is not None:
         span = units.mm_to_m(layer.rupture_mm - layer.depth_mm)
         k = interaction.layer_stiffness(span, force, cutting, b, np, quadratic)
-        return float(k) / units.per_mm_to_per_m_divided(1.0), layer.rupture_mm
+        return units.per_m_to_per_mm(float(k)), layer.rupture_mm
     k = units.per_mm_to_per_m_divided(vals[f"layer{i}_stiffness_N_per_mm"])
     reach = lambda f: interaction.tip_compression(f, k, b, np, quadratic)
     return vals[f"layer{i}_stiffness_N_per_mm"], layer.depth_mm + units.m_to_mm(float(reach(force) - reach(cutting)))

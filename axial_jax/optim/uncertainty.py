@@ -140,7 +140,7 @@ def _channels(candidate: rollout.CandidateFitness, xs, recorded, base, estimate)
     r, tangents = jax.vmap(lambda d: jax.jvp(channels, (estimate,), (d,)), out_axes=(None, 0))(directions)
     for i, name in enumerate(candidate.free):
         if params_lib.moves_a_rupture(name):
-            h = (jnp.full_like(estimate[:, i], EVENT_STEP_MM) if name.split("[")[0].endswith("_mm")
+            h = (jnp.full_like(estimate[:, i], EVENT_STEP_MM) if params_lib.base_name(name).endswith("_mm")
                  else EVENT_STEP_FRACTION * jnp.abs(estimate[:, i]))
             step = jnp.zeros_like(estimate).at[:, i].set(h)
             tangents = tangents.at[i].set((channels(estimate + step) - channels(estimate - step)) / (2 * h[:, None]))
