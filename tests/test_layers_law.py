@@ -441,3 +441,7 @@ def test_the_intervals_see_where_a_rupture_moves_by_a_difference_not_a_derivativ
         minus, _, _ = uncertainty.residuals(reduced, signals, theta - step, Objective(), base, pset)
         np.testing.assert_allclose(jac[0, :, i], (plus - minus)[0] / (2 * h), rtol=1e-4, atol=1e-3)
         assert np.abs(jac[0, :, i]).max() > 10 * np.abs(jac[0, :, 0]).max()  # the drop's steps, against k's
+    noisy = r + np.random.default_rng(0).normal(0.0, 1e-3, r.shape)
+    summary = uncertainty.summary(noisy, jac, np.zeros(r.shape[1], int), theta[0], pset, Objective(), step_mm=0.012)
+    low, high = summary["ci95"][1]  # the drop is placed to within one step of travel, not more sharply
+    assert low <= 5.6 - 0.012 and high >= 5.6 + 0.012 and high - low < 0.1

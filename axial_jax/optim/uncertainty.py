@@ -239,23 +239,30 @@ def at(engine, reference, pset: params_lib.ParameterSet, base, objective, theta)
 def at_rows(engine, references, pset: params_lib.ParameterSet, base, objective, thetas) -> list:
     """:func:`at` of each of ``references`` at its estimate (``thetas``, one (S,) each), their rollouts one batch
     (:func:`~axial_jax.data.signals.stack_signals`), each recording's residuals at its own samples."""
-    signals = stack_signals([ref.signals(engine.scene.dt) for ref in references])
+    each = [ref.signals(engine.scene.dt) for ref in references]
+    signals = stack_signals(each)
     r, jac, weights = _scaled(engine, signals, np.stack(thetas), objective, base, pset)
-    return [summary(*_sampled(r[i:i + 1], jac[i:i + 1], weights[i], objective), theta, pset, objective)
-            for i, theta in enumerate(thetas)]
+    return [summary(*_sampled(r[i:i + 1], jac[i:i + 1], weights[i], objective), theta, pset, objective,
+                    step_mm=units.m_to_mm(float(np.max(np.abs(np.diff(s.x)), initial=0.0))))
+            for i, (theta, s) in enumerate(zip(thetas, each))]
 
 
-def summary(r, jac, groups, theta, pset: params_lib.ParameterSet, objective) -> dict:
-    """:func:`at`'s entries from residuals (1, n) and their Jacobian (1, n, S) at ``theta`` (S,) of ``pset``."""
+def summary(r, jac, groups, theta, pset: params_lib.ParameterSet, objective, step_mm: float = 0.0) -> dict:
+    """:func:`at`'s entries from residuals (1, n) and their Jacobian (1, n, S) at ``theta`` (S,) of ``pset``; the
+    interval of a depth at which a rupture happens at least ± ``step_mm``, the travel of one simulation step
+    (a drop is placed only to within it, however sharply the data show it)."""
     u = gauss_newton(r, jac, groups, estimate=np.asarray(theta, float)[None], log=positive(pset))
     scales = {"force_N": objective.force_scale_N, "deformation_mm": objective.deformation_scale_mm}
     rows = {}  # group 2·i + sensor: recording i's force (0) or deformation (1)
     for label, sd in zip(np.unique(groups), u.noise[0]):
         channel = ("force_N", "deformation_mm")[int(label) % 2]
         rows.setdefault(int(label) // 2, {})[channel] = float(sd * scales[channel])
-    std, ci95 = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy()
+    std, ci95, value = np.sqrt(np.diagonal(u.covariance[0])), u.ci95[0].copy(), np.asarray(theta, float)
     step = step_to_minimum(r, jac)[0]
-    ci95 = _widened(ci95, step, np.asarray(theta, float), positive(pset))
+    ci95 = _widened(ci95, step, value, positive(pset))
+    placed = np.array([params_lib.moves_a_rupture(n) and params_lib.base_name(n).endswith("_mm") for n in pset.free])
+    ci95[placed] = np.stack([np.minimum(ci95[placed, 0], value[placed] - step_mm),
+                             np.maximum(ci95[placed, 1], value[placed] + step_mm)], axis=-1)
     norms = np.linalg.norm(jac[0], axis=0)
     dead = norms <= 1e-9 * max(float(norms.max()), 1e-300)  # the residuals do not move with it at all
     std[dead], ci95[dead], step[dead] = np.inf, (-np.inf, np.inf), np.nan
