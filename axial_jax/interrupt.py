@@ -5,8 +5,9 @@ process at once: nothing is being written. During a run (:func:`during_run`) the
 raises ``KeyboardInterrupt``, so the run unwinds and removes what it staged; a second one ends
 the process at once. Python drops an exception raised inside a ``__del__`` or a callback, so
 the interrupt is also remembered: a result's final rename checks it first (:func:`check`), and
-the command line returns 130 for a run that went on. Python runs the handler between bytecodes,
-so inside a long compiled call it takes effect when that call returns.
+the command line returns 130 for a run that went on; such a dropped interrupt is not printed as an
+"Exception ignored" traceback (``sys.unraisablehook``), since it is remembered. Python runs the handler
+between bytecodes, so inside a long compiled call it takes effect when that call returns.
 """
 
 import _signal as signal  # the C module, loaded at start-up: ``signal`` first imports enum (25 ms)
@@ -47,16 +48,24 @@ def install_for_command_line():
 
 
 class during_run:
-    """Within: SIGINT raises ``KeyboardInterrupt`` once (then ends the process); the handler before is restored."""
+    """Within: SIGINT raises ``KeyboardInterrupt`` once (then ends the process); the handler before is restored,
+    and so is ``sys.unraisablehook``, which meanwhile keeps a dropped interrupt (a garbage-collection callback's,
+    say) off stderr."""
 
     def __enter__(self):
-        self.before = _install()
+        self.before, self.hook = _install(), sys.unraisablehook
         _state.update(running=self.before is not None, requested=False)
+        sys.unraisablehook = self._unraisable
 
     def __exit__(self, *exc):
         _state["running"] = False
+        sys.unraisablehook = self.hook
         if self.before is not None:
             signal.signal(signal.SIGINT, self.before)
+
+    def _unraisable(self, unraisable):
+        if not (issubclass(unraisable.exc_type, KeyboardInterrupt) and _state["requested"]):
+            self.hook(unraisable)
 
 
 def check():

@@ -333,6 +333,35 @@ def test_an_interrupt_an_exception_handler_dropped_still_stops_the_run(area, cap
     assert _tree(area) == before and not interrupt._state["running"]
 
 
+def test_an_interrupt_a_garbage_collection_callback_dropped_prints_no_traceback(area, capsys, monkeypatch):
+    """SIGINT while a gc callback runs (as JAX's does) is dropped by Python with an "Exception ignored" report;
+    the run still stops with the one line, and nothing else reaches stderr."""
+    import gc
+
+    render = report.render
+
+    def during_collection(phase, info):
+        if phase == "start":
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)  # the handler runs here, inside the callback
+
+    def collected(*args):
+        gc.callbacks.append(during_collection)
+        try:
+            gc.collect()
+        finally:
+            gc.callbacks.remove(during_collection)
+        return render(*args)
+    monkeypatch.setattr(report, "render", collected)
+    reported = []  # what would be printed as "Exception ignored in ..."
+    monkeypatch.setattr(sys, "unraisablehook", reported.append)
+    before = _tree(area)
+    assert main(["report", str(area / "res")]) == 130
+    assert capsys.readouterr().err == "axial-jax: interrupted\n"
+    assert reported == [] and sys.unraisablehook == reported.append  # kept off, then the hook before restored
+    assert _tree(area) == before
+
+
 # --- the velocity fit says when its curve has no interior minimum ---------------------------------------
 
 def _velocity_data(path, deviation):
