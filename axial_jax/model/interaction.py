@@ -144,10 +144,14 @@ def tip_force(u, k_tip, b, xp=jnp, quadratic=0.0):
     """Tip force ``k_tip·u·φ(b·u)``: φ(x) = (eˣ − 1)/x (linear at b = 0, exponential above), or
     φ(x) = 1 + x/2 where ``quadratic``."""
     x = b * u
+    return k_tip * u * xp.where(quadratic > 0, 1 + x / 2, _expm1_over(x, xp))
+
+
+def _expm1_over(x, xp):
+    """(eˣ − 1)/x, its series near 0 (finite, with finite derivatives, at x = 0)."""
     small = xp.abs(x) < 1e-4
     safe = xp.where(small, 1.0, x)
-    phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
-    return k_tip * u * xp.where(quadratic > 0, 1 + x / 2, phi)
+    return xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
 
 
 def tip_compression(force, k_tip, b, xp=jnp, quadratic=0.0):
@@ -175,9 +179,7 @@ def layer_stiffness(span, force, cutting, b, xp=jnp, quadratic=0.0):
     """
     span = xp.maximum(span, 1e-6)
     x = b * span
-    small = xp.abs(x) < 1e-4
-    safe = xp.where(small, 1.0, x)
-    phi = xp.where(small, 1 + x / 2 + x * x / 6, xp.expm1(safe) / safe)
+    phi = _expm1_over(x, xp)
     rise = force - cutting
     exponential = (rise - cutting * x * phi) / (span * phi)
     slope, both = rise / span, b * (force + cutting)
