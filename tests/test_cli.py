@@ -79,7 +79,7 @@ GOOD_ROWS = "t_s,x_mm,force_N,deformation_mm\n0,0,0,0\n0.001,0.01,0,0\n"
     ("column", "no column 'force_N'"),
     ("nan", "x_mm has a non-finite value at sample 2"),
     ("inf", "non-finite value"),
-    ("time", "not strictly increasing at sample 3"),
+    ("time", "t_s decreases at sample 3"),
     ("one", "at least two samples"),
     ("text", "is not a number"),
 ])
@@ -89,7 +89,7 @@ def test_bad_reference(tmp_path, capsys, case, message):
         "column": _csv(tmp_path, name="column.csv", text="t_s,x_mm\n0,0\n1,1\n"),
         "nan": _csv(tmp_path, name="nan.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,nan,0\n"),
         "inf": _csv(tmp_path, name="inf.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,0,inf\n"),
-        "time": _csv(tmp_path, name="time.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,0,0\n0.001,0,0\n"),
+        "time": _csv(tmp_path, name="time.csv", text="t_s,x_mm,force_N\n0,0,0\n0.002,0,0\n0.001,0,0\n"),
         "one": _csv(tmp_path, name="one.csv", text="t_s,x_mm,force_N\n0,0,0\n"),
         "text": _csv(tmp_path, name="text.csv", text="t_s,x_mm,force_N\n0,0,0\n0.001,abc,0\n"),
     }

@@ -114,6 +114,43 @@ def test_force_against_displacement_with_velocity(tmp_path):
     np.testing.assert_allclose(headerless.t_s, [0, 1, 3])
 
 
+def test_a_digitised_vertical_drop_reads_and_weighs_nothing_of_its_own(tmp_path):
+    """Points of one x (a drop traced as a vertical line, a quantised encoder) share one instant: they are read,
+    and only the half-spans to the drop's neighbours count in the objective, however many points trace it."""
+    drop = "".join(f"4,{f:g}\n" for f in np.linspace(1.0, 0.2, 21))
+    path = write(tmp_path, "x_mm,force_N\n0,0\n2,0.5\n" + drop + "6,0.3\n8,0.4\n")
+    got = read(path, Format(velocity_mm_s=2.0))
+    np.testing.assert_allclose(got.t_s, [0, 1] + [2] * 21 + [3, 4])
+    w = got.sample_weights_s()
+    np.testing.assert_allclose(w, [1, 1, 0.5] + [0] * 19 + [0.5, 1, 1])
+    signals = got.signals(0.5)
+    assert signals.weight.sum() == pytest.approx(5.0)  # the recording's 4 s and a half interval at each end
+    assert signals.force[4] == pytest.approx(0.6)  # the drop's step: its top and bottom, half each
+    assert got.samples_per_step(0.5)[4] == pytest.approx(2.0)
+
+
+def test_a_curve_digitised_in_any_order_reads_sorted_by_x(tmp_path):
+    """``sort_x`` puts a digitised curve's points (traced in two passes, a drop top to bottom) in order of x; without
+    it the backward step is refused, naming the flag; it needs a velocity."""
+    path = write(tmp_path, "x_mm,force_N\n0,0\n4,1.0\n4,0.6\n4,0.2\n8,0.4\n2,0.5\n6,0.3\n")
+    assert "--sort-x" in refused(path, Format(velocity_mm_s=2.0))
+    got = read(path, Format(velocity_mm_s=2.0, sort_x=True))
+    np.testing.assert_array_equal(got.x_mm, [0, 2, 4, 4, 4, 6, 8])
+    np.testing.assert_array_equal(got.force_N, [0, 0.5, 1.0, 0.6, 0.2, 0.3, 0.4])
+    with pytest.raises(InputError, match="give its velocity too"):
+        Format(sort_x=True)
+
+
+def test_irregular_sampling_weighs_time_not_samples():
+    """A stretch sampled ten times as densely counts for the same time as a sparse one of equal length."""
+    t = np.r_[np.arange(0, 1, 0.01), np.arange(1, 2.001, 0.1)]
+    ref = Reference(t, 5 * t, np.where(t < 1, 1.0, 3.0))
+    signals = ref.signals(0.001)
+    dense, sparse = signals.weight[signals.t < 0.995].sum(), signals.weight[signals.t > 1.005].sum()
+    assert dense == pytest.approx(1.0, abs=1e-9) and sparse == pytest.approx(1.0, abs=1e-9)
+    assert np.sum(signals.weight * signals.force) / signals.weight.sum() == pytest.approx(2.0, abs=0.05)
+
+
 @pytest.mark.parametrize("delimiter, sep", [(";", ";"), ("\t", "\t"), ("whitespace", "  "), ("auto", ";"),
                                             ("auto", "\t"), ("auto", " "), ("auto", ",")])
 def test_delimiters(tmp_path, delimiter, sep):
@@ -211,8 +248,8 @@ def test_ragged_rows(tmp_path):
 
 def test_non_finite_and_non_increasing_times(tmp_path):
     assert "line 3: x_mm has a non-finite value" in refused(write(tmp_path, "t_s,x_mm,force_N\n0,0,0\n1,nan,1\n"))
-    path = write(tmp_path, "t_s,x_mm,force_N\n0,0,0\n1,1,1\n# c\n1,2,2\n", "t.csv")
-    assert "line 5: time t_s is not strictly increasing" in refused(path)
+    path = write(tmp_path, "t_s,x_mm,force_N\n0,0,0\n1,1,1\n# c\n0.5,2,2\n", "t.csv")
+    assert "line 5: time t_s decreases at sample 3" in refused(path)
 
 
 def test_time_from_a_column_or_a_velocity_never_both_nor_neither(tmp_path):
@@ -222,7 +259,7 @@ def test_time_from_a_column_or_a_velocity_never_both_nor_neither(tmp_path):
     with_time = write(tmp_path, "t_s,x_mm,force_N\n0,0,0\n1,1,1\n", "t.csv")
     assert "ambiguous" in refused(with_time, Format(velocity_mm_s=2.0))
     backwards = write(tmp_path, "x_mm,force_N\n0,0\n2,1\n1,1\n", "b.csv")
-    assert "line 4: x does not increase" in refused(backwards, Format(velocity_mm_s=2.0))
+    assert "line 4: x decreases" in refused(backwards, Format(velocity_mm_s=2.0))
 
 
 # --- plausibility ------------------------------------------------------------------------------------------

@@ -27,11 +27,15 @@ def add_arguments(parser):
     g.add_argument("--delimiter", choices=tuple(DELIMITER_FLAGS), default=None,
                    help="field separator of the file (no units): comma, semicolon, tab, whitespace (any run "
                         "of spaces or tabs) or auto (picked from the first row) (default comma)")
+    g.add_argument("--sort-x", action="store_true",
+                   help="with --velocity (mm/s): read a force-displacement curve's samples in order of x (mm), "
+                        "as one constant-speed insertion: a curve digitised from a figure, its points in any "
+                        "order (points of one x keep the file's order)")
 
 
 def given(args) -> bool:
     """Whether any recording format flag was given."""
-    return bool(args.columns or args.no_header) or any(
+    return bool(args.columns or args.no_header or getattr(args, "sort_x", False)) or any(
         getattr(args, n) is not None for n in ("x_unit", "time_unit", "force_sign", "delimiter"))
 
 
@@ -41,7 +45,7 @@ def from_args(args) -> Format:
              "delimiter": DELIMITER_FLAGS.get(args.delimiter),
              "velocity_mm_s": getattr(args, "velocity", None)}
     return Format(columns=parse_columns(args.columns), header=False if args.no_header else "auto",
-                  **{k: v for k, v in given.items() if v is not None})
+                  sort_x=bool(getattr(args, "sort_x", False)), **{k: v for k, v in given.items() if v is not None})
 
 
 def parse_columns(text) -> dict:

@@ -71,7 +71,9 @@ class Format:
     from the first columns: t_s, x_mm, force_N (x_mm, force_N with ``velocity_mm_s``).
     ``x_unit`` applies to x_mm and target_mm; ``force_sign`` multiplies the force (-1 for sensors
     whose compression reads negative); ``velocity_mm_s`` gives t = (x - x[0]) / v for a
-    force-displacement file of a constant-speed insertion.
+    force-displacement file of a constant-speed insertion, and ``sort_x`` with it reads the samples in
+    order of x (a curve digitised from a figure, its points in any order; points of one x, as a vertical
+    drop traced, keep the file's order).
     """
 
     columns: Mapping[str, Union[str, int]] = field(default_factory=dict)
@@ -82,6 +84,7 @@ class Format:
     force_sign: int = 1
     velocity_mm_s: Optional[float] = None
     delimiter: str = ","
+    sort_x: bool = False
 
     def __post_init__(self):
         if not isinstance(self.columns, Mapping):
@@ -117,6 +120,10 @@ class Format:
                 raise InputError("both a time column and a velocity given: ambiguous, give one")
             if self.time_unit != "s":
                 raise InputError("a time unit given with a velocity: there is no time column to convert")
+        if not isinstance(self.sort_x, bool):
+            raise InputError(f"sort_x must be True or False, got {self.sort_x!r}")
+        if self.sort_x and v is None:
+            raise InputError("sorting by x makes an insertion of a force-displacement curve: give its velocity too")
 
 
 def read(path, fmt: Format = Format()) -> Reference:
@@ -323,17 +330,19 @@ def _converted(path, fmt, columns, where):
             out[name] = scale(columns[name], factor)
     if fmt.velocity_mm_s is None:
         t = scale(columns["t_s"], TIME_UNITS[fmt.time_unit])
-        stuck = np.diff(t) <= 0
-        if stuck.any():
-            sample = int(np.argmax(stuck)) + 1
-            raise InputError(f"recording {path} line {where(sample)}: time t_s is not strictly increasing at "
-                             f"sample {sample + 1}")
+        back = np.diff(t) < 0
+        if back.any():
+            sample = int(np.argmax(back)) + 1
+            raise InputError(f"recording {path} line {where(sample)}: time t_s decreases at sample {sample + 1}")
     else:
+        if fmt.sort_x:
+            order = np.argsort(out["x_mm"], kind="stable")
+            out = {name: a[order] for name, a in out.items()}
         x = out["x_mm"]
-        stuck = np.diff(x) <= 0
-        if stuck.any():
-            line = where(int(np.argmax(stuck)) + 1)
-            raise InputError(f"recording {path} line {line}: x does not increase, "
-                             f"but a constant-speed insertion (velocity given) moves forward at every sample")
+        back = np.diff(x) < 0
+        if back.any():
+            line = where(int(np.argmax(back)) + 1)
+            raise InputError(f"recording {path} line {line}: x decreases, but a constant-speed insertion "
+                             f"(velocity given) never moves back (a curve digitised in any order: --sort-x)")
         t = (x - x[0]) / fmt.velocity_mm_s
     return dict(out, t_s=t)

@@ -50,8 +50,10 @@ class Reference:
             if bad.any():
                 raise InputError(f"reference column {name} has a non-finite value at sample {int(np.argmax(bad)) + 1}")
         steps = np.diff(self.t_s)
-        if (steps <= 0).any():
-            raise InputError(f"reference time t_s is not strictly increasing at sample {int(np.argmax(steps <= 0)) + 2}")
+        if (steps < 0).any():
+            raise InputError(f"reference time t_s decreases at sample {int(np.argmax(steps < 0)) + 2}")
+        if not (steps > 0).any():
+            raise InputError(f"reference time t_s never advances: all {n} samples at {self.t_s[0]:g} s")
 
     @property
     def has_deformation(self) -> bool:
@@ -63,8 +65,15 @@ class Reference:
 
     @property
     def sample_interval_s(self) -> float:
-        """The recording's median sample interval."""
-        return float(np.median(np.diff(self.t_s)))
+        """The recording's median sample interval (between distinct times)."""
+        steps = np.diff(self.t_s)
+        return float(np.median(steps[steps > 0]))
+
+    def sample_weights_s(self) -> np.ndarray:
+        """The time each sample stands for: half the span to each neighbour (every sample of a regular
+        recording its interval; the inner samples of a repeated time, as a digitised vertical drop has, none)."""
+        gaps = np.diff(self.t_s)
+        return (np.r_[gaps[0], gaps] + np.r_[gaps, gaps[-1]]) / 2
 
     def _grid(self, dt):
         """Each sample's time since the first, the simulation grid on that clock, each sample's nearest step."""
@@ -72,23 +81,32 @@ class Reference:
         t = np.arange(int(math.floor(since[-1] / dt + 1e-9)) + 1) * dt
         return since, t, np.clip(np.rint(since / dt).astype(np.int64), 0, len(t) - 1)
 
+    def samples_per_step(self, dt: float) -> np.ndarray:
+        """Per step of the grid of :meth:`signals`, how many independent samples its weighted mean is worth,
+        ``(Σw)²/Σw²`` (the count where the samples stand for equal times; 0 on a step with none)."""
+        _, t, step = self._grid(dt)
+        w = self.sample_weights_s()
+        total, squares = (np.bincount(step, weights=a, minlength=len(t)) for a in (w, w * w))
+        return np.where(squares > 0, total**2 / np.maximum(squares, 1e-300), 0.0)
+
     def signals(self, dt: float) -> Signals:
         """The recording on a simulation grid of step dt, in SI.
 
         The needle's motion (x, rotation) is interpolated linearly onto every step; the needle
         starts at rest where the recording starts. The measured force and deformation are
         compared where they were measured: each sample at its nearest step (several samples
-        on one step are averaged), and a step's objective weight is the time its samples stand
-        for (``count × median sample interval``; zero on steps with no sample). On a recording
-        sampled on the grid itself this is every step with weight dt. Time counts from the
-        first sample.
+        on one step are averaged, each by the time it stands for, :meth:`sample_weights_s`), and a
+        step's objective weight is the time its samples stand for (zero on steps with none), so
+        an irregular or digitised recording weighs each stretch of time alike however densely it
+        was sampled there. On a recording sampled on the grid itself this is every step with
+        weight dt. Time counts from the first sample.
         """
         since, t, step = self._grid(dt)
         at = lambda a: np.interp(t, since, a) if a is not None else np.zeros_like(t)
-        count = np.bincount(step, minlength=len(t)).astype(float)
-        mean = lambda a: (np.bincount(step, weights=a, minlength=len(t)) / np.maximum(count, 1)
+        w = self.sample_weights_s()
+        weight = np.bincount(step, weights=w, minlength=len(t))
+        mean = lambda a: (np.bincount(step, weights=w * a, minlength=len(t)) / np.where(weight > 0, weight, 1.0)
                           if a is not None else np.zeros_like(t))
-        weight = count * self.sample_interval_s
         return Signals(t, units.mm_to_m(at(self.x_mm)), np.deg2rad(at(self.theta_deg)), mean(self.force_N),
                        units.mm_to_m(mean(self.deformation_mm)), weight)
 

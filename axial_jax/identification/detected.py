@@ -129,12 +129,13 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         config = params_lib.with_values(config, {"force_bias_N": float(np.mean(tare_box))})
         bounds["force_bias_N"] = tare_box
     found = events.ruptures(reference, contact, noise) if capsule_read else []
+    tare = _tare(reference, contact)
     if layers is None:
+        baseline = _baseline(reference, found, contact, tare) if found else None
         if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
             config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
-                                           found[0], _tare(reference, contact), reference, contact)
-        start = _friction(config, fit, bounds, held, reference, found[-1]) if found else {}
-        return Setup(config, fit, bounds, contact, (), start=start)
+                                           found[0], tare, reference, contact, baseline)
+        return Setup(config, fit, bounds, contact, (), start=_friction(config, fit, bounds, held, reference, baseline))
     if not found:
         raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
     capsule, internal = found[0], found[1:]
@@ -143,11 +144,11 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
             raise InputError(f"--layers {layers}: the recording shows {len(internal)} rupture(s) after the "
                              f"capsule (force drops above its noise)")
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
-    tare = _tare(reference, contact)
-    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare, reference, contact)
-    config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare)
-    return Setup(config, fit, bounds, contact, tuple(internal), start=_friction(config, fit, bounds, held, reference,
-                                                                                   found[-1]))
+    baseline = _baseline(reference, [capsule, *internal], contact, tare)
+    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline)
+    config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare, baseline)
+    return Setup(config, fit, bounds, contact, tuple(internal),
+                 start=_friction(config, fit, bounds, held, reference, baseline))
 
 
 def from_recordings(references, config: Config, fit, bounds: dict, held=(), layers=None) -> Setup:
@@ -193,37 +194,51 @@ CAPSULE = ("puncture_force_N", "tip_stiffness_N_per_mm", "cutting_force_N")
 """What the capsule's rupture boxes: its peak, its rise's mean slope, the level after its drop."""
 
 
-def _capsule(config, fit, bounds, held, capsule, tare, reference, contact):
-    """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture, and the tip
-    law's start fitted to its rise (:func:`_rise_law`)."""
+def _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline):
+    """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture, the tip
+    law's start fitted to its rise (:func:`_rise_law`) and the cutting force's at the ``baseline``'s level."""
     config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
     config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
     config = _rise_law(config, fit, bounds, held, reference, contact, capsule, tare)
-    return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare)
+    return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare,
+                    baseline[0] if baseline else None)
 
 
 FRICTION_SPAN_MM = 3.0
-"""The friction's slope is read from the cutting after the last rupture where it spans at least this much, mm."""
+"""The friction's slope is read where the levels it is read from span at least this much depth, mm."""
 
 
-def _friction(config, fit, bounds, held, reference, last) -> dict:
-    """``{"friction_scale": value}``, a free friction scale's start: where the scene's friction per inserted length
-    at the recording's speed draws the slope of the cutting force after the ``last`` rupture (the friction grows
-    with the inserted length at that slope); ``{}`` where it is not free or the recording shows no such slope."""
-    name = "friction_scale"
-    if name not in fit or name in held:
-        return {}
+def _baseline(reference, found, contact, tare):
+    """(cutting level at the surface, slope in N/mm) of the line through the levels the force falls to after
+    each rupture and the level it ends at, against depth: between ruptures the force is the cutting force plus
+    the friction along the inserted length, so these levels lie on one line; None where they span less than
+    :data:`FRICTION_SPAN_MM`."""
     end = int(np.argmax(reference.x_mm))
-    after = np.arange(len(reference.x_mm)) <= end
-    after &= reference.x_mm > last.x_mm + events.MERGE_MM
-    x, t, f = reference.x_mm[after], reference.t_s[after], reference.force_N[after]
-    if x.size < 3 or x[-1] - x[0] < FRICTION_SPAN_MM or t[-1] <= t[0]:
+    tail = reference.x_mm[: end + 1] > reference.x_mm[end] - events.MERGE_MM
+    depth = [r.depth_mm for r in found]
+    level = [r.force_N - r.drop_N - tare for r in found]
+    if reference.x_mm[end] > found[-1].x_mm + events.MERGE_MM:
+        depth.append(float(reference.x_mm[end] - contact))
+        level.append(float(np.median(reference.force_N[: end + 1][tail])) - tare)
+    if max(depth) - min(depth) < FRICTION_SPAN_MM:
+        return None
+    slope, intercept = np.polyfit(depth, level, 1)
+    return float(intercept), float(slope)
+
+
+def _friction(config, fit, bounds, held, reference, baseline) -> dict:
+    """``{"friction_scale": value}``, a free friction scale's start: where the scene's friction per inserted length
+    at the recording's speed draws the ``baseline``'s slope; ``{}`` where it is not free or there is none."""
+    name = "friction_scale"
+    if name not in fit or name in held or baseline is None:
         return {}
-    slope, speed = float(np.polyfit(x, f, 1)[0]), (x[-1] - x[0]) / (t[-1] - t[0])
-    per_mm = config.friction.per_length_N_per_mm(speed)
-    if slope <= 0 or per_mm <= 0:
+    moving = reference.x_mm > reference.x_mm[0] + events.MERGE_MM
+    x, t = reference.x_mm[moving], reference.t_s[moving]
+    speed = (x[-1] - x[0]) / (t[-1] - t[0]) if x.size > 1 and t[-1] > t[0] else 0.0
+    per_mm = config.friction.per_length_N_per_mm(speed) if speed > 0 else 0.0
+    if baseline[1] <= 0 or per_mm <= 0:
         return {}
-    return {name: float(np.clip(slope / per_mm, *(bounds.get(name) or RECORDING_FRICTION_BOX)))}
+    return {name: float(np.clip(baseline[1] / per_mm, *(bounds.get(name) or RECORDING_FRICTION_BOX)))}
 
 
 RISE_STIFFENINGS = 48
@@ -281,21 +296,26 @@ def _tip(config, fit, bounds, held, slope):
     return params_lib.with_values(config, {name: slope}), fit, bounds
 
 
-def _cutting(config, fit, bounds, held, level):
+def _cutting(config, fit, bounds, held, level, surface=None):
     """The cutting force boxed below the level after the capsule's drop (:data:`CUTTING_BELOW`,
-    :data:`CUTTING_ABOVE`), starting at half of it."""
+    :data:`CUTTING_ABOVE`), starting at the ``surface`` level of the line the force's levels lie on (half the
+    level without one)."""
     name = "cutting_force_N"
     if name in held or name in bounds or name not in fit or level <= 0:
         return config, fit, bounds
-    bounds[name] = (level / CUTTING_BELOW, level * CUTTING_ABOVE)
-    return params_lib.with_values(config, {name: level / 2}), fit, bounds
+    bounds[name] = box = (level / CUTTING_BELOW, level * CUTTING_ABOVE)
+    start = level / 2 if surface is None else float(np.clip(surface, *box))
+    return params_lib.with_values(config, {name: start}), fit, bounds
 
 
-def _layers(config, fit, bounds, capsule, internal, contact, tare):
+def _layers(config, fit, bounds, capsule, internal, contact, tare, baseline):
     """One layer per rupture, its depth, rupture depth and force freed in narrow boxes (each depth's from
     :data:`LAYER_BEFORE_MM` before where the recording shows it to :data:`LAYER_AFTER_MM`, the rupture's
-    :data:`RUPTURE_AFTER_MM`, after; the start's never past the rupture's)."""
+    :data:`RUPTURE_AFTER_MM`, after; the start's never past the rupture's), its force starting at its peak less
+    the friction the ``baseline`` gives at its depth."""
     cutting, previous, layers = config.tissue.cutting_force_N, capsule.depth_mm, []
+    tip = ((lambda r: r.force_N - tare - baseline[1] * r.depth_mm) if baseline else
+           (lambda r: cutting + r.drop_N))  # the tip's force at its rupture
     for i, rupture in enumerate(internal, start=1):
         onset, depth = rupture.onset_mm - contact, rupture.depth_mm
         lo, hi = max(previous, onset - LAYER_BEFORE_MM), min(depth, onset + LAYER_AFTER_MM)
@@ -305,7 +325,7 @@ def _layers(config, fit, bounds, capsule, internal, contact, tare):
         force_box = ((1 - LAYER_FORCE_MARGIN) * rupture.drop_N,
                      rupture.force_N - tare + LAYER_FORCE_MARGIN * rupture.drop_N)
         layers.append(Layer(depth_mm=float(np.clip(onset, lo, hi)), rupture_mm=float(depth),
-                            force_N=float(np.clip(cutting + rupture.drop_N, *force_box))))
+                            force_N=float(np.clip(tip(rupture), *force_box))))
         bounds[f"layer{i}_depth_mm"], bounds[f"layer{i}_rupture_mm"] = (lo, hi), breaks
         bounds[f"layer{i}_force_N"] = force_box
         fit += tuple(f"layer{i}_{name}" for name in LAYER_NAMES)

@@ -44,11 +44,11 @@ def noise_floor(reference: Reference, objective: Objective, signals: Signals) ->
 
     Each channel's per-sample noise σ is the recording's own (:func:`axial_jax.data.events.noise_std`);
     a step averaging n samples then
-    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE). ``signals``
-    is the recording on the simulation grid (:meth:`Reference.signals`), whose step weights are
-    n × the sample interval.
+    deviates by σ/√n, with E|·| = σ·√(2/π)/√n (ITAE, IAE) or E(·)² = σ²/n (ISE), n the samples the step's
+    weighted mean is worth (:meth:`Reference.samples_per_step`). ``signals`` is the recording on the
+    simulation grid (:meth:`Reference.signals`).
     """
-    n = np.rint(signals.weight / reference.sample_interval_s)
+    n = reference.samples_per_step(float(signals.t[1] - signals.t[0]))
     has = n > 0
     floor = np.zeros_like(n)
     channels = ((objective.use_force, "force_N", objective.force_scale_N),
@@ -72,9 +72,15 @@ def recorded_noise(reference: Reference) -> dict:
     return {channel: events.noise_std(reference, channel) for channel in channels}
 
 
-def _r2(recorded, fitted):
-    total = float(np.sum(np.square(recorded - recorded.mean())))
-    return 1.0 - float(np.sum(np.square(recorded - fitted))) / total if total > 0 else float("nan")
+def _r2(recorded, fitted, w):
+    """R² with each sample weighted by ``w``, the time it stands for."""
+    total = float(np.sum(w * np.square(recorded - np.average(recorded, weights=w))))
+    return 1.0 - float(np.sum(w * np.square(recorded - fitted))) / total if total > 0 else float("nan")
+
+
+def _rms(recorded, fitted, w):
+    """The RMS misfit with each sample weighted by ``w``."""
+    return float(np.sqrt(np.average(np.square(recorded - fitted), weights=w)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -94,8 +100,10 @@ def rows_per_call(engine, n: int) -> int:
 
 def fit_quality(engine, references, pset, base, objective, thetas) -> list:
     """How well the fitted twin reproduces each of ``references`` at its estimate (``thetas``, one (S,) each),
-    their rollouts one batch: R² and RMS per channel, and the fitted signals on the recording's own samples
-    (``force_fit_N``, ``deformation_fit_mm``)."""
+    their rollouts one batch: R² and RMS per channel over the recording's time (each sample weighted by the time
+    it stands for, :meth:`Reference.sample_weights_s`: a regular recording's plain R² and RMS; a digitised curve's
+    points traced densely along a vertical drop count for the instant they are), and the fitted signals on the
+    recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
     rows = [ref.signals(engine.scene.dt) for ref in references]
     xs = engine.inputs(stack_signals(rows))
     params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(np.stack(thetas), xs[0].dtype))
@@ -103,14 +111,14 @@ def fit_quality(engine, references, pset, base, objective, thetas) -> list:
     forces, deformations = np.asarray(out[1], float), units.m_to_mm(np.asarray(out[2], float))
     fits = []
     for reference, signals, force, deformation in zip(references, rows, forces, deformations):
+        w = reference.sample_weights_s()
         force = reference.resample(force[:len(signals.t)], engine.scene.dt)
-        fit = {"force_r2": _r2(reference.force_N, force),
-               "force_rms_N": float(np.sqrt(np.mean(np.square(reference.force_N - force)))),
+        fit = {"force_r2": _r2(reference.force_N, force, w), "force_rms_N": _rms(reference.force_N, force, w),
                "force_fit_N": force}
         if reference.has_deformation:
             deformation = reference.resample(deformation[:len(signals.t)], engine.scene.dt)
-            fit.update(deformation_r2=_r2(reference.deformation_mm, deformation),
-                       deformation_rms_mm=float(np.sqrt(np.mean(np.square(reference.deformation_mm - deformation)))),
+            fit.update(deformation_r2=_r2(reference.deformation_mm, deformation, w),
+                       deformation_rms_mm=_rms(reference.deformation_mm, deformation, w),
                        deformation_fit_mm=deformation)
         fits.append(fit)
     return fits
