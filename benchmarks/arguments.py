@@ -47,6 +47,17 @@ def positive_ints(text):
     return values
 
 
+def seed_list(text):
+    """argparse type: seeds as comma-separated integers >= 0 or ranges A-B (``0,2,5-7``)."""
+    seeds = []
+    for item in text.split(","):
+        lo, dash, hi = item.strip().partition("-")
+        if not (lo.isdigit() and (not dash or hi.isdigit())) or (dash and int(hi) < int(lo)):
+            raise argparse.ArgumentTypeError(f"expected seeds such as 0,2,5-7, got {text!r}")
+        seeds.extend(range(int(lo), int(hi if dash else lo) + 1))
+    return seeds
+
+
 def run_script(name: str, parser, run, argv=None, compile_cache=False) -> int:
     """A script's ``main``: parse ``argv``, optionally turn on the shared compile cache, ``run``; bad
     input is one line ``NAME: error: ...`` on stderr and exit status 2."""

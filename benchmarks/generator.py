@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from arguments import Parser, run_script
+from arguments import Parser, run_script, seed_list
 
 from axial_jax.data.reference import Reference
 from axial_jax.errors import InputError
@@ -176,7 +176,7 @@ def truth(ins: Insertion, clean, force) -> dict:
 
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", default="0", help="comma-separated seeds, one recording each (default 0)")
+    p.add_argument("--seeds", type=seed_list, default="0", help="seeds, one recording each: 0,2,5-7 (default 0)")
     p.add_argument("--layers", type=int, default=3, help="internal layers of each insertion, 0 to 3 (default 3)")
     p.add_argument("--digitise-mm", type=float, default=None,
                    help="join points this far apart, mm, as a digitised curve would (default: off)")
@@ -187,10 +187,7 @@ def parser():
 
 
 def run(args):
-    try:
-        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    except ValueError:
-        raise InputError(f"--seeds must be comma-separated integers, got {args.seeds!r}") from None
+    seeds = args.seeds
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for seed in seeds:

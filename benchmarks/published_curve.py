@@ -22,7 +22,7 @@ import warnings
 from dataclasses import replace
 
 import numpy as np
-from arguments import Parser, finish, run_script
+from arguments import Parser, finish, run_script, seed_list
 from real_tissue import FREE
 
 from axial_jax.data.recording import Format, read
@@ -39,7 +39,7 @@ PUBLISHED_RUPTURES_MM = (19.1, 29.9, 32.7, 36.7)
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
     p.add_argument("--file", required=True, help="the digitised curve (x in m, force in N, header-less)")
-    p.add_argument("--seeds", default="0,1,2", help="comma-separated swarm seeds, one fit each (default 0,1,2)")
+    p.add_argument("--seeds", type=seed_list, default="0-2", help="swarm seeds, one fit each: 0,2,5-7 (default 0-2)")
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -77,7 +77,6 @@ def summary_table(out) -> str:
 
 
 def run(args):
-    seeds = [int(s) for s in args.seeds.split(",")]
     ref = read(args.file, Format(header=False, columns={"x_mm": 0, "force_N": 1}, x_unit="m", velocity_mm_s=3.0,
                                  sort_x=True))
     scene = Scene()
@@ -85,7 +84,7 @@ def run(args):
     cfg = replace(base, tissue=replace(base.tissue, tip_law="exponential"))
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv),
            "published_ruptures_mm": PUBLISHED_RUPTURES_MM, "samples": len(ref.t_s)}
-    out["fits"] = [fit(ref, scene, cfg, seed, args) for seed in seeds]
+    out["fits"] = [fit(ref, scene, cfg, seed, args) for seed in args.seeds]
     return finish(args, out, summary_table(out))
 
 

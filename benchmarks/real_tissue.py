@@ -22,7 +22,7 @@ import time
 import warnings
 
 import generator
-from arguments import Parser, finish, run_script
+from arguments import Parser, finish, run_script, seed_list
 
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
@@ -42,7 +42,7 @@ FREE = ("k_N_per_mm", "tip_stiffness_N_per_mm", "tip_stiffening_per_mm", "punctu
 
 def parser():
     p = Parser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds, one insertion each (default 0-4)")
+    p.add_argument("--seeds", type=seed_list, default="0-4", help="seeds, one insertion each: 0,2,5-7 (default 0-4)")
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
     p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
@@ -136,7 +136,6 @@ def summary_table(out) -> str:
 
 
 def run(args):
-    seeds = [int(s) for s in args.seeds.split(",")]
     parts = args.parts.split(",")
     unknown = [p for p in parts if p not in PARTS]
     if unknown:
@@ -148,7 +147,7 @@ def run(args):
     cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law), friction=friction)
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:
-        out[part] = [PARTS[part](seed, scene, cfg, args) for seed in seeds]
+        out[part] = [PARTS[part](seed, scene, cfg, args) for seed in args.seeds]
     return finish(args, out, summary_table(out))
 
 
