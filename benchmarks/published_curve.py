@@ -63,7 +63,8 @@ def fit(ref, scene, cfg, seed, args) -> dict:
             "force_r2_per_point": _plain_r2(ref.force_N, one["force_fit_N"]),
             "force_rms_per_point_N": float(np.sqrt(np.mean((ref.force_N - one["force_fit_N"]) ** 2))),
             "contact_detected_mm": result.context["contact_detected_mm"], "ruptures_detected_x_mm": found,
-            "agreement": result.agreement(0), "stop_reasons": result.stop_counts(), "wall_s": wall}
+            "swarm_fitness": [float(f) for f in result.fitness], "agreement": result.agreement(0),
+            "stop_reasons": result.stop_counts(), "wall_s": wall}
 
 
 def summary_table(out) -> str:

@@ -161,6 +161,24 @@ def test_the_first_swarm_starts_one_particle_at_what_the_recording_shows():
         np.asarray(states.x)[1:])  # the others explore from where they were drawn
 
 
+def test_further_starts_take_the_next_swarms_first_particles_then_their_second():
+    import jax.numpy as jnp
+
+    from axial_jax.identification import driver
+    from axial_jax.model import parameters
+    from axial_jax.optim import pso
+
+    pset = parameters.ParameterSet(("contact_mm", "k_N_per_mm"), (4.0, 0.5), (8.0, 200.0), (False, True),
+                                   (("contact_mm", 7.0), ("k_N_per_mm", 10.0)), 20.0)
+    states = driver._start(0, 2, 2, pso.PSOConfig(n_particles=5, max_iterations=2), jnp.zeros(2, jnp.float32))
+    starts = [np.array([5.0, 1.0]), np.array([6.0, 100.0])]
+    x = np.asarray(driver._seeded(states, pset, starts).x)
+    at = lambda u: pset.box(np.float64, xp=np).to_physical(u, xp=np)
+    assert at(x[0, 0]) == pytest.approx([7.0, 10.0], rel=1e-5)
+    assert at(x[1, 0]) == pytest.approx([5.0, 1.0], rel=1e-5) and at(x[0, 1]) == pytest.approx([6.0, 100.0], rel=1e-5)
+    assert x[1, 1:] == pytest.approx(np.asarray(states.x)[1, 1:])
+
+
 @pytest.mark.parametrize("flags, message", [
     (["--layers", "0"], "'auto' or a positive number"),
     (["--layers", "many"], "'auto' or a positive number"),

@@ -167,3 +167,21 @@ def test_the_joint_vector_holds_the_shared_parameters_once_and_each_recordings_o
         joint_lib.layout(pset, ("c_Ns_per_mm",), 2)
     with pytest.raises(InputError, match="joint=True"):
         IdentifyConfig(per_recording=("friction_scale",))
+
+
+def test_a_joint_search_also_starts_from_each_recording_fitted_alone(scene, scene_config, reduced, recordings):
+    """Each start holds one recording's own fit of the tissue and every recording's own fitted offsets."""
+    config = dataclasses.replace(JOINT, pso=pso.PSOConfig(n_particles=12, max_iterations=4, fit_target=0.0),
+                                 repeats=1, detect=True)
+    lay = identification.joint_lib.layout(parameters.choose(scene_config, scene.gap_mm, FIT, dict(config.bounds.items())),
+                                          (), 2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        starts = identification._alone(recordings[:2], scene, scene_config, config, reduced, lay, progress=False)
+        alone = [identification.identify(r, scene, scene_config, dataclasses.replace(config, joint=False, diagnostics=False),
+                                         engine=reduced, progress=False).row_best(0) for r in recordings[:2]]
+    assert lay.names == ("k_N_per_mm", "c_Ns_per_mm", "contact_mm[1]", "force_bias_N[1]", "contact_mm[2]",
+                         "force_bias_N[2]")
+    for start, own in zip(starts, alone):
+        assert start[:2] == pytest.approx(own[:2])
+        assert start[2:] == pytest.approx(np.r_[alone[0][2:], alone[1][2:]])

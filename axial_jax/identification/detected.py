@@ -118,6 +118,8 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         bounds["friction_scale"] = RECORDING_FRICTION_BOX
     if "k_N_per_mm" in fit and "k_N_per_mm" not in bounds and not reference.has_deformation:
         bounds["k_N_per_mm"] = FORCE_ONLY_K_BOX
+        if "k_N_per_mm" not in held:  # the start below reads depths as if the tissue stood still
+            config = params_lib.with_values(config, {"k_N_per_mm": FORCE_ONLY_K_BOX[1]})
     if layers is not None and config.tissue.layers:
         raise InputError(f"--layers detects the tissue's layers, but its [tissue] already lists "
                          f"{len(config.tissue.layers)}: give one or the other")

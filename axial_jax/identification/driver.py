@@ -368,7 +368,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
     refs = _references(references, config, groups)
-    found = {}
+    found, given = {}, (scene_config, config)
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
     pset = _anchored(params_lib.choose(scene_config, scene.gap_mm, config.fit, dict(config.bounds.items())), found,
@@ -387,8 +387,9 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     runs, target = _targets(refs, signals_rows, objective, config, lay is not None)
     repeats = config.repeats
     start = time.perf_counter()
+    starts = _alone(refs, scene, *given, engine, lay, progress) if lay and config.detect else []
     states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
-                                                  np.repeat(runs, repeats), signals_rows, progress, groups)
+                                                  np.repeat(runs, repeats), signals_rows, progress, groups, starts)
     history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
@@ -488,14 +489,15 @@ def _started(seed, n, dims, pso_config, target, groups=1):
     return jax.tree.map(lambda *a: jnp.concatenate(a), *parts)
 
 
-def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_rows, progress, groups=1) -> tuple:
+def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_rows, progress, groups=1,
+            starts=()) -> tuple:
     """Run one swarm per ``target`` (n,) to its stop, restarting the stalled ones far above their ``floors``:
     (final states, the :class:`_Search` with its history and restarts, each stop reason, the compile time);
-    ``groups``: :func:`identify`'s."""
+    ``groups``: :func:`identify`'s; ``starts``: further joint vectors to start particles at (:func:`_alone`)."""
     n = len(target)
     states = _started(config.seed, n, problem.search.size, config.pso, target.astype(np.float32), groups)
     if config.detect and (problem.rows == 1 or problem.lay is not None):
-        states = _seeded(states, problem.search)
+        states = _seeded(states, problem.search, starts)
     bar = progress_lib.Progress("identify", config.pso.max_iterations, "iteration", enabled=progress)
     bar.phase(f"preparing the step of {n} swarm(s) × {config.pso.n_particles} particles"
               + (f" × {problem.rows} recordings" if problem.lay else ""))
@@ -522,12 +524,37 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
     return states, search_run, stop, compile_s
 
 
-def _seeded(states, pset):
+def _seeded(states, pset, starts=()):
     """The first swarm's first particle at the values read from the recording (``pset``'s nominal: the detected
     contact, tare, capsule and layers; in a joint fit each recording's own contact and tare): one swarm starts from
-    what the files show, the others explore."""
-    u = jnp.clip(pset.box(states.x.dtype).to_unit(jnp.asarray(pset.nominal(), states.x.dtype)), 0.0, 1.0)
-    return states._replace(x=states.x.at[0, 0].set(u))
+    what the files show, the others explore; each of ``starts`` (physical values) the first particle of the next
+    swarm (the second particle of each, and so on, where they outnumber the swarms)."""
+    box, n = pset.box(states.x.dtype), states.x.shape[0]
+    x = states.x
+    for i, values in enumerate([pset.nominal(), *starts]):
+        x = x.at[i % n, i // n].set(jnp.clip(box.to_unit(jnp.asarray(values, states.x.dtype)), 0.0, 1.0))
+    return states._replace(x=x)
+
+
+def _alone(refs, scene: Scene, scene_config: Config, config: IdentifyConfig, engine, lay, progress) -> list:
+    """A joint fit's further starts: each recording identified alone (its own start read from it, the swarms
+    ``config`` gives, no intervals), then one joint vector per recording, its tissue values with every
+    recording's own offsets; none where a recording's fit frees other names (its own layers). In 16 dimensions
+    a joint swarm from the detected values alone settled in a basin that drew the recordings with R² 0.6-0.9."""
+    if progress:
+        print(f"identify: each of the {len(refs)} recordings alone first, to start the joint search from",
+              file=sys.stderr)
+    alone = replace(config, joint=False, per_recording=(), diagnostics=False)
+    fits = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the joint fit's own come after
+        for ref in refs:
+            result = identify(ref, scene, scene_config, alone, engine=engine, progress=False)
+            if tuple(result.names) != lay.free:
+                return []
+            fits.append(dict(zip(result.names, result.row_best(0))))
+    own = {params_lib.recording_name(n, r): fit[n] for r, fit in enumerate(fits) for n in lay.own}
+    return [np.array([fit[n] if n in lay.shared else own[n] for n in lay.names]) for fit in fits]
 
 
 def _capped(stop, restarts, iterations: int) -> list:
