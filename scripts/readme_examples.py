@@ -8,7 +8,7 @@ and wall time.
     python scripts/readme_examples.py --match ref.csv   # only the commands that make or read /tmp/ref.csv
 
 Skipped: installs, the test suite, a GPU-sized job on a CPU, and a command whose input the README
-leaves to the user (``measured.csv``); Chromium's screenshot where Chromium is absent.
+leaves to the user (``measured.csv``) or does not bundle (``depth_force.csv``); Chromium's screenshot where Chromium is absent.
 """
 
 import argparse
@@ -88,8 +88,8 @@ def skip(command: str, gpu: bool):
         return "install or test suite"
     if "# on a GPU" in command and not gpu:
         return "sized for a GPU"
-    if "measured.csv" in command:
-        return "the user's own data"
+    if "measured.csv" in command or "depth_force.csv" in command:
+        return "the user's own data, or a file the README does not bundle"
     if "screenshot_report" in command and not (shutil.which("chromium")):
         return "no Chromium"
     return None

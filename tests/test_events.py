@@ -253,7 +253,8 @@ def test_each_recording_of_a_joint_fit_searches_its_own_tare():
 def test_the_search_starts_on_the_capsules_curve_and_at_the_friction_the_cutting_shows():
     """The start the detection gives a free tip law (fitted to the capsule's rise) draws the generator's quadratic
     rise closer than the start at the rise's mean slope; a free friction scale starts where the scene's friction at
-    the recording's speed draws the generator's friction along the inserted length."""
+    the recording's speed draws the generator's friction along the inserted length, the cutting force and each
+    layer's rupture force at the generator's (the line of the levels between ruptures)."""
     from dataclasses import replace
 
     from axial_jax.model import interaction, parameters
@@ -278,6 +279,9 @@ def test_the_search_starts_on_the_capsules_curve_and_at_the_friction_the_cutting
         drawn = setup.start["friction_scale"] * config.friction.per_length_N_per_mm(ins.velocity_mm_s)
         friction = ins.coulomb_N_per_mm + ins.viscous_Ns_per_mm2 * ins.velocity_mm_s
         assert drawn == pytest.approx(friction, rel=0.3), seed
+        assert values["cutting_force_N"] == pytest.approx(ins.cutting_force_N, rel=0.1), seed  # the levels' line
+        tip = [layer.force_N for layer in setup.config.tissue.layers]  # the tip's force at each layer's rupture
+        assert tip == pytest.approx([ins.cutting_force_N + layer.force_N for layer in ins.layers], rel=0.1), seed
 
 
 def test_the_friction_per_inserted_length_is_the_steady_sliding_level():
