@@ -32,6 +32,7 @@ from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
+from axial_jax.model.fitness import Objective
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
 
@@ -51,6 +52,8 @@ def parser():
     p.add_argument("--friction", choices=("lugre", "coulomb"), default="lugre",
                    help="the friction law fitted (default lugre, the scene's: velocity-dependent; coulomb: Fs = Fc "
                         "= the scene's Fc, no viscous term, as the generator's)")
+    p.add_argument("--objective", choices=("itae", "iae", "ise"), default="itae",
+                   help="the fitness (default itae, the command line's)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -63,7 +66,7 @@ def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE):
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=fit, repeats=args.swarms, joint=joint, layers=layers)
+        fit=fit, repeats=args.swarms, joint=joint, layers=layers, objective=Objective(kind=args.objective))
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's
