@@ -31,6 +31,7 @@ from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model.scene import Scene
+from axial_jax.optim import pso
 
 PUBLISHED_RUPTURES_MM = (19.1, 29.9, 32.7, 36.7)
 """The figure's ruptures (recorded x): the capsule's, then three internal structures'."""
@@ -41,6 +42,8 @@ def parser():
     p.add_argument("--file", required=True, help="the digitised curve (x in m, force in N, header-less)")
     p.add_argument("--seeds", type=seed_list, default="0-2", help="swarm seeds, one fit each: 0,2,5-7 (default 0-2)")
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
+    p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
+    p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
@@ -51,7 +54,10 @@ def _plain_r2(recorded, fitted) -> float:
 
 
 def fit(ref, scene, cfg, seed, args) -> dict:
-    config = IdentifyConfig.recording(fit=FREE, layers="auto", repeats=args.swarms, seed=seed)
+    config = IdentifyConfig.recording(
+        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
+                          stall_iterations=15),
+        fit=FREE, layers="auto", repeats=args.swarms, seed=seed)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's

@@ -129,3 +129,23 @@ def test_swarms_small(tmp_path):
     assert [r["scheme"] for r in result["rows"]] == ["1 swarm", "4 swarms", "4 swarms + restarts"]
     assert all(1 <= r["agree_agreed"] <= r["agree_swarms"] and r["iterations"] == 2 for r in result["rows"])
     assert "| scheme |" in (out / "summary.md").read_text()
+
+
+def test_published_curve_reads_a_curve_digitised_in_any_order_and_reports_its_fit(tmp_path):
+    """The script reads a header-less curve in metres, its points shuffled, as --sort-x does, and reports the fit
+    over time and per point with the ruptures it found (a generator curve digitised every 0.2 mm stands in)."""
+    from dataclasses import replace
+
+    generator, published = _load("generator"), _load("published_curve")
+    ins = replace(generator.draw(0, 1), velocity_mm_s=3.0, digitise_mm=0.2)
+    ref, truth = generator.record(ins, 0)
+    order = np.random.default_rng(0).permutation(len(ref.x_mm))
+    path = tmp_path / "curve.csv"
+    np.savetxt(path, np.c_[ref.x_mm[order] / 1e3, ref.force_N[order]], delimiter=",", fmt="%.9g")
+    out = tmp_path / "out"
+    assert published.main(["--file", str(path), "--seeds", "0", "--swarms", "1", "--particles", "8",
+                           "--iterations", "2", "--quiet", "--out", str(out)]) == 0
+    fit = json.loads((out / "result.json").read_text())["fits"][0]
+    assert fit["ruptures_detected_x_mm"] == pytest.approx([layer["x_mm"] for layer in truth["layers"]], abs=0.5)
+    assert -1 < fit["force_r2_per_point"] <= 1 and -1 < fit["force_r2"] <= 1 and fit["force_rms_N"] > 0
+    assert published.main(["--file", str(path), "--seeds", "2-1", "--out", str(out)]) == 2  # one line, no traceback
