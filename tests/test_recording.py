@@ -302,6 +302,14 @@ def test_sample_rate_outside_the_usual_range_warns(rate_hz):
     assert len(notes) == 1 and "Hz" in notes[0]
 
 
+def test_repeated_timestamps_read_at_their_distinct_rate():
+    """A 2 kHz log stamped in whole milliseconds repeats every time: its rate is its distinct times', 1 kHz."""
+    t = np.repeat(np.arange(2000) * 0.001, 2)
+    assert check_plausible(Reference(t, 10 * t, 0.004 * (10 * t) ** 2 + 0.01 * np.sin(t))) == []
+    assert "sampled at 10 Hz" in " ".join(check_plausible(Reference(np.repeat(t[::200], 2), np.repeat(10 * t[::200], 2),
+                                                                    np.repeat(0.004 * (10 * t[::200]) ** 2, 2))))
+
+
 def test_huge_force_refused():
     ref = puncture()
     refuses(shifted(ref, force_N=ref.force_N * 1e3), f"{MAX_FORCE_N:g} N", "--force-sign")

@@ -170,7 +170,7 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
     notes = []
     if t[0] < 0:
         raise InputError(f"recording times start at {t[0]:.6g} s: times must not be negative")
-    step = float(np.median(np.diff(t)))
+    step = reference.sample_interval_s  # between distinct times: a log may repeat its timestamps
     span = t[-1] - t[0]
     if step >= MS_SLIP_STEP_S and span >= MS_SLIP_SPAN_S:
         raise InputError(f"recording samples every {step:.6g} s over {span:.6g} s: "
