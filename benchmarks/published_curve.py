@@ -17,21 +17,16 @@ agreed, wall time.
 """
 
 import sys
-import time
-import warnings
 from dataclasses import replace
 
 import numpy as np
 from arguments import Parser, finish, run_script, seed_list
-from real_tissue import FREE
+from real_tissue import _identify
 
 from axial_jax.data.recording import Format, read
 from axial_jax.engines import sharding
-from axial_jax.identification import driver as identify_lib
-from axial_jax.identification.config import IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model.scene import Scene
-from axial_jax.optim import pso
 
 PUBLISHED_RUPTURES_MM = (19.1, 29.9, 32.7, 36.7)
 """The figure's ruptures (recorded x): the capsule's, then three internal structures'."""
@@ -44,6 +39,8 @@ def parser():
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
     p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
+    p.add_argument("--objective", choices=("itae", "iae", "ise"), default="itae",
+                   help="the fitness (default itae, the command line's)")
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
@@ -54,15 +51,7 @@ def _plain_r2(recorded, fitted) -> float:
 
 
 def fit(ref, scene, cfg, seed, args) -> dict:
-    config = IdentifyConfig.recording(
-        pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
-                          stall_iterations=15),
-        fit=FREE, layers="auto", repeats=args.swarms, seed=seed)
-    started = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # they are the result's
-        result = identify_lib.identify(ref, scene, cfg, config, progress=not args.quiet)
-    wall = time.perf_counter() - started
+    result, wall = _identify([ref], scene, cfg, args, layers="auto", seed=seed)
     one = result.fits[0]
     found = [r["x_mm"] for r in result.context["layers_detected"]]
     return {"seed": seed, "force_r2": one["force_r2"], "force_rms_N": one["force_rms_N"],

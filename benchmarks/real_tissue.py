@@ -60,13 +60,13 @@ def parser():
     return p
 
 
-def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE):
+def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0):
     """(result, wall s) of one fit as the command line makes it on recordings (:meth:`IdentifyConfig.recording`:
-    the start read from the recordings, several swarms, restarts)."""
+    the start read from the recordings, several swarms, restarts), its swarms from ``seed``."""
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=fit, repeats=args.swarms, joint=joint, layers=layers, objective=Objective(kind=args.objective))
+        fit=fit, repeats=args.swarms, joint=joint, layers=layers, objective=Objective(kind=args.objective), seed=seed)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's
