@@ -8,9 +8,12 @@ from conftest import SHORT
 
 from axial_jax.engines import rollout, twin
 from axial_jax.errors import InputError
+from axial_jax.identification import driver
+from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.polish import polish_after_swarm
 from axial_jax.model import interaction, parameters
 from axial_jax.model.fitness import Objective
-from axial_jax.optim import polish, uncertainty
+from axial_jax.optim import polish, pso, uncertainty
 
 TRUTH = np.array([2.165, 0.754])
 # before rupture the tissue is pushed, after it cut and dragged, then the needle stops (SHORT covers all)
@@ -90,6 +93,18 @@ def test_polish_converges_from_scattered_starts_and_stays_in_the_box(engine, noi
     np.testing.assert_allclose(est[0], TRUTH, rtol=1e-2)
     assert 1 <= res.gradient_passes <= 8 and res.history_ise.shape[1] == 3
     assert res.converged or res.gradient_passes == 8
+
+
+def test_the_polished_result_reports_the_fit_at_the_polished_estimate(scene, scene_config, engine):
+    """result.json's fit and fit.csv describe the estimate the polish returns, not the swarm's."""
+    reference = twin.simulate(scene, scene_config, SHORT, 0.02, 0.01, seed=3, engine=engine)
+    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2, fit_target=0.0), repeats=1, seed=5)
+    swarm = driver.identify(reference, scene, scene_config, short, engine=engine, progress=False)
+    _, polished = polish_after_swarm(swarm, engine=engine, reference=reference, scene_config=scene_config,
+                                     objective=short.objective, polish_config=polish.PolishConfig(steps=8))
+    assert polished.fits[0]["force_rms_N"] < 0.9 * swarm.fits[0]["force_rms_N"]
+    assert polished.fits[0]["aic"] < swarm.fits[0]["aic"]
+    np.testing.assert_allclose(polished.fits[0]["force_rms_N"], 0.02, rtol=0.15)  # the twin's noise
 
 
 def test_polish_config_is_validated():

@@ -9,7 +9,8 @@ import numpy as np
 
 from axial_jax.engines import rollout
 from axial_jax.errors import InputError
-from axial_jax.identification.diagnostics import identifiability, identifiability_notes, recorded_noise
+from axial_jax.identification.diagnostics import (fit_quality, identifiability, identifiability_notes, information,
+                                                  recorded_noise)
 from axial_jax.identification.result import Result
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
@@ -19,7 +20,7 @@ from axial_jax.optim import uncertainty
 
 def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, objective: Objective,
                        polish_config: polish_lib.PolishConfig = None, truth: dict = None):
-    """Polish each repeat of a one-reference identification, then the uncertainty at the polished mean.
+    """Polish each repeat of a one-reference identification, then its fit and uncertainty at the polished best.
 
     ``swarm`` is the identification's result against ``reference`` on ``engine`` (traceable) with
     ``scene_config`` and ``objective``; ``truth`` (a twin's, by parameter name) adds the errors.
@@ -45,6 +46,8 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
     fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
     polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished.fits = fit_quality(engine, [reference], pset, base, objective, [polished.row_best(0)])
+    polished.fits[0].update(information([reference], polished.fits, objective, pset.size))
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
     unc = polished.uncertainty[0]
     table = identifiability(polished)
