@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # end to end: CI runs it; the README's quick command leaves it out
+
 BENCHMARKS = Path(__file__).resolve().parent.parent / "benchmarks"
 
 

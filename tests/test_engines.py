@@ -99,6 +99,7 @@ def test_every_engine_has_what_its_protocol_states(name, engines, recording, sce
     np.testing.assert_allclose(np.asarray(one.fitness(params, signals, Objective())), np.asarray(j), rtol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ENGINES)
 def test_identify_runs_on_every_engine(name, engines, recording, scene, scene_config):
     config = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2), seed=4)

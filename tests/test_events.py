@@ -97,6 +97,7 @@ def insertion_csv(tmp_path_factory):
     return path, truth
 
 
+@pytest.mark.slow
 def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     from axial_jax.cli import main as cli
 

@@ -14,6 +14,8 @@ from axial_jax.identification.config import IdentifyConfig
 from axial_jax.model import drive, parameters
 from axial_jax.optim.pso import PSOConfig
 
+pytestmark = pytest.mark.slow  # end to end: CI runs it; the README's quick command leaves it out
+
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
 
 

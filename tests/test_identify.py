@@ -137,6 +137,7 @@ def test_identify_recording_compiles_the_swarm_while_the_reference_is_recorded(s
     assert identification.compile_ahead(scene, scene_config, config, reduced, steps) == 0.0  # already compiled
 
 
+@pytest.mark.slow
 def test_force_only_reference_falls_back_and_says_so(scene, scene_config, engine):
     ref = _reference(scene, scene_config, engine)
     force_only = Reference(ref.t_s, ref.x_mm, ref.force_N, theta_deg=ref.theta_deg)

@@ -56,6 +56,7 @@ def joint(scene, scene_config, reduced, recordings):
         return identification.identify(recordings[:3], scene, scene_config, JOINT, engine=reduced, progress=False)
 
 
+@pytest.mark.slow
 def test_three_recordings_of_one_tissue_are_fitted_jointly(joint, recordings):
     assert joint.names == ("k_N_per_mm", "c_Ns_per_mm", "contact_mm[1]", "force_bias_N[1]", "contact_mm[2]",
                            "force_bias_N[2]", "contact_mm[3]", "force_bias_N[3]")
@@ -76,6 +77,7 @@ def test_three_recordings_of_one_tissue_are_fitted_jointly(joint, recordings):
     assert [line.split(",")[0] for line in lines[1:]] == [str(r) for r in (1, 2, 3) for _ in range(len(recordings[0].t_s))]
 
 
+@pytest.mark.slow
 def test_the_identified_tissue_predicts_a_held_out_recording(joint, recordings, scene, scene_config, reduced):
     held = validation.validate(joint, recordings[3], scene, scene_config, JOINT, reduced, "held_out")
     assert held["force_r2"] >= 0.95 and held["force_rms_N"] < 2 * 0.02
@@ -133,6 +135,7 @@ def test_a_reference_pattern_that_matches_nothing_is_one_line(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "needs several recordings" in err
 
 
+@pytest.mark.slow
 def test_several_references_from_the_command_line(tmp_path, capsys, recordings):
     for i, ref in enumerate(recordings[:3]):
         (tmp_path / f"run{i + 1}.csv").write_text(ref.to_csv())

@@ -373,6 +373,7 @@ def test_a_layers_rupture_depth_is_a_named_parameter_that_sets_its_stiffness(sce
         parameters.with_values(config, {"layer1_stiffness_N_per_mm": 1.0, "layer1_rupture_mm": 6.0})
 
 
+@pytest.mark.slow
 def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(tmp_path, scene, reduced):
     """A 4 N/mm layer at 5 mm after a 1 N/mm capsule, in a force-only recording with 5 mN noise;
     the TOML declares the layer without a stiffness (its nominal value is the tip's, 1 N/mm)."""

@@ -25,6 +25,8 @@ from axial_jax.model.drive import Protocol
 from axial_jax.model.tissue import Layer
 from axial_jax.optim import polish, pso
 
+pytestmark = pytest.mark.slow  # end to end: CI runs it; the README's quick command leaves it out
+
 PUNCTURE = Protocol(depth_mm=20.0, velocity_mm_s=12.3, rotation=False, dwell_s=1.5)
 NOISE = dict(force_noise_N=0.02, deformation_noise_mm=0.01)
 SWARM = pso.PSOConfig(n_particles=40, max_iterations=120, stall_iterations=20)

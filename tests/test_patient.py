@@ -16,6 +16,8 @@ from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.optim.pso import PSOConfig
 
+pytestmark = pytest.mark.slow  # end to end: CI runs it; the README's quick command leaves it out
+
 TRIALS = trials.TrialConfig(force_noise_N=CONTROLLER.force_noise_N)
 COHORT = patients.Cohort(patients=2, needles=3, plan_velocities_mm_s=(12.3, 20.0),
                             pso=PSOConfig(n_particles=16, max_iterations=20, stall_iterations=5))

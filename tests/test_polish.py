@@ -79,6 +79,7 @@ def scene_config_of(engine):
     return engine.scene.default_config()
 
 
+@pytest.mark.slow
 def test_polish_converges_from_scattered_starts_and_stays_in_the_box(engine, noisy):
     signals, base = noisy
     starts = np.array([[2.3, 0.68], [2.0, 0.85], [3.164, 0.1]])  # the last on the box's corner
@@ -95,6 +96,7 @@ def test_polish_converges_from_scattered_starts_and_stays_in_the_box(engine, noi
     assert res.converged or res.gradient_passes == 8
 
 
+@pytest.mark.slow
 def test_the_polished_result_reports_the_fit_at_the_polished_estimate(scene, scene_config, engine):
     """result.json's fit and fit.csv describe the estimate the polish returns, not the swarm's."""
     reference = twin.simulate(scene, scene_config, SHORT, 0.02, 0.01, seed=3, engine=engine)

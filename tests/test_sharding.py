@@ -12,6 +12,8 @@ import pytest
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 
+pytestmark = pytest.mark.slow  # end to end: CI runs it; the README's quick command leaves it out
+
 
 def test_sharded_rollouts_and_identification_match_one_device():
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
