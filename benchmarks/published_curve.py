@@ -25,6 +25,7 @@ from real_tissue import _identify
 
 from axial_jax.data.recording import Format, read
 from axial_jax.engines import sharding
+from axial_jax.identification.config import RECORDING_OBJECTIVE
 from axial_jax.inputs import positive_int
 from axial_jax.model.scene import Scene
 
@@ -39,8 +40,8 @@ def parser():
     p.add_argument("--swarms", type=positive_int, default=4, help="swarms per fit (default 4, the CLI's)")
     p.add_argument("--particles", type=positive_int, default=100, help="particles per swarm (default 100)")
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
-    p.add_argument("--objective", choices=("itae", "iae", "ise"), default="itae",
-                   help="the fitness (default itae, the command line's)")
+    p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
+                   help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p

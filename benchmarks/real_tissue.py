@@ -29,7 +29,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
-from axial_jax.identification.config import IdentifyConfig
+from axial_jax.identification.config import RECORDING_OBJECTIVE, IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
 from axial_jax.model.fitness import Objective
@@ -52,8 +52,8 @@ def parser():
     p.add_argument("--friction", choices=("lugre", "coulomb"), default="lugre",
                    help="the friction law fitted (default lugre, the scene's: velocity-dependent; coulomb: Fs = Fc "
                         "= the scene's Fc, no viscous term, as the generator's)")
-    p.add_argument("--objective", choices=("itae", "iae", "ise"), default="itae",
-                   help="the fitness (default itae, the command line's)")
+    p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
+                   help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")

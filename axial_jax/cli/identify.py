@@ -116,7 +116,8 @@ def _add_swarm_arguments(p):
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
-                   help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
+                   help="fitness: ITAE, IAE or ISE of the force (N) and deformation (mm) errors (default ITAE on the "
+                        "twin reference, the paper's; IAE with --reference, every sample alike)")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
 
 

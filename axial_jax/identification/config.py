@@ -47,6 +47,10 @@ RECORDING_SWARMS = 4
 RESTART_FACTOR = 3.0
 """On recordings, a swarm that stalls above this factor of its noise floor starts afresh (by default)."""
 
+RECORDING_OBJECTIVE = "iae"
+"""The fitness on recordings, by default: every sample's error counts alike (the paper's ITAE, the default on the
+twin's reference, weighs an error by its time, so a recording's onset and first rupture count least)."""
+
 
 @dataclass(frozen=True)
 class IdentifyConfig:
@@ -57,7 +61,7 @@ class IdentifyConfig:
         β = 2), with the fit target 0 and the stall rule on (15 iterations below 0.1 % relative
         progress): the paper's J <= 0.1 is an absolute number of its own twin setup and stops short of
         the minimum, so the stall rule decides (the command line's defaults are these).
-      objective: fitness definition (ITAE over force and deformation by default).
+      objective: fitness definition (ITAE over force and deformation by default; IAE on recordings).
       fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
       bounds: boxes that replace the free parameters' default boxes.
       repeats: independent identifications per reference, run as one batch (paper: 150).
@@ -102,8 +106,10 @@ class IdentifyConfig:
     def recording(cls, **fields) -> "IdentifyConfig":
         """The defaults of an identification from recordings (the command line's with ``--reference``): the
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
-        restart above :data:`RESTART_FACTOR` × the noise floor; ``fields`` as the constructor's."""
-        return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True, **fields})
+        restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE`; ``fields`` as the
+        constructor's."""
+        return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
+                      "objective": Objective(kind=RECORDING_OBJECTIVE), **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
