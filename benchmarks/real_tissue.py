@@ -32,7 +32,6 @@ from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import RECORDING_OBJECTIVE, IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
-from axial_jax.model.fitness import Objective
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pso
 
@@ -66,7 +65,7 @@ def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=fit, repeats=args.swarms, joint=joint, layers=layers, objective=Objective(kind=args.objective), seed=seed)
+        fit=fit, repeats=args.swarms, joint=joint, layers=layers, force_only_objective=args.objective, seed=seed)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's

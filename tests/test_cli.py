@@ -50,10 +50,23 @@ def test_identify_end_to_end(reference_csv, tmp_path, capsys):
     assert 1.612 <= result["k_N_per_mm"] <= 3.164 and 0.1 <= result["c_Ns_per_mm"] <= 2.0
     assert result["config"]["pso"]["n_particles"] == 12 and result["versions"]["mujoco"]
     assert result["engine"] == "reduced"  # --engine auto: the bundled scene admits the exact reduced engine
+    assert result["config"]["objective"]["kind"] == "itae"  # with a deformation channel: the paper's
     history = np.load(out / "history.npz")
     assert history["best_fitness"].shape == (3, 2)
     for fig in ("convergence.png", "trajectories.png", "scatter.png"):
         assert (out / fig).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("flags, kind", [([], "iae"), (["--objective", "itae"], "itae")])
+def test_a_recording_of_the_force_alone_is_fitted_by_iae_unless_told(reference_csv, tmp_path, flags, kind):
+    lines = [",".join(line.split(",")[:3]) for line in reference_csv.read_text().splitlines()]  # t_s, x_mm, force_N
+    force_only = tmp_path / "force.csv"
+    force_only.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "run"
+    assert cli.main(["identify", "--reference", str(force_only), "--fit", "k_N_per_mm", "--out", str(out),
+                     *SMALL, *flags]) == 0
+    objective = json.loads((out / "result.json").read_text())["config"]["objective"]
+    assert objective["kind"] == kind and not objective["use_deformation"]
 
 
 def _bad(tmp_path, capsys, argv, message):

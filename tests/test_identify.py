@@ -164,6 +164,12 @@ def test_bad_bounds(bounds, message):
         Bounds(**bounds)
 
 
+def test_recordings_of_the_force_alone_default_to_iae_and_a_bad_kind_is_refused():
+    assert IdentifyConfig.recording().force_only_objective == "iae" and IdentifyConfig().force_only_objective is None
+    with pytest.raises(InputError, match="force_only_objective must be one of itae, iae, ise"):
+        IdentifyConfig(force_only_objective="l2")
+
+
 def _fake(names, values=(), uncertainty=None, rms=1.0):
     """A one-reference result with what the identifiability and misfit notes read."""
     from types import SimpleNamespace

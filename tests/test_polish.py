@@ -43,6 +43,7 @@ def x64(data, scene_config):
         jax.config.update("jax_enable_x64", False)
 
 
+@pytest.mark.slow
 def test_gradients_match_central_differences_in_float64(x64):
     """Per-step residual Jacobian (uncertainty) and objective gradient (polish) against differences."""
     engine, signals, base = x64

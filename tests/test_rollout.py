@@ -109,6 +109,7 @@ def replay(servo):
     return recorded, interaction.broadcast(params, 2)._replace(k=params.k * jnp.array([1.0, 1.1]))
 
 
+@pytest.mark.slow
 def test_lean_step_equals_the_generic_mjx_step(servo, replay, engine, generic, scene, scene_config):
     """The lean step (inertia and bias forces kept from the initial state, constant-inverse solves)
     is the generic mjx.forward + mjx.euler step up to float32 rounding, in servo and prescribed mode,

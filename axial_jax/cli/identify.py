@@ -116,8 +116,8 @@ def _add_swarm_arguments(p):
     p.add_argument("--levy-beta", type=float, default=None, help="Levy stability index β in (0, 2] (default 2)")
     p.add_argument("--levy-alpha0", type=float, default=None, help="Levy step scale α0 (default 0.01)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
-                   help="fitness: ITAE, IAE or ISE of the force (N) and deformation (mm) errors (default ITAE on the "
-                        "twin reference, the paper's; IAE with --reference, every sample alike)")
+                   help="fitness: ITAE, IAE or ISE of the force (N) and deformation (mm) errors (default ITAE, the "
+                        "paper's; IAE on a --reference of the force alone, every sample alike)")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
 
 
@@ -171,6 +171,8 @@ def configure(args, toml) -> IdentifyConfig:
                                        "restart_factor": "restart_factor", "per_recording": "per_recording"}))
     if top.get("restart_factor") == 0:
         top["restart_factor"] = None
+    if "kind" in toml.get("objective", {}) or getattr(args, "objective", None) is not None:
+        top["force_only_objective"] = None  # the user's kind, on a recording of the force alone too
     if recorded and len(reference_files(args.reference)) > 1:
         top["joint"] = True
     elif top.get("per_recording"):

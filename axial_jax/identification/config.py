@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from axial_jax.errors import InputError
 from axial_jax.identification import detected
 from axial_jax.model import parameters as params_lib
-from axial_jax.model.fitness import Objective
+from axial_jax.model.fitness import KINDS, Objective
 from axial_jax.optim import pso as pso_lib
 
 
@@ -48,8 +48,9 @@ RESTART_FACTOR = 3.0
 """On recordings, a swarm that stalls above this factor of its noise floor starts afresh (by default)."""
 
 RECORDING_OBJECTIVE = "iae"
-"""The fitness on recordings, by default: every sample's error counts alike (the paper's ITAE, the default on the
-twin's reference, weighs an error by its time, so a recording's onset and first rupture count least)."""
+"""The fitness on recordings of the force alone, by default: every sample's error counts alike (the paper's ITAE,
+kept where a deformation channel is recorded, weighs an error by its time, so an insertion curve's onset and
+first rupture count least)."""
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,9 @@ class IdentifyConfig:
         β = 2), with the fit target 0 and the stall rule on (15 iterations below 0.1 % relative
         progress): the paper's J <= 0.1 is an absolute number of its own twin setup and stops short of
         the minimum, so the stall rule decides (the command line's defaults are these).
-      objective: fitness definition (ITAE over force and deformation by default; IAE on recordings).
+      objective: fitness definition (ITAE over force and deformation by default).
+      force_only_objective: the objective's kind where the references have no deformation channel (the force
+        alone); None: ``objective``'s.
       fit: names of the free parameters (:mod:`axial_jax.model.parameters`); default the paper's (k, c).
       bounds: boxes that replace the free parameters' default boxes.
       repeats: independent identifications per reference, run as one batch (paper: 150).
@@ -89,6 +92,7 @@ class IdentifyConfig:
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
     objective: Objective = field(default_factory=Objective)
+    force_only_objective: str | None = None
     fit: tuple = params_lib.DEFAULT_FIT
     bounds: Bounds = field(default_factory=Bounds)
     repeats: int = 1
@@ -106,10 +110,10 @@ class IdentifyConfig:
     def recording(cls, **fields) -> "IdentifyConfig":
         """The defaults of an identification from recordings (the command line's with ``--reference``): the
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
-        restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE`; ``fields`` as the
-        constructor's."""
+        restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
+        recording; ``fields`` as the constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
-                      "objective": Objective(kind=RECORDING_OBJECTIVE), **fields})
+                      "force_only_objective": RECORDING_OBJECTIVE, **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -131,6 +135,9 @@ class IdentifyConfig:
         if self.layers is not None and not self.detect:
             raise InputError("layers are read from the recordings: set detect=True")
         object.__setattr__(self, "held", tuple(self.held))
+        if self.force_only_objective is not None and self.force_only_objective not in KINDS:
+            raise InputError(f"force_only_objective must be one of {', '.join(KINDS)} (or none), "
+                             f"got {self.force_only_objective!r}")
         for name in ("noise_floor_factor", "restart_factor"):
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):

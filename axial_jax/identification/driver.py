@@ -256,12 +256,14 @@ def _put(a, rows, values):
     return a
 
 
-def _objective(objective: Objective, force_only: bool) -> Objective:
-    """The objective of an identification: without the deformation term where the recording has none."""
+def _objective(config: IdentifyConfig, force_only: bool) -> Objective:
+    """The objective of an identification: where the recording has no deformation, without its term and of the
+    config's ``force_only_objective`` kind."""
+    objective = config.objective
     if force_only:
         if not objective.use_force:
             raise InputError("the objective uses only the deformation, but the reference has none")
-        objective = replace(objective, use_deformation=False)
+        objective = replace(objective, use_deformation=False, kind=config.force_only_objective or objective.kind)
     return objective
 
 
@@ -282,7 +284,7 @@ def compile_ahead(scene: Scene, scene_config: Config, config: IdentifyConfig, en
     t = np.arange(steps) * scene.dt
     zeros = np.zeros((rows, steps) if rows > 1 else steps)
     signals = Signals(t, zeros, zeros, zeros, zeros, zeros)
-    problem = _Problem(engine, _objective(config.objective, force_only), pset, pset, None, rows, signals,
+    problem = _Problem(engine, _objective(config, force_only), pset, pset, None, rows, signals,
                        params_lib.base_params(scene_config, scene.gap_mm))
     return _traceable_step(problem, config.pso, states)[1]
 
@@ -375,7 +377,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
                      len(refs))
     pset = replace(pset, values=tuple(sorted({**dict(pset.values), **found.pop("start", {})}.items())))
     force_only = _force_only(refs, scene, pset)
-    objective, notes = _objective(config.objective, force_only), [FORCE_ONLY_NOTE] if force_only else []
+    objective, notes = _objective(config, force_only), [FORCE_ONLY_NOTE] if force_only else []
     unsupported, spanned = _too_few_particles(config.pso.n_particles, pset.size)
     notes += spanned
     engine = engine or choice.engine("auto", scene, scene_config.drive)
@@ -414,7 +416,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         layout=lay,
         restarts=search_run.restarts,
         unsupported=unsupported,
-        context=_context(config, engine, scene, scene_config, refs, found),
+        context=_context(replace(config, objective=objective), engine, scene, scene_config, refs, found),
     )
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         _diagnosed(result, problem, progress)
