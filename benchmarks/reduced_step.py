@@ -6,9 +6,11 @@ own recording on one grid), the reduced engine's fused scan over ``--steps`` ste
 ``--depth`` mm at 12.3 mm/s with the sinusoidal rotation. The same call in every tree (the old flat
 module layout of 767a205 and the present one), each in its own process, the trees interleaved
 (A, B, A, B, ...) for ``--rounds`` rounds; prints each tree's compile s and best-of-``--reps``
-call s, ns per rollout-step, and the ratios to the first tree.
+call s, ns per rollout-step, and the ratios to the first; ``--unrolls`` runs each tree at each number of
+timesteps per scan iteration, ``--device default`` on JAX's default backend (an accelerator).
 
     python benchmarks/reduced_step.py --trees /tmp/base767,. --rounds 2
+    python benchmarks/reduced_step.py --device default --unrolls 1,4,16 --swarms 10 --particles 100
 """
 
 import argparse
@@ -21,6 +23,7 @@ import time
 
 
 def _child(args):
+    import contextlib
     import importlib
 
     import jax
@@ -42,9 +45,11 @@ def _child(args):
 
     scene = scene_lib.Scene()
     cfg = scene.default_config()
-    with sharding.on_host():
-        devices = jax.devices("cpu")[:args.devices] if args.devices else sharding.host_devices()
-        engine = reduced.ReducedEngine(scene, cfg.drive, devices=devices)
+    accelerator = args.device == "default"
+    with contextlib.nullcontext() if accelerator else sharding.on_host():
+        devices = None if accelerator else jax.devices("cpu")[:args.devices] or sharding.host_devices()
+        unrolled = {"unroll": args.unroll} if args.unroll > 1 else {}  # older trees have no unroll
+        engine = reduced.ReducedEngine(scene, cfg.drive, devices=devices, **unrolled)
         pset = params_lib.choose(cfg, scene.gap_mm, ("k_N_per_mm", "c_Ns_per_mm", "friction_scale"))
         n, dt = args.steps, scene.dt
         t = np.arange(n) * dt
@@ -77,7 +82,7 @@ def _child(args):
             out = np.asarray(compiled(cands, xs, base, box))
             times.append(time.perf_counter() - start)
     best = min(times)
-    print(json.dumps({"compile_s": compile_s, "call_s": best, "calls_s": times,
+    print(json.dumps({"device": str(jax.devices()[0]) if accelerator else "host cpu", "compile_s": compile_s, "call_s": best, "calls_s": times,
                       "ns_per_rollout_step": best / (rows * args.particles * n) * 1e9,
                       "fitness_head": [float(v) for v in out[:4]], "fitness_sum": float(np.sum(out.astype(np.float64))),
                       "fitness_hash": hashlib.sha1(out.tobytes()).hexdigest()[:12]}))
@@ -92,30 +97,39 @@ def main(argv=None):
     p.add_argument("--steps", type=int, default=12000)
     p.add_argument("--depth", type=float, default=80.0)
     p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--unrolls", default="1", help="timesteps per scan iteration, comma-separated: each tree runs "
+                   "each (default 1)")
+    p.add_argument("--device", choices=("host", "default"), default="host",
+                   help="host: the host CPU's devices, as a patient identification on a CPU runs (default); "
+                        "default: JAX's default backend (an accelerator where there is one)")
     p.add_argument("--hlo", default="", help=argparse.SUPPRESS)
+    p.add_argument("--unroll", type=int, default=1, help=argparse.SUPPRESS)
     p.add_argument("--devices", type=int, default=0, help=argparse.SUPPRESS)
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.child:
         return _child(args)
-    trees = [os.path.abspath(t) for t in args.trees.split(",")]
-    rows = {t: [] for t in trees}
+    runs = [(os.path.abspath(t), int(u)) for t in args.trees.split(",") for u in args.unrolls.split(",")]
+    rows = {run: [] for run in runs}
     for r in range(args.rounds):
-        for tree in trees:
-            env = dict(os.environ, PYTHONPATH=tree, JAX_COMPILATION_CACHE_DIR="", AXIAL_JAX_CACHE="")
+        for tree, unroll in runs:
+            path = os.pathsep.join(p for p in (tree, os.environ.get("PYTHONPATH")) if p)  # the tree first
+            env = dict(os.environ, PYTHONPATH=path, JAX_COMPILATION_CACHE_DIR="", AXIAL_JAX_CACHE="")
             child = [sys.executable, os.path.abspath(__file__), "--child", "--swarms", str(args.swarms),
                      "--particles", str(args.particles), "--steps", str(args.steps), "--depth", str(args.depth),
-                     "--reps", str(args.reps)]
+                     "--reps", str(args.reps), "--unroll", str(unroll), "--device", args.device]
             done = subprocess.run(child, cwd=tree, env=env, capture_output=True, text=True, check=True)
             row = json.loads(done.stdout.strip().splitlines()[-1])
-            rows[tree].append(row)
-            print(f"round {r} {tree}: compile {row['compile_s']:.2f} s, call {row['call_s']:.3f} s "
-                  f"({', '.join(f'{v:.3f}' for v in row['calls_s'])}), {row['ns_per_rollout_step']:.1f} ns per "
-                  f"rollout-step; fitness {row['fitness_head']}", flush=True)
-    first = trees[0]
-    for tree in trees[1:]:
-        ratios = [b["call_s"] / a["call_s"] for a, b in zip(rows[first], rows[tree])]
-        print(f"{tree} / {first}: call ratio per round {', '.join(f'{v:.2f}' for v in ratios)}")
+            rows[(tree, unroll)].append(row)
+            print(f"round {r} {tree} unroll {unroll} on {row['device']}: compile {row['compile_s']:.2f} s, call "
+                  f"{row['call_s']:.3f} s ({', '.join(f'{v:.3f}' for v in row['calls_s'])}), "
+                  f"{row['ns_per_rollout_step']:.1f} ns per rollout-step; fitness {row['fitness_hash']} "
+                  f"{row['fitness_head']}", flush=True)
+    first = runs[0]
+    for run in runs[1:]:
+        ratios = [b["call_s"] / a["call_s"] for a, b in zip(rows[first], rows[run])]
+        print(f"{run[0]} unroll {run[1]} / {first[0]} unroll {first[1]}: call ratio per round "
+              f"{', '.join(f'{v:.2f}' for v in ratios)}")
     return 0
 
 

@@ -79,6 +79,19 @@ def test_traces_and_fitness_match_mjx_on_every_phase(name, engine, reduced, scen
                                engine.fitness(params, signals, objective), rtol=1e-4, atol=1e-7)
 
 
+def test_an_unrolled_scan_gives_the_same_rollouts_to_float32_round_off(reduced, scene, scene_config, recorded):
+    params, signals = case("layered", scene_config, recorded)
+    unrolled = ReducedEngine(scene, scene_config.drive, unroll=8)
+    want, got = (e.traces(params, signals, prescribed=True) for e in (reduced, unrolled))
+    np.testing.assert_array_equal(got.ruptured, want.ruptured)
+    np.testing.assert_allclose(got.force_N, want.force_N, rtol=0, atol=1e-5)
+    objective = fitness.Objective()
+    np.testing.assert_allclose(unrolled.fitness(params, signals, objective), reduced.fitness(params, signals, objective),
+                               rtol=1e-5)
+    with pytest.raises(InputError, match="unroll must be a positive integer"):
+        ReducedEngine(scene, scene_config.drive, unroll=0)
+
+
 def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
     with jax.enable_x64():
         mjx64, reduced64 = MjxEngine(scene, scene_config.drive), ReducedEngine(scene, scene_config.drive)

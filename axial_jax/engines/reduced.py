@@ -127,8 +127,13 @@ class ReducedEngine(Batched):
 
     name = "reduced"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
+        """``unroll``: timesteps per iteration of the compiled scan (the same numbers; fewer, larger loop
+        iterations, which an accelerator launches fewer kernels for)."""
         super().__init__(scene, drive, devices)
+        if not (isinstance(unroll, int) and not isinstance(unroll, bool) and unroll >= 1):
+            raise InputError(f"unroll must be a positive integer, got {unroll!r}")
+        self.unroll = unroll
         model = scene.tuned_model(drive)
         why = _premises(model, scene)
         if why is None and not constant_inertia(model):
@@ -169,7 +174,7 @@ class ReducedEngine(Batched):
 
         zero = jnp.zeros((), self.dtype)
         carry = (interaction.init(self.dtype), zero + self._q0, zero, zero)
-        (*_, j), out = jax.lax.scan(step, carry, xs)
+        (*_, j), out = jax.lax.scan(step, carry, xs, unroll=self.unroll)
         return sanitize(j), out
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):

@@ -94,9 +94,9 @@ class ServoEngine(ReducedEngine):
 
     name = "servo"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
         try:
-            super().__init__(scene, drive, devices)
+            super().__init__(scene, drive, devices, unroll)
         except InputError as e:
             raise InputError(str(e).replace("the reduced engine", "the servo engine", 1)) from None
         model = scene.tuned_model(drive)
@@ -160,7 +160,7 @@ class ServoEngine(ReducedEngine):
         zero = jnp.zeros((), self.dtype)
         carry = (jnp.asarray(self._qpos0), jnp.zeros(len(self._fixed), self.dtype), interaction.init(self.dtype),
                  zero + self._q0, zero, drive_lib.pid_init(self.dtype), cst, Measurement(zero, zero, zero), zero)
-        (*_, j), out = jax.lax.scan(step, carry, xs)
+        (*_, j), out = jax.lax.scan(step, carry, xs, unroll=self.unroll)
         return sanitize(j), out
 
     def batch(self, params, xs, objective, prescribed, record, controller=None, controller_state=None):
