@@ -53,6 +53,9 @@ def parser():
                         "= the scene's Fc, no viscous term, as the generator's)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
+    p.add_argument("--bristle-stiffness", type=float, default=None, metavar="N_PER_MM2",
+                   help="LuGre's bristle stiffness σ0 fitted with, N/mm² (default the scene's, 0.1: a presliding "
+                        "travel Fs/σ0 of 2.3 mm at the scene's friction)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -146,6 +149,8 @@ def run(args):
     base = scene.default_config()
     friction = base.friction if args.friction == "lugre" else dataclasses.replace(
         base.friction, model="coulomb", static_N_per_mm=base.friction.coulomb_N_per_mm)
+    if args.bristle_stiffness is not None:
+        friction = dataclasses.replace(friction, bristle_stiffness_N_per_mm2=args.bristle_stiffness)
     cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law), friction=friction)
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:
