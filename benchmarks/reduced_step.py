@@ -82,7 +82,8 @@ def _child(args):
             out = np.asarray(compiled(cands, xs, base, box))
             times.append(time.perf_counter() - start)
     best = min(times)
-    print(json.dumps({"device": str(jax.devices()[0]) if accelerator else "host cpu", "compile_s": compile_s, "call_s": best, "calls_s": times,
+    print(json.dumps({"device": str(jax.devices()[0]) if accelerator else "host cpu", "compile_s": compile_s,
+                      "call_s": best, "calls_s": times,
                       "ns_per_rollout_step": best / (rows * args.particles * n) * 1e9,
                       "fitness_head": [float(v) for v in out[:4]], "fitness_sum": float(np.sum(out.astype(np.float64))),
                       "fitness_hash": hashlib.sha1(out.tobytes()).hexdigest()[:12]}))

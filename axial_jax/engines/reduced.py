@@ -128,13 +128,8 @@ class ReducedEngine(Batched):
     name = "reduced"
 
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
-        """``unroll``: timesteps per iteration of the compiled scan: fewer, larger loop iterations, which an
-        accelerator launches fewer kernels for; the same arithmetic, which the compiler may fuse and so round
-        otherwise (float32 round-off: 1 keeps every result as it was)."""
-        super().__init__(scene, drive, devices)
-        if not (isinstance(unroll, int) and not isinstance(unroll, bool) and unroll >= 1):
-            raise InputError(f"unroll must be a positive integer, got {unroll!r}")
-        self.unroll = unroll
+        """``unroll``: as :class:`~axial_jax.engines.rollout.Batched`."""
+        super().__init__(scene, drive, devices, unroll=unroll)
         model = scene.tuned_model(drive)
         why = _premises(model, scene)
         if why is None and not constant_inertia(model):

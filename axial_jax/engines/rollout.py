@@ -312,10 +312,17 @@ class Batched:
     program per kind of call (objective, mode, recording, controller), reused across calls of the same
     shapes. A subclass sets ``name`` and ``dtype`` (its scan's float type) and defines ``batch``."""
 
-    def __init__(self, scene: Scene, drive: Drive, devices=None, quick_compile: bool = False):
+    def __init__(self, scene: Scene, drive: Drive, devices=None, quick_compile: bool = False,
+                 unroll: int = 1):
         """``devices``: where the batch is laid out (:func:`axial_jax.engines.sharding.mesh`: None for all);
         ``quick_compile``: compile with :data:`QUICK_COMPILE`, for a program that runs once and briefly
-        (a twin's reference), where the compile is most of its time."""
+        (a twin's reference), where the compile is most of its time; ``unroll``: timesteps per iteration of
+        the compiled scan over time: fewer, larger loop iterations, which an accelerator launches fewer
+        kernels for; the same arithmetic, which the compiler may fuse and so round otherwise (float32
+        round-off: 1 keeps every result as it was)."""
+        if not (isinstance(unroll, int) and not isinstance(unroll, bool) and unroll >= 1):
+            raise InputError(f"unroll must be a positive integer, got {unroll!r}")
+        self.unroll = unroll
         self.scene = scene
         self.drive = drive
         self.mesh = sharding.mesh(devices)
@@ -397,25 +404,23 @@ class MjxEngine(Batched):
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1,
                  constant_solves: bool = None, quick_compile: bool = False):
         """``lean``: the step skips what this scene's chain makes constant (None: wherever
-        :func:`constant_inertia` holds); ``unroll``: timesteps per iteration of the compiled scan;
+        :func:`constant_inertia` holds); ``unroll``: as :class:`Batched`;
         ``constant_solves``: the lean step's acceleration and Euler solves by constant inverses
         (:class:`ConstantSolves`, kept as ``self.solves``) instead of MJX's factorisations (None:
         wherever its premises hold; True: required; False: MJX's, e.g. to compare); ``quick_compile``: as
         :class:`Batched`."""
-        super().__init__(scene, drive, devices, quick_compile)
+        super().__init__(scene, drive, devices, quick_compile, unroll)
         mjx = load_mjx()
         model = scene.tuned_model(drive)
         if lean is None:
             lean = constant_inertia(model)
         elif lean and not constant_inertia(model):
             raise InputError("lean MJX step: this scene's inertia or bias forces depend on the configuration")
-        if not (isinstance(unroll, int) and unroll >= 1):
-            raise InputError(f"unroll must be a positive integer, got {unroll!r}")
         if constant_solves not in (None, True, False):
             raise InputError(f"constant_solves must be None, True or False, got {constant_solves!r}")
         if constant_solves and not lean:
             raise InputError("constant-inverse solves need the lean MJX step")
-        self.lean, self.unroll = lean, unroll
+        self.lean = lean
         self.mx = mjx.put_model(model)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
