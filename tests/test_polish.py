@@ -105,9 +105,9 @@ def test_the_polished_result_reports_the_fit_at_the_polished_estimate(scene, sce
     swarm = driver.identify(reference, scene, scene_config, short, engine=engine, progress=False)
     _, polished = polish_after_swarm(swarm, engine=engine, reference=reference, scene_config=scene_config,
                                      objective=short.objective, polish_config=polish.PolishConfig(steps=8))
-    assert polished.fits[0]["force_rms_N"] < 0.9 * swarm.fits[0]["force_rms_N"]
+    assert polished.fits[0]["force_rms_N"] < 0.7 * swarm.fits[0]["force_rms_N"]  # measured 0.020 against 0.034 N
     assert polished.fits[0]["aic"] < swarm.fits[0]["aic"]
-    np.testing.assert_allclose(polished.fits[0]["force_rms_N"], 0.02, rtol=0.15)  # the twin's noise
+    np.testing.assert_allclose(polished.fits[0]["force_rms_N"], 0.02, rtol=0.05)  # the twin's noise
 
 
 def test_polish_config_is_validated():
