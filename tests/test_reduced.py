@@ -8,6 +8,7 @@ from conftest import SHORT, edited_scene
 
 from axial_jax.data.signals import Signals, signals_from_command
 from axial_jax.engines.reduced import ReducedEngine
+from axial_jax.engines import rollout, sharding
 from axial_jax.engines.rollout import MjxEngine
 from axial_jax.errors import InputError
 from axial_jax.model import drive, fitness, interaction
@@ -90,6 +91,12 @@ def test_an_unrolled_scan_gives_the_same_rollouts_to_float32_round_off(reduced, 
                                rtol=1e-5)
     with pytest.raises(InputError, match="unroll must be a positive integer"):
         ReducedEngine(scene, scene_config.drive, unroll=0)
+
+
+def test_the_scan_is_unrolled_by_default_on_an_accelerator_alone(reduced, scene, scene_config, monkeypatch):
+    assert reduced.unroll == 1  # a CPU: every result as it was
+    monkeypatch.setattr(sharding, "cpus", lambda devices: False)
+    assert ReducedEngine(scene, scene_config.drive).unroll == rollout.ACCELERATOR_UNROLL
 
 
 def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):

@@ -127,7 +127,7 @@ class ReducedEngine(Batched):
 
     name = "reduced"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = None):
         """``unroll``: as :class:`~axial_jax.engines.rollout.Batched`."""
         super().__init__(scene, drive, devices, unroll=unroll)
         model = scene.tuned_model(drive)

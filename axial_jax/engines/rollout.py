@@ -307,25 +307,32 @@ def _chunked(tree, chunk: int):
     return jax.tree_util.tree_map(split, tree)
 
 
+ACCELERATOR_UNROLL = 16
+"""Timesteps per scan iteration on an accelerator, by default: a swarm's batch of 12,000-step rollouts took 0.46 of
+its time at 1 on one H200 (benchmarks/RESULTS.md), with the same fitness to the last bit; compiles take longer."""
+
+
 class Batched:
     """``inputs``, ``fitness`` and ``traces`` of an engine whose ``batch`` is a JAX function: one jitted
     program per kind of call (objective, mode, recording, controller), reused across calls of the same
     shapes. A subclass sets ``name`` and ``dtype`` (its scan's float type) and defines ``batch``."""
 
     def __init__(self, scene: Scene, drive: Drive, devices=None, quick_compile: bool = False,
-                 unroll: int = 1):
+                 unroll: int = None):
         """``devices``: where the batch is laid out (:func:`axial_jax.engines.sharding.mesh`: None for all);
         ``quick_compile``: compile with :data:`QUICK_COMPILE`, for a program that runs once and briefly
         (a twin's reference), where the compile is most of its time; ``unroll``: timesteps per iteration of
         the compiled scan over time: fewer, larger loop iterations, which an accelerator launches fewer
         kernels for; the same arithmetic, which the compiler may fuse and so round otherwise (float32
-        round-off: 1 keeps every result as it was)."""
+        round-off); None: :data:`ACCELERATOR_UNROLL` on an accelerator, 1 on CPUs (every CPU result as it was)."""
+        self.mesh = sharding.mesh(devices)
+        if unroll is None:
+            unroll = 1 if sharding.cpus(self.mesh.devices.flat) else ACCELERATOR_UNROLL
         if not (isinstance(unroll, int) and not isinstance(unroll, bool) and unroll >= 1):
             raise InputError(f"unroll must be a positive integer, got {unroll!r}")
         self.unroll = unroll
         self.scene = scene
         self.drive = drive
-        self.mesh = sharding.mesh(devices)
         self._compiler_options = quick_compile_options() if quick_compile else None
         self._compiled = {}
 
@@ -404,7 +411,8 @@ class MjxEngine(Batched):
     def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, lean: bool = None, unroll: int = 1,
                  constant_solves: bool = None, quick_compile: bool = False):
         """``lean``: the step skips what this scene's chain makes constant (None: wherever
-        :func:`constant_inertia` holds); ``unroll``: as :class:`Batched`;
+        :func:`constant_inertia` holds); ``unroll``: as :class:`Batched` (1 by default everywhere: MJX's step is
+        large, and an unrolled one compiles long);
         ``constant_solves``: the lean step's acceleration and Euler solves by constant inverses
         (:class:`ConstantSolves`, kept as ``self.solves``) instead of MJX's factorisations (None:
         wherever its premises hold; True: required; False: MJX's, e.g. to compare); ``quick_compile``: as

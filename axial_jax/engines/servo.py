@@ -94,7 +94,7 @@ class ServoEngine(ReducedEngine):
 
     name = "servo"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = None):
         try:
             super().__init__(scene, drive, devices, unroll)
         except InputError as e:
