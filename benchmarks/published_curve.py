@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 from arguments import Parser, finish, run_script, seed_list
-from real_tissue import _identify
+from real_tissue import _identify, add_presliding
 
 from axial_jax.data.recording import Format, read
 from axial_jax.engines import sharding
@@ -42,6 +42,7 @@ def parser():
     p.add_argument("--iterations", type=positive_int, default=100, help="iteration cap (default 100)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
+    add_presliding(p)
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p

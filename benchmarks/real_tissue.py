@@ -16,6 +16,7 @@ layers of their own stiffness, coloured noise, irregular sampling, quantisation,
     python benchmarks/real_tissue.py --seeds 0,1,2,3,4 --out results/real_tissue
 """
 
+import argparse
 import dataclasses
 import sys
 import time
@@ -29,7 +30,7 @@ from axial_jax.data.reference import Reference
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
-from axial_jax.identification.config import RECORDING_OBJECTIVE, IdentifyConfig
+from axial_jax.identification.config import RECORDING_OBJECTIVE, RECORDING_PRESLIDING_MM, IdentifyConfig
 from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
 from axial_jax.model.scene import Scene
@@ -53,13 +54,31 @@ def parser():
                         "= the scene's Fc, no viscous term, as the generator's)")
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
-    p.add_argument("--bristle-stiffness", type=float, default=None, metavar="N_PER_MM2",
-                   help="LuGre's bristle stiffness σ0 fitted with, N/mm² (default the scene's, 0.1: a presliding "
-                        "travel Fs/σ0 of 2.3 mm at the scene's friction)")
+    add_presliding(p)
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p
+
+
+def add_presliding(p):
+    """The ``--presliding`` flag of the fits on recordings."""
+    p.add_argument("--presliding", type=_presliding, default=RECORDING_PRESLIDING_MM, metavar="MM",
+                   help=f"LuGre's presliding travel Fs/σ0 fitted with, mm (default {RECORDING_PRESLIDING_MM}, the "
+                        f"command line's on recordings; 'scene': the scene's σ0, 2.3 mm at its friction)")
+
+
+def _presliding(text):
+    """argparse type: a travel in mm > 0, or "scene" (None)."""
+    if text == "scene":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a travel in mm > 0 or 'scene', got {text!r}")
+    return value
 
 
 def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0):
@@ -68,7 +87,8 @@ def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
-        fit=fit, repeats=args.swarms, joint=joint, layers=layers, force_only_objective=args.objective, seed=seed)
+        fit=fit, repeats=args.swarms, joint=joint, layers=layers, force_only_objective=args.objective, seed=seed,
+        presliding_mm=args.presliding)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's
@@ -149,8 +169,6 @@ def run(args):
     base = scene.default_config()
     friction = base.friction if args.friction == "lugre" else dataclasses.replace(
         base.friction, model="coulomb", static_N_per_mm=base.friction.coulomb_N_per_mm)
-    if args.bristle_stiffness is not None:
-        friction = dataclasses.replace(friction, bristle_stiffness_N_per_mm2=args.bristle_stiffness)
     cfg = dataclasses.replace(base, tissue=dataclasses.replace(base.tissue, tip_law=args.tip_law), friction=friction)
     out = {"device": sharding.device_name(), "config": vars(args), "command": " ".join(sys.argv)}
     for part in parts:

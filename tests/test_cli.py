@@ -11,6 +11,7 @@ from axial_jax import progress
 from axial_jax.cli import main as cli
 from axial_jax.data.reference import read_csv
 from axial_jax.errors import InputError
+from axial_jax.identification.config import RECORDING_PRESLIDING_MM
 
 SMALL = ["--particles", "12", "--repeats", "2", "--iterations", "3", "--quiet"]
 
@@ -57,16 +58,27 @@ def test_identify_end_to_end(reference_csv, tmp_path, capsys):
         assert (out / fig).stat().st_size > 1000
 
 
-@pytest.mark.parametrize("flags, kind", [([], "iae"), (["--objective", "itae"], "itae")])
-def test_a_recording_of_the_force_alone_is_fitted_by_iae_unless_told(reference_csv, tmp_path, flags, kind):
+BRISTLES = "[friction]\nbristle_stiffness_N_per_mm2 = 0.5\n"
+
+
+@pytest.mark.parametrize("flags, toml, kind, presliding", [
+    ([], "", "iae", RECORDING_PRESLIDING_MM),
+    (["--objective", "itae"], BRISTLES, "itae", None),  # the user's kind and bristles, on a recording too
+])
+def test_a_recording_of_the_force_alone_is_fitted_by_iae_and_short_bristles_unless_told(
+        reference_csv, tmp_path, flags, toml, kind, presliding):
     lines = [",".join(line.split(",")[:3]) for line in reference_csv.read_text().splitlines()]  # t_s, x_mm, force_N
     force_only = tmp_path / "force.csv"
     force_only.write_text("\n".join(lines) + "\n")
     out = tmp_path / "run"
+    given = ["--config", _csv(tmp_path, toml, "config.toml")] if toml else []
     assert cli.main(["identify", "--reference", str(force_only), "--fit", "k_N_per_mm", "--out", str(out),
-                     *SMALL, *flags]) == 0
-    objective = json.loads((out / "result.json").read_text())["config"]["objective"]
+                     *SMALL, *flags, *given]) == 0
+    result = json.loads((out / "result.json").read_text())
+    objective, friction = result["config"]["objective"], result["scene"]["config"]["friction"]
     assert objective["kind"] == kind and not objective["use_deformation"]
+    assert friction["presliding_mm"] == presliding
+    assert friction["bristle_stiffness_N_per_mm2"] == pytest.approx(0.5 if toml else 0.1)
 
 
 def _bad(tmp_path, capsys, argv, message):

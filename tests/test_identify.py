@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import jax
 import numpy as np
 import pytest
 from conftest import SHORT
@@ -13,8 +14,9 @@ from axial_jax.identification import driver as identification
 from axial_jax.identification.config import Bounds, IdentifyConfig
 from axial_jax.identification import diagnostics
 from axial_jax.identification.diagnostics import identifiability, misfit_notes
-from axial_jax.model import drive
-from axial_jax.optim import pso
+from axial_jax.model import drive, parameters
+from axial_jax.model.fitness import Objective
+from axial_jax.optim import pso, uncertainty
 
 TRUTH = dict(k_N_per_mm=2.165, c_Ns_per_mm=0.754)
 # One configuration for every identification here, so the swarm step compiles once.
@@ -46,6 +48,28 @@ def test_noise_free_twin_recovers_the_truth(scene, scene_config, engine):
         lo, hi = table[name]["ci95"]
         assert lo <= truth <= hi and table[name]["identifiable"]
         assert abs(table[name]["value"] + table[name]["to_minimum"] - truth) < 1e-3 * truth  # the step's end
+
+
+def test_the_fit_and_intervals_compiled_ahead_are_the_programs_diagnose_runs(scene, scene_config, engine, reduced):
+    """diagnostics.compile_ahead traces (and compiles) what diagnose then calls, so that the identification's
+    diagnostics wait on no trace of their own (a free set in an order no other test uses: new programs here)."""
+    ref = _reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01)
+    pset = parameters.choose(scene_config, scene.gap_mm, ("cutting_force_N", "c_Ns_per_mm", "k_N_per_mm"))
+    base, objective = parameters.base_params(scene_config, scene.gap_mm), Objective()
+    traced = []
+    listen = lambda event, secs, **kw: traced.append(kw.get("fun_name")) if event.endswith("jaxpr_trace_duration") else None
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        diagnostics.compile_ahead(reduced, [ref], pset, base, objective)
+        ahead = len(traced)
+        theta = np.array([pset.value(n) for n in pset.free]) * 1.01
+        fit = diagnostics.fit_quality(reduced, [ref], pset, base, objective, [theta])[0]
+        interval = uncertainty.at_rows(reduced, [ref], pset, base, objective, [theta])[0]
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert "_channels" in traced[:ahead] and "<lambda>" in traced[:ahead]
+    assert "_channels" not in traced[ahead:] and "<lambda>" not in traced[ahead:]
+    assert 0.9 < fit["force_r2"] <= 1 and np.all(np.isfinite(interval["std"]))
 
 
 def test_groups_in_one_batch_search_as_each_group_alone(scene, scene_config, engine, reduced):
@@ -164,6 +188,18 @@ def test_bad_bounds(bounds, message):
         Bounds(**bounds)
 
 
+@pytest.mark.parametrize("value", [0.0, -1.0, True, "short", float("inf")])
+def test_a_bad_presliding_travel_is_refused(value):
+    with pytest.raises(InputError, match="presliding_mm must be a positive number of mm"):
+        IdentifyConfig.recording(presliding_mm=value)
+
+
+def test_presliding_travel_is_for_recordings():
+    assert IdentifyConfig().presliding_mm is None
+    with pytest.raises(InputError, match="presliding_mm is the friction's on recordings"):
+        IdentifyConfig(presliding_mm=0.1)
+
+
 def test_recordings_of_the_force_alone_default_to_iae_and_a_bad_kind_is_refused():
     assert IdentifyConfig.recording().force_only_objective == "iae" and IdentifyConfig().force_only_objective is None
     with pytest.raises(InputError, match="force_only_objective must be one of itae, iae, ise"):
@@ -173,8 +209,6 @@ def test_recordings_of_the_force_alone_default_to_iae_and_a_bad_kind_is_refused(
 def _fake(names, values=(), uncertainty=None, rms=1.0):
     """A one-reference result with what the identifiability and misfit notes read."""
     from types import SimpleNamespace
-
-    from axial_jax.model import parameters
 
     pset = SimpleNamespace(free=tuple(names), lower=(0.0,) * len(names), upper=(10.0,) * len(names),
                            values=tuple((n, 1.0) for n in (*names, *values)))
@@ -206,7 +240,5 @@ def test_a_parameter_of_an_ill_conditioned_combination_is_not_identifiable():
     for name, other in (("k_N_per_mm", "force_bias_N"), ("force_bias_N", "k_N_per_mm")):
         assert table[name]["identifiable"] is False and "condition number 2.9e+06" in table[name]["why"]
         assert other in table[name]["why"]
-    from axial_jax.optim import uncertainty
-
     u = uncertainty.Uncertainty(*[None] * 4, np.array([2.9e6]), *[None] * 3)
     assert "k_N_per_mm, force_bias_N" in uncertainty.warning(u, weak=unc["weak"])

@@ -8,7 +8,7 @@ import pytest
 
 from axial_jax.cli import main as cli
 from axial_jax.errors import InputError
-from axial_jax.model import friction
+from axial_jax.model import friction, interaction, parameters
 from axial_jax.optim import cspso, polyfit
 from axial_jax.velocity import study as velocity
 
@@ -56,7 +56,8 @@ def test_scene_friction_equals_the_dataclass_defaults(scene_config):
     scene, default = scene_config.friction, friction.Friction()
     for f in fields(default):
         value = getattr(default, f.name)
-        assert getattr(scene, f.name) == (pytest.approx(value, rel=1e-9) if f.name != "model" else value), f.name
+        exact = f.name == "model" or value is None
+        assert getattr(scene, f.name) == (value if exact else pytest.approx(value, rel=1e-9)), f.name
 
 
 def test_bristle_terms_are_stable_at_80_mm_in_the_softest_tissue(scene_config):
@@ -64,6 +65,33 @@ def test_bristle_terms_are_stable_at_80_mm_in_the_softest_tissue(scene_config):
     fric, length_mm, c = scene_config.friction, 80.0, 0.1
     assert length_mm * fric.bristle_stiffness_N_per_mm2 * 1e-3 / c < 0.1
     assert length_mm * fric.bristle_damping_Ns_per_mm2 / c < 0.1
+
+
+@pytest.mark.parametrize("scale", [0.2, 1.0, 5.0])
+def test_a_presliding_travel_holds_at_any_friction_level(scene, scene_config, scale):
+    """With ``presliding_mm`` the bristles take the friction over that travel however the level is scaled, by
+    :func:`parameters.with_values` or by :func:`parameters.apply` (the swarm's path): sliding slowly from rest,
+    ``σ0·z = g·(1 − e^(−x·σ0/g))`` reaches 1 − 1/e of the level at x = the travel."""
+    travel_mm, speed = 0.1, 0.5e-3  # m/s, far below vs: g = Fs
+    config = replace(scene_config, friction=replace(scene_config.friction, presliding_mm=travel_mm))
+    set_by_value = parameters.with_values(config, {"friction_scale": scale})
+    by_value = interaction.make_params(set_by_value.tissue, set_by_value.friction)
+    by_swarm = parameters.apply(("friction_scale",), scene.gap_mm, interaction.make_params(config.tissue,
+                                config.friction), jnp.asarray([[scale]], jnp.float32))
+    for p in (by_value, by_swarm):
+        fc, fs, vs = (float(np.ravel(v)[0]) for v in (p.fc, p.fs, p.vs))
+        sigma0 = float(np.ravel(friction.bristle_stiffness(p.sigma0, p.fs, p.presliding, np))[0])
+        assert fs == pytest.approx(scale * 230.0, rel=1e-5) and sigma0 == pytest.approx(fs / 1e-4, rel=1e-5)
+        z = np.zeros(2)
+        for _ in range(200):
+            z, _ = friction.bristle_step(z, np.array([speed, 0.0]), travel_mm * 1e-3 / speed / 200, fc, fs, vs,
+                                         sigma0, np)
+        assert sigma0 * z[0] / fs == pytest.approx(1 - np.exp(-1), rel=0.01)
+
+
+def test_a_presliding_travel_is_validated():
+    with pytest.raises(InputError, match="presliding_mm must be a positive finite number"):
+        friction.Friction(presliding_mm=0.0)
 
 
 def test_padded_sweep_is_the_unpadded_rollout_and_dips(engine, scene, scene_config):

@@ -98,6 +98,18 @@ def rows_per_call(engine, n: int) -> int:
     return 1 if sharding.cpus(engine.mesh.devices.flat) else n
 
 
+def compile_ahead(engine, references, pset, base, objective):
+    """Compile the fit's and the intervals' programs of :func:`diagnose` for the first batch of ``references``
+    (one recording each, :func:`rows_per_call` at a time) before the estimates exist, e.g. on another thread
+    while the swarms search: tracing and compiling only, no rollout; :func:`diagnose` then reuses them."""
+    refs = references[:rows_per_call(engine, len(references))]
+    xs = engine.inputs(stack_signals([ref.signals(engine.scene.dt) for ref in refs]))
+    theta = np.tile([pset.value(name) for name in pset.free], (len(refs), 1))
+    params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype))
+    _recorded(engine, objective).lower(params, xs).compile()
+    uncertainty.compile_ahead(engine, refs, pset, base, objective)
+
+
 def fit_quality(engine, references, pset, base, objective, thetas) -> list:
     """How well the fitted twin reproduces each of ``references`` at its estimate (``thetas``, one (S,) each),
     their rollouts one batch: R² and RMS per channel over the recording's time (each sample weighted by the time

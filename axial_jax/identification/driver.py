@@ -49,6 +49,7 @@ from axial_jax.identification import detected
 from axial_jax.identification import joint as joint_lib
 from axial_jax.identification.config import Bounds, IdentifyConfig
 from axial_jax.identification.diagnostics import (
+    compile_ahead as diagnostics_ahead,
     diagnose,
     early_stop_notes,
     identifiability_notes,
@@ -181,6 +182,23 @@ def _one_device(engine):
     return _ON_DEVICE[engine]
 
 
+def _here(fn):
+    """``fn`` for another thread, run under this thread's default device (a thread-local setting), so that
+    what it compiles is what this thread will call."""
+    device = jax.config.jax_default_device
+
+    def run(*args):
+        with jax.default_device(device):
+            return fn(*args)
+
+    return run
+
+
+def _diagnostics_engine(engine):
+    """The engine of the fits and intervals: one recording at a time, so on one device, as the swarms' parts."""
+    return _one_device(engine) if _devices(engine) else engine
+
+
 def _devices(engine) -> list:
     """The host CPU devices of a batched engine laid over several of them, else [] (its own layout kept)."""
     devices = list(getattr(getattr(engine, "mesh", None), "devices", np.empty(0)).flat)
@@ -297,7 +315,7 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
     ``compile_ahead_s`` is the overlapped compile; its ``references`` hold the recording."""
     engine = engine or choice.engine("auto", scene, scene_config.drive)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        ahead = pool.submit(compile_ahead, scene, scene_config, config, engine, steps)
+        ahead = pool.submit(_here(compile_ahead), scene, scene_config, config, engine, steps)
         reference = record()
         ahead_s = ahead.result()
     result = identify(reference, scene, scene_config, config, engine=engine, progress=progress)
@@ -306,9 +324,12 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
 
 
 def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
-    """The scene and identification configurations the recordings start from (``config.detect``), and what was
-    found in them for the result; the layers found are said on stderr when ``say``."""
+    """The scene and identification configurations the recordings start from (``config.detect``: the friction's
+    presliding travel ``config.presliding_mm`` where the scene sets none), and what was found in them for the
+    result; the layers found are said on stderr when ``say``."""
     held = config.held + (("contact_mm",) if scene_config.rig.contact_mm is not None else ())
+    if config.presliding_mm is not None and scene_config.friction.presliding_mm is None:
+        scene_config = replace(scene_config, friction=replace(scene_config.friction, presliding_mm=config.presliding_mm))
     setup = detected.from_recordings(refs, scene_config, config.fit, dict(config.bounds.items()), held, config.layers)
     config = replace(config, fit=setup.fit, bounds=Bounds(**setup.bounds))
     found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
@@ -390,8 +411,11 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     repeats = config.repeats
     start = time.perf_counter()
     starts = _alone(refs, scene, *given, engine, lay, progress) if lay and config.detect else []
-    states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
-                                                  np.repeat(runs, repeats), signals_rows, progress, groups, starts)
+    with concurrent.futures.ThreadPoolExecutor(1) as pool:
+        if config.diagnostics and not lay and isinstance(engine, rollout.TraceableEngine):
+            pool.submit(_here(diagnostics_ahead), _diagnostics_engine(engine), refs, pset, problem.base, objective)
+        states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
+                                                      np.repeat(runs, repeats), signals_rows, progress, groups, starts)
     history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
@@ -582,9 +606,7 @@ def _diagnosed(result: Result, problem: _Problem, progress):
     started = time.perf_counter()
     with progress_lib.Progress("intervals", 2, "stage", enabled=progress) as stage:
         stage.phase("compiling the fit and the Gauss–Newton intervals at the best estimate")
-        # one recording at a time: on one device, as the swarms' parts
-        engine = _one_device(problem.engine) if _devices(problem.engine) else problem.engine
-        diagnose(result, engine, problem.pset, problem.base, problem.objective, stage)
+        diagnose(result, _diagnostics_engine(problem.engine), problem.pset, problem.base, problem.objective, stage)
         stage.close("done")
     result.warnings.extend(identifiability_notes(result))
     missed = misfit_notes(result, problem.objective)

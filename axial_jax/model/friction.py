@@ -37,6 +37,9 @@ class Friction:
       bristle_stiffness_N_per_mm2: σ0, stiffness of the bristles per mm of needle.
       bristle_damping_Ns_per_mm2: σ1, bristle damping per mm of needle.
       viscous_Ns_per_mm2: σ2, viscous friction per mm of needle.
+      presliding_mm: the presliding travel Fs/σ0: where given, σ0 follows the stiction level
+        (σ0 = Fs/presliding_mm, whatever scales Fs), so the bristles yield over this travel at any
+        friction level, and ``bristle_stiffness_N_per_mm2`` is not used; None: σ0 as given.
 
     Defaults: the bundled phantom's, calibrated so the twin reproduces the paper's
     velocity study (direct puncture, 50 mm: deviation falls 2 → 10 and rises 15 → 30
@@ -60,6 +63,8 @@ class Friction:
     * σ0 = 0.1 N/mm², σ1 = 1e-4 N·s/mm² (ours): the bristle terms are explicit at
       dt = 1 ms, so at 80 mm in the softest tissue searched (c = 0.1 N·s/mm)
       ``l·σ0·dt/c = l·σ1/c = 0.08``; the presliding displacement is Fs/σ0 = 2.3 mm.
+      With ``presliding_mm`` the explicit bristle term stays stable while ``l·Fs·dt/(presliding_mm·c) < 2``
+      (docs/model.md §3.5).
     """
 
     model: str = "lugre"
@@ -69,12 +74,15 @@ class Friction:
     bristle_stiffness_N_per_mm2: float = 0.1
     bristle_damping_Ns_per_mm2: float = 0.0001
     viscous_Ns_per_mm2: float = 0.006
+    presliding_mm: float | None = None
 
     def __post_init__(self):
         if self.model not in MODELS:
             raise InputError(f"friction model must be one of {', '.join(MODELS)}, got {self.model!r}")
         inputs.positive_finite(self, ("coulomb_N_per_mm", "stribeck_mm_s", "bristle_stiffness_N_per_mm2"))
         inputs.positive_finite(self, ("bristle_damping_Ns_per_mm2", "viscous_Ns_per_mm2"), or_zero=True)
+        if self.presliding_mm is not None:
+            inputs.positive_finite(self, ("presliding_mm",))
         if not self.coulomb_N_per_mm <= self.static_N_per_mm < float("inf"):
             raise InputError(
                 f"static_N_per_mm must be >= coulomb_N_per_mm={self.coulomb_N_per_mm}, "
@@ -91,12 +99,15 @@ class Friction:
     def si(self):
         """(Fc, Fs, vs, σ0, σ1, σ2) in SI, per metre of needle; Coulomb folds Fs and the damping."""
         fc = units.per_mm_to_per_m(self.coulomb_N_per_mm)
-        vs, sigma0 = units.mm_to_m(self.stribeck_mm_s), units.per_mm2_to_per_m2(self.bristle_stiffness_N_per_mm2)
+        fs = fc if self.model == "coulomb" else units.per_mm_to_per_m(self.static_N_per_mm)
+        vs = units.mm_to_m(self.stribeck_mm_s)
+        sigma0 = (units.per_mm2_to_per_m2(self.bristle_stiffness_N_per_mm2) if self.presliding_mm is None
+                  else fs / units.mm_to_m(self.presliding_mm))
         if self.model == "coulomb":
             return fc, fc, vs, sigma0, 0.0, 0.0
         return (
             fc,
-            units.per_mm_to_per_m(self.static_N_per_mm),
+            fs,
             vs,
             sigma0,
             units.per_mm2_to_per_m2(self.bristle_damping_Ns_per_mm2),
@@ -117,6 +128,13 @@ def stribeck(speed, fc, fs, vs, xp=jnp):
 def steady_state(v, fc, fs, vs, sigma2):
     """Steady-state LuGre friction ``g(v)·sign(v) + σ2·v`` for straight sliding."""
     return stribeck(jnp.abs(v), fc, fs, vs) * jnp.sign(v) + sigma2 * v
+
+
+def bristle_stiffness(sigma0, fs, presliding, xp=jnp):
+    """σ0 of a rollout: the stiction level over the presliding travel where one is given (> 0), else ``sigma0``
+    (so σ0 follows whatever scales Fs: a friction factor, an identified level)."""
+    given = presliding > 0
+    return xp.where(given, fs / xp.where(given, presliding, 1.0), sigma0)
 
 
 def _safe_norm(vel, xp=jnp):

@@ -61,6 +61,7 @@ class Params(NamedTuple):
     sigma0: jnp.ndarray  # bristle stiffness, N/m²
     sigma1: jnp.ndarray  # bristle damping, N·s/m²
     sigma2: jnp.ndarray  # viscous friction, N·s/m²
+    presliding: jnp.ndarray  # presliding travel Fs/σ0 that σ0 follows, m (0: σ0 as given)
     lead_error: jnp.ndarray  # fractional lead-screw pitch error of the feed, 1
     tip_stiffening: jnp.ndarray  # b of the exponential or quadratic tip law, 1/m (0: linear)
     tip_quadratic: jnp.ndarray  # 1: the quadratic tip law, 0: the exponential (linear at b = 0)
@@ -80,6 +81,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
     A layer without a stiffness or stiffening of its own gets 0 there: it follows the tip's, also where
     an identification frees the tip's."""
     fc, fs, vs, s0, s1, s2 = fric.si()
+    presliding = 0.0 if fric.presliding_mm is None else units.mm_to_m(fric.presliding_mm)
     own = lambda v: 0.0 if v is None else units.per_mm_to_per_m_divided(v)
     curved = tissue.tip_law != "linear"
     values = (
@@ -94,6 +96,7 @@ def make_params(tissue, fric, lead_error=0.0, dtype=jnp.float32, contact_shift_m
         s0,
         s1,
         s2,
+        presliding,
         lead_error,
         units.per_mm_to_per_m_divided(tissue.stiffening_per_mm),
         float(tissue.tip_law == "quadratic"),
@@ -290,9 +293,10 @@ def step(p: Params, s: State, depth, rel_velocity, omega, radius, dt, xp=jnp):
 
     inserted = xp.where(ruptured, xp.maximum(depth, 0.0), 0.0)
     vel = xp.stack([rel_velocity, omega * radius], axis=-1)
-    z, zdot = friction.bristle_step(s.bristle, vel, dt, p.fc, p.fs, p.vs, p.sigma0, xp)
+    sigma0 = friction.bristle_stiffness(p.sigma0, p.fs, p.presliding, xp)
+    z, zdot = friction.bristle_step(s.bristle, vel, dt, p.fc, p.fs, p.vs, sigma0, xp)
     z = xp.where((inserted > 0)[..., None], z, 0.0)
     col = lambda v: xp.asarray(v)[..., None]  # a per-rollout value against the (axial, tangential) axis
-    f = friction.force_per_length(z, zdot, vel, col(p.sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
+    f = friction.force_per_length(z, zdot, vel, col(sigma0), col(p.sigma1), col(p.sigma2)) * col(inserted)
     state = State(ruptured, u, z, depth, layer, k_tip, b)
     return state, Force(-(f_tip + f[..., 0]), -f[..., 1] * radius, inserted, inserted * p.sigma2)

@@ -154,9 +154,8 @@ def _compiled_channels():
     return jax.jit(_channels, static_argnums=0, compiler_options=rollout.quick_compile_options())
 
 
-def _scaled(engine, signals, estimate, objective, base, pset):
-    """Scaled residual channels (R, G·T) and their Jacobian (R, G·T, p) of the rows of ``estimate`` (R, p) over
-    ``signals`` (T,), shared, or (R, T), one row each, and the step weights ((1 or R), T)."""
+def _channel_args(engine, signals, estimate, objective, base, pset) -> tuple:
+    """(the arguments of :func:`_compiled_channels`, the step weights ((1 or R), T)) of :func:`_scaled`."""
     free, gap = (pset.free, pset.gap_mm) if pset is not None else (params_lib.DEFAULT_FIT, engine.scene.gap_mm)
     xs = engine.inputs(signals)
     dtype = xs[0].dtype
@@ -166,9 +165,25 @@ def _scaled(engine, signals, estimate, objective, base, pset):
     weights = np.atleast_2d(np.asarray(weight))
     median = [float(np.median(w[w > 0])) for w in weights]
     scale = jnp.sqrt(weight / (median[0] if weight.ndim == 1 else jnp.asarray(median, dtype)[:, None]))
-    r, tangents = _compiled_channels()(rollout.CandidateFitness(engine, objective, free, gap), xs,
-                                       (f_ref, e_ref, scale), base, jnp.asarray(estimate, dtype))
+    return (rollout.CandidateFitness(engine, objective, free, gap), xs, (f_ref, e_ref, scale), base,
+            jnp.asarray(estimate, dtype)), weights
+
+
+def _scaled(engine, signals, estimate, objective, base, pset):
+    """Scaled residual channels (R, G·T) and their Jacobian (R, G·T, p) of the rows of ``estimate`` (R, p) over
+    ``signals`` (T,), shared, or (R, T), one row each, and the step weights ((1 or R), T)."""
+    args, weights = _channel_args(engine, signals, estimate, objective, base, pset)
+    r, tangents = _compiled_channels()(*args)
     return np.asarray(r, float), np.moveaxis(np.asarray(tangents, float), 0, -1), weights
+
+
+def compile_ahead(engine, references, pset: params_lib.ParameterSet, base, objective):
+    """Compile the program of :func:`at_rows` of ``references`` before their estimates exist (tracing and
+    compiling only, no rollout): its later call with estimates of the same shape reuses it."""
+    signals = stack_signals([ref.signals(engine.scene.dt) for ref in references])
+    estimate = np.tile([pset.value(name) for name in pset.free], (len(references), 1))
+    args, _ = _channel_args(engine, signals, estimate, objective, base, pset)
+    _compiled_channels().lower(*args).compile()
 
 
 def _sampled(r, jac, weight, objective) -> tuple:
