@@ -376,7 +376,8 @@ def test_a_layers_rupture_depth_is_a_named_parameter_that_sets_its_stiffness(sce
 @pytest.mark.slow
 def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(tmp_path, scene, reduced):
     """A 4 N/mm layer at 5 mm after a 1 N/mm capsule, in a force-only recording with 5 mN noise;
-    the TOML declares the layer without a stiffness (its nominal value is the tip's, 1 N/mm)."""
+    the TOML declares the layer without a stiffness (its nominal value is the tip's, 1 N/mm) and names the
+    recording's bristles (the scene's: a recording is otherwise fitted with a presliding travel of its own)."""
     tissue = Tissue(tip_stiffness_N_per_mm=1.0, cutting_force_N=0.3, layers=(Layer(5.0, 2.0, 4.0),))
     command = signals_from_command(drive.command(replace(SHORT, rotation=False), scene.gap_mm, scene.dt))
     tr = reduced.traces(_stack(tissue, tissue), command, prescribed=True)
@@ -387,7 +388,8 @@ def test_a_layers_stiffness_is_identified_from_the_command_line_and_from_python(
                comments="", fmt="%.9g")
     toml = tmp_path / "layered.toml"
     toml.write_text("[tissue]\ntip_stiffness_N_per_mm = 1.0\ncutting_force_N = 0.3\n"
-                    "[[tissue.layers]]\ndepth_mm = 5.0\nforce_N = 2.0\n")
+                    "[[tissue.layers]]\ndepth_mm = 5.0\nforce_N = 2.0\n"
+                    f"[friction]\nbristle_stiffness_N_per_mm2 = {scene.default_config().friction.bristle_stiffness_N_per_mm2}\n")
     fit = "k_N_per_mm,layer1_stiffness_N_per_mm"
     out = tmp_path / "run"
     assert cli.main(["identify", "--reference", str(path), "--config", str(toml), "--fit", fit, "--engine",
