@@ -88,7 +88,7 @@ def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
         fit=fit, repeats=args.swarms, joint=joint, layers=layers, force_only_objective=args.objective, seed=seed,
-        presliding_mm=args.presliding)
+        force_only_presliding_mm=args.presliding)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's

@@ -52,6 +52,7 @@ def test_identify_end_to_end(reference_csv, tmp_path, capsys):
     assert result["config"]["pso"]["n_particles"] == 12 and result["versions"]["mujoco"]
     assert result["engine"] == "reduced"  # --engine auto: the bundled scene admits the exact reduced engine
     assert result["config"]["objective"]["kind"] == "itae"  # with a deformation channel: the paper's
+    assert result["scene"]["config"]["friction"]["presliding_mm"] is None  # and the twin's own bristles
     history = np.load(out / "history.npz")
     assert history["best_fitness"].shape == (3, 2)
     for fig in ("convergence.png", "trajectories.png", "scatter.png"):

@@ -190,14 +190,14 @@ def test_bad_bounds(bounds, message):
 
 @pytest.mark.parametrize("value", [0.0, -1.0, True, "short", float("inf")])
 def test_a_bad_presliding_travel_is_refused(value):
-    with pytest.raises(InputError, match="presliding_mm must be a positive number of mm"):
-        IdentifyConfig.recording(presliding_mm=value)
+    with pytest.raises(InputError, match="force_only_presliding_mm must be a positive number of mm"):
+        IdentifyConfig.recording(force_only_presliding_mm=value)
 
 
 def test_presliding_travel_is_for_recordings():
-    assert IdentifyConfig().presliding_mm is None
-    with pytest.raises(InputError, match="presliding_mm is the friction's on recordings"):
-        IdentifyConfig(presliding_mm=0.1)
+    assert IdentifyConfig().force_only_presliding_mm is None
+    with pytest.raises(InputError, match="force_only_presliding_mm is the friction.s on recordings"):
+        IdentifyConfig(force_only_presliding_mm=0.1)
 
 
 def test_recordings_of_the_force_alone_default_to_iae_and_a_bad_kind_is_refused():

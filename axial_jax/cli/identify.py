@@ -174,7 +174,7 @@ def configure(args, toml) -> IdentifyConfig:
     if "kind" in toml.get("objective", {}) or getattr(args, "objective", None) is not None:
         top["force_only_objective"] = None  # the user's kind, on a recording of the force alone too
     if "bristle_stiffness_N_per_mm2" in toml.get("friction", {}):
-        top["presliding_mm"] = None  # the user's bristles, on a recording too
+        top["force_only_presliding_mm"] = None  # the user's bristles, on a recording too
     if recorded and len(reference_files(args.reference)) > 1:
         top["joint"] = True
     elif top.get("per_recording"):

@@ -53,9 +53,10 @@ kept where a deformation channel is recorded, weighs an error by its time, so an
 first rupture count least)."""
 
 RECORDING_PRESLIDING_MM = 0.1
-"""The friction's presliding travel on recordings, by default, mm: the bristles of the scene's phantom yield over
-Fs/σ0 = 2.3 mm (a soft bristle for a twin stable at any tissue it searches), so on a recording the fitted friction
-would build up over millimetres after each rupture, where a real needle's slides at once (docs/model.md §5.2)."""
+"""The friction's presliding travel on recordings of the force alone, by default, mm: the bristles of the scene's
+phantom yield over Fs/σ0 = 2.3 mm (a soft bristle for a twin stable at any tissue it searches), so on such a
+recording the fitted friction would build up over millimetres after each rupture, where a real needle's slides at
+once (docs/model.md §3.5). A recording with a deformation channel keeps the scene's: it is the twin's own setup."""
 
 
 @dataclass(frozen=True)
@@ -93,8 +94,9 @@ class IdentifyConfig:
         (``contact_detected_mm``, ``layers_detected``).
       layers: with ``detect``: "auto" (every rupture after the capsule), N (the N largest) or None.
       held: with ``detect``: names whose configured values detection keeps (the command line's ``--set``).
-      presliding_mm: with ``detect``: the friction's presliding travel (σ0 follows the stiction level,
-        :class:`axial_jax.model.friction.Friction`) where the scene's friction sets none; None: the scene's σ0.
+      force_only_presliding_mm: with ``detect``, on recordings of the force alone: the friction's presliding
+        travel (σ0 follows the stiction level, :class:`axial_jax.model.friction.Friction`) where the scene's
+        friction sets none; None: the scene's σ0.
     """
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
@@ -112,16 +114,16 @@ class IdentifyConfig:
     detect: bool = False
     layers: str | int | None = None
     held: tuple = ()
-    presliding_mm: float | None = None
+    force_only_presliding_mm: float | None = None
 
     @classmethod
     def recording(cls, **fields) -> "IdentifyConfig":
         """The defaults of an identification from recordings (the command line's with ``--reference``): the
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
         restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
-        recording, a presliding travel of :data:`RECORDING_PRESLIDING_MM`; ``fields`` as the constructor's."""
+        recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there; ``fields`` as the constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
-                      "force_only_objective": RECORDING_OBJECTIVE, "presliding_mm": RECORDING_PRESLIDING_MM,
+                      "force_only_objective": RECORDING_OBJECTIVE, "force_only_presliding_mm": RECORDING_PRESLIDING_MM,
                       **fields})
 
     def __post_init__(self):
@@ -147,11 +149,12 @@ class IdentifyConfig:
         if self.force_only_objective is not None and self.force_only_objective not in KINDS:
             raise InputError(f"force_only_objective must be one of {', '.join(KINDS)} (or none), "
                              f"got {self.force_only_objective!r}")
-        if self.presliding_mm is not None and (isinstance(self.presliding_mm, bool) or not isinstance(
-                self.presliding_mm, (int, float)) or not 0 < self.presliding_mm < math.inf):
-            raise InputError(f"presliding_mm must be a positive number of mm (or none), got {self.presliding_mm!r}")
-        if self.presliding_mm is not None and not self.detect:
-            raise InputError("presliding_mm is the friction's on recordings: set detect=True")
+        travel = self.force_only_presliding_mm
+        if travel is not None and (isinstance(travel, bool) or not isinstance(travel, (int, float))
+                                   or not 0 < travel < math.inf):
+            raise InputError(f"force_only_presliding_mm must be a positive number of mm (or none), got {travel!r}")
+        if travel is not None and not self.detect:
+            raise InputError("force_only_presliding_mm is the friction's on recordings: set detect=True")
         for name in ("noise_floor_factor", "restart_factor"):
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):

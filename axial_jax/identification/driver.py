@@ -324,12 +324,13 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
 
 
 def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
-    """The scene and identification configurations the recordings start from (``config.detect``: the friction's
-    presliding travel ``config.presliding_mm`` where the scene sets none), and what was found in them for the
-    result; the layers found are said on stderr when ``say``."""
+    """The scene and identification configurations the recordings start from (``config.detect``; on recordings of
+    the force alone, the friction's presliding travel ``config.force_only_presliding_mm`` where the scene sets
+    none), and what was found in them for the result; the layers found are said on stderr when ``say``."""
     held = config.held + (("contact_mm",) if scene_config.rig.contact_mm is not None else ())
-    if config.presliding_mm is not None and scene_config.friction.presliding_mm is None:
-        scene_config = replace(scene_config, friction=replace(scene_config.friction, presliding_mm=config.presliding_mm))
+    travel = config.force_only_presliding_mm
+    if travel is not None and scene_config.friction.presliding_mm is None and not any(r.has_deformation for r in refs):
+        scene_config = replace(scene_config, friction=replace(scene_config.friction, presliding_mm=travel))
     setup = detected.from_recordings(refs, scene_config, config.fit, dict(config.bounds.items()), held, config.layers)
     config = replace(config, fit=setup.fit, bounds=Bounds(**setup.bounds))
     found = {"contact_detected_mm": list(setup.contacts_mm) if setup.contacts_mm else setup.contact_mm}
