@@ -412,9 +412,11 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     repeats = config.repeats
     start = time.perf_counter()
     starts = _alone(refs, scene, *given, engine, lay, progress) if lay and config.detect else []
+    # the diagnostics' programs compiled while the swarms search, where that leaves the host's cores to it: not
+    # where the swarms' parts already keep every host CPU device busy (the swarms then run slower)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        if config.diagnostics and not lay and isinstance(engine, rollout.TraceableEngine):
-            pool.submit(_here(diagnostics_ahead), _diagnostics_engine(engine), refs, pset, problem.base, objective)
+        if config.diagnostics and not lay and isinstance(engine, rollout.TraceableEngine) and not _devices(engine):
+            pool.submit(_here(diagnostics_ahead), engine, refs, pset, problem.base, objective)
         states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
                                                       np.repeat(runs, repeats), signals_rows, progress, groups, starts)
     history = search_run.history
