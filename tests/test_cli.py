@@ -65,6 +65,7 @@ BRISTLES = "[friction]\nbristle_stiffness_N_per_mm2 = 0.5\n"
 @pytest.mark.parametrize("flags, toml, kind, presliding", [
     ([], "", "iae", RECORDING_PRESLIDING_MM),
     (["--objective", "itae"], BRISTLES, "itae", None),  # the user's kind and bristles, on a recording too
+    ([], "[friction]\npresliding_mm = 0.3\n", "iae", 0.3),  # the user's travel
 ])
 def test_a_recording_of_the_force_alone_is_fitted_by_iae_and_short_bristles_unless_told(
         reference_csv, tmp_path, flags, toml, kind, presliding):
@@ -79,7 +80,7 @@ def test_a_recording_of_the_force_alone_is_fitted_by_iae_and_short_bristles_unle
     objective, friction = result["config"]["objective"], result["scene"]["config"]["friction"]
     assert objective["kind"] == kind and not objective["use_deformation"]
     assert friction["presliding_mm"] == presliding
-    assert friction["bristle_stiffness_N_per_mm2"] == pytest.approx(0.5 if toml else 0.1)
+    assert friction["bristle_stiffness_N_per_mm2"] == pytest.approx(0.5 if toml == BRISTLES else 0.1)
 
 
 def _bad(tmp_path, capsys, argv, message):
