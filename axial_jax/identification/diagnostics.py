@@ -103,11 +103,12 @@ def compile_ahead(engine, references, pset, base, objective):
     (one recording each, :func:`rows_per_call` at a time) before the estimates exist, e.g. on another thread
     while the swarms search: tracing and compiling only, no rollout; :func:`diagnose` then reuses them."""
     refs = references[:rows_per_call(engine, len(references))]
-    xs = engine.inputs(stack_signals([ref.signals(engine.scene.dt) for ref in refs]))
+    signals = stack_signals([ref.signals(engine.scene.dt) for ref in refs])
+    xs = engine.inputs(signals)
     theta = np.tile([pset.value(name) for name in pset.free], (len(refs), 1))
     params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(theta, xs[0].dtype))
     _recorded(engine, objective).lower(params, xs).compile()
-    uncertainty.compile_ahead(engine, refs, pset, base, objective)
+    uncertainty.compile_ahead(engine, signals, theta, objective, base, pset)
 
 
 def fit_quality(engine, references, pset, base, objective, thetas) -> list:

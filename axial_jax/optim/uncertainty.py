@@ -177,11 +177,9 @@ def _scaled(engine, signals, estimate, objective, base, pset):
     return np.asarray(r, float), np.moveaxis(np.asarray(tangents, float), 0, -1), weights
 
 
-def compile_ahead(engine, references, pset: params_lib.ParameterSet, base, objective):
-    """Compile the program of :func:`at_rows` of ``references`` before their estimates exist (tracing and
-    compiling only, no rollout): its later call with estimates of the same shape reuses it."""
-    signals = stack_signals([ref.signals(engine.scene.dt) for ref in references])
-    estimate = np.tile([pset.value(name) for name in pset.free], (len(references), 1))
+def compile_ahead(engine, signals, estimate, objective, base, pset: params_lib.ParameterSet):
+    """Compile the program of :func:`_scaled` (so of :func:`at_rows`) for ``signals`` and an ``estimate`` of the
+    shape the later call will have (tracing and compiling only, no rollout): that call then reuses it."""
     args, _ = _channel_args(engine, signals, estimate, objective, base, pset)
     _compiled_channels().lower(*args).compile()
 
