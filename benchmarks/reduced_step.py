@@ -25,6 +25,7 @@ import time
 def _child(args):
     import contextlib
     import importlib
+    import inspect
 
     import jax
     import numpy as np
@@ -48,7 +49,11 @@ def _child(args):
     accelerator = args.device == "default"
     with contextlib.nullcontext() if accelerator else sharding.on_host():
         devices = None if accelerator else jax.devices("cpu")[:args.devices] or sharding.host_devices()
-        unrolled = {"unroll": args.unroll} if args.unroll > 1 else {}  # older trees have no unroll
+        # every unroll named, 1 too (a tree's default may unroll on an accelerator); older trees have none
+        takes_unroll = "unroll" in inspect.signature(reduced.ReducedEngine).parameters
+        if args.unroll > 1 and not takes_unroll:
+            raise SystemExit(f"this tree's reduced engine has no unroll (asked for {args.unroll})")
+        unrolled = {"unroll": args.unroll} if takes_unroll else {}
         engine = reduced.ReducedEngine(scene, cfg.drive, devices=devices, **unrolled)
         pset = params_lib.choose(cfg, scene.gap_mm, ("k_N_per_mm", "c_Ns_per_mm", "friction_scale"))
         n, dt = args.steps, scene.dt
