@@ -34,7 +34,7 @@ from axial_jax.identification.config import RECORDING_OBJECTIVE, RECORDING_PRESL
 from axial_jax.inputs import positive_int
 from axial_jax.model import parameters
 from axial_jax.model.scene import Scene
-from axial_jax.optim import pso
+from axial_jax.optim import pattern, pso
 
 FREE = ("k_N_per_mm", "tip_stiffness_N_per_mm", "tip_stiffening_per_mm", "puncture_force_N", "cutting_force_N",
         "friction_scale", "contact_mm", "force_bias_N")
@@ -55,6 +55,9 @@ def parser():
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
     add_presliding(p)
+    p.add_argument("--refine-rounds", type=int, default=pattern.PatternConfig().rounds, metavar="N",
+                   help=f"rounds of the least-squares finish after the swarms (default {pattern.PatternConfig().rounds}, "
+                        f"the command line's on recordings; 0: none)")
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -88,7 +91,8 @@ def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),
         fit=fit, repeats=args.swarms, joint=joint, layers=layers, force_only_objective=args.objective, seed=seed,
-        force_only_presliding_mm=args.presliding)
+        force_only_presliding_mm=args.presliding,
+        refine=pattern.PatternConfig(rounds=args.refine_rounds) if args.refine_rounds > 0 else None)
     started = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # they are the result's

@@ -164,6 +164,32 @@ def test_toml_values_apply_and_flags_override(tmp_path):
     assert config.bounds["c_Ns_per_mm"] == (0.2, 1.5) and config.objective.kind == "iae"
 
 
+@pytest.mark.parametrize("toml, flag, rounds", [
+    ({}, None, 40),  # a recording's default
+    ({"refine": {"rounds": 7, "step": 0.05}}, None, 7),
+    ({"refine": {"rounds": 7}}, 3, 3),  # the flag over TOML
+    ({}, 0, None),  # off
+])
+def test_the_least_squares_finish_from_toml_and_flag(toml, flag, rounds):
+    from argparse import Namespace
+
+    from axial_jax.cli.identify import configure
+
+    config = configure(Namespace(reference=["a.csv"], refine=flag), toml)
+    assert (config.refine.rounds if config.refine else None) == rounds
+    if "step" in toml.get("refine", {}):
+        assert config.refine.step == 0.05
+    assert configure(Namespace(refine=None), {}).refine is None  # the twin's reference: off
+
+
+@pytest.mark.parametrize("flags, message", [(["--refine", "-1"], "--refine must be >= 0 rounds"),
+                                            (["--config", "refine.toml"], "unknown config key 'round' in [refine]")])
+def test_a_bad_least_squares_finish_is_refused(tmp_path, capsys, flags, message):
+    _csv(tmp_path, "[refine]\nround = 3\n", "refine.toml")
+    flags = [str(tmp_path / f) if f.endswith(".toml") else f for f in flags]
+    _bad(tmp_path, capsys, ["identify", "--reference", _csv(tmp_path, GOOD_ROWS), *flags], message)
+
+
 def test_bad_simulate_noise(tmp_path, capsys):
     out = tmp_path / "ref.csv"
     assert cli.main(["simulate", "--noise", "-1", "--out", str(out)]) == 2
@@ -278,4 +304,6 @@ def test_result_save_writes_what_identify_writes_but_the_command(reference_csv, 
     for r in (cli_json, py_json):
         for key in ("created", "wall_s", "compile_s", "diagnostics_s", "compile_ahead_s", "rollout_steps_per_s"):
             del r[key]
+        for key in ("wall_s", "compile_s"):
+            del r["refine"][key]
     assert cli_json == py_json

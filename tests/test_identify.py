@@ -242,3 +242,41 @@ def test_a_parameter_of_an_ill_conditioned_combination_is_not_identifiable():
         assert other in table[name]["why"]
     u = uncertainty.Uncertainty(*[None] * 4, np.array([2.9e6]), *[None] * 3)
     assert "k_N_per_mm, force_bias_N" in uncertainty.warning(u, weak=unc["weak"])
+
+
+def test_the_least_squares_finish_refines_the_best_swarm_and_the_fit_sits_there(scene, scene_config, engine, reduced):
+    """refine: the best swarm's estimate refined by the pattern search on the least squares, which never rise and
+    here fall (4 iterations of 8 particles stop far from the minimum); the fit, intervals and summary at the refined
+    estimate; the swarms' own estimates as they were; the recorded least squares those of the refined estimate."""
+    from axial_jax.engines import rollout
+    from axial_jax.optim import pattern
+    from axial_jax.optim.polish import least_squares
+
+    ref = _reference(scene, scene_config, engine)
+    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=4), repeats=2, seed=5)
+    run = lambda config: identification.identify(ref, scene, scene_config, config, engine=reduced, progress=False)
+    plain, refined = run(short), run(dataclasses.replace(short, refine=pattern.PatternConfig(rounds=12)))
+    np.testing.assert_array_equal(refined.estimates, plain.estimates)
+    assert plain.refine is None and plain.refined is None and "refine" not in plain.to_dict()
+    np.testing.assert_array_equal(plain.row_best(0), plain.estimates[plain.best_swarm(0)])
+    r = refined.refine
+    assert r["swarm"] == [refined.best_swarm(0)] and 1 <= int(r["rounds"][0]) <= 12
+    assert r["after"][0] < 0.5 * r["before"][0]
+    np.testing.assert_array_equal(refined.row_best(0), refined.refined[0])
+    pset = refined.parameters
+    base, objective = parameters.base_params(scene_config, scene.gap_mm), least_squares(Objective())
+    box = pset.box(np.float32)
+    fitness = rollout.CandidateFitness(reduced, objective, pset.free, pset.gap_mm)
+    units = box.to_unit(np.stack([refined.estimates[refined.best_swarm(0)], refined.refined[0]]).astype(np.float32))
+    before, after = np.asarray(fitness(units, reduced.inputs(ref.signals(scene.dt)), base, box))
+    np.testing.assert_allclose([before, after], [r["before"][0], r["after"][0]], rtol=1e-5)
+    assert refined.fits[0]["force_rms_N"] < plain.fits[0]["force_rms_N"]
+    assert identifiability(refined)["k_N_per_mm"]["value"] == pytest.approx(float(refined.refined[0][0]))
+    saved = refined.to_dict()["refine"]
+    assert saved["estimates"][0]["k_N_per_mm"] == pytest.approx(float(refined.refined[0][0]))
+
+
+def test_a_bad_refine_is_refused():
+    with pytest.raises(InputError, match="refine must be a PatternConfig"):
+        IdentifyConfig(refine=40)
+    assert IdentifyConfig().refine is None and IdentifyConfig.recording().refine is not None

@@ -151,6 +151,16 @@ def test_irregular_sampling_weighs_time_not_samples():
     assert np.sum(signals.weight * signals.force) / signals.weight.sum() == pytest.approx(2.0, abs=0.05)
 
 
+def test_a_simulation_is_read_at_each_samples_nearest_step_where_the_objective_compares_it():
+    """A sample 0.4 ms after a step at which the simulated force drops reads that step's value, as the objective
+    (:meth:`Reference.signals`) compares it, not 40 % of the drop."""
+    t = np.array([0.0, 0.0014, 0.0026, 0.0031])
+    ref = Reference(t, 5 * t, np.ones(4))
+    simulated = np.array([[2.0, 2.0, 0.5, 0.5], [0.0, 1.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(ref.at_samples(simulated, 0.001), [[2.0, 2.0, 0.5, 0.5], [0.0, 1.0, 3.0, 3.0]])
+    np.testing.assert_array_equal(ref.signals(0.001).weight > 0, [True, True, False, True])
+
+
 @pytest.mark.parametrize("delimiter, sep", [(";", ";"), ("\t", "\t"), ("whitespace", "  "), ("auto", ";"),
                                             ("auto", "\t"), ("auto", " "), ("auto", ",")])
 def test_delimiters(tmp_path, delimiter, sep):

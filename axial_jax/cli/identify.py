@@ -24,7 +24,7 @@ from axial_jax.identification.polish import polish_after_swarm
 from axial_jax.model import drive
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
-from axial_jax.optim import polish, pso
+from axial_jax.optim import pattern, polish, pso
 from axial_jax.output import plots, results
 
 PSO_FLAGS = {"particles": "n_particles", "iterations": "max_iterations", "fit_target": "fit_target",
@@ -119,6 +119,11 @@ def _add_swarm_arguments(p):
                    help="fitness: ITAE, IAE or ISE of the force (N) and deformation (mm) errors (default ITAE, the "
                         "paper's; IAE on a --reference of the force alone, every sample alike)")
     p.add_argument("--seed", type=int, default=None, help="PRNG seed, 0 to 2**32 - 1 (default 0)")
+    p.add_argument("--refine", type=int, default=None, metavar="ROUNDS",
+                   help="rounds of the least-squares finish: the best swarm's estimate refined by a pattern search "
+                        "on the squared force (N) and deformation (mm) errors, its fit and intervals there "
+                        f"(default {pattern.PatternConfig().rounds} with --reference, off on the twin reference; "
+                        "0: off; TOML [refine] sets any of its fields)")
 
 
 def _box(name, text):
@@ -180,7 +185,21 @@ def configure(args, toml) -> IdentifyConfig:
     elif top.get("per_recording"):
         raise InputError("--per-recording needs several recordings (--reference given more than once, or a glob)")
     return common.build(IdentifyConfig, dataclasses.replace(
-        base, pso=pso_cfg, objective=objective, fit=fit, bounds=Bounds(**boxes)), top, "top level")
+        base, pso=pso_cfg, objective=objective, fit=fit, bounds=Bounds(**boxes), refine=_refine(args, toml, base)),
+        top, "top level")
+
+
+def _refine(args, toml, base: IdentifyConfig):
+    """The least-squares finish's configuration from TOML's [refine], then ``--refine ROUNDS`` (0: none)."""
+    refine = base.refine
+    if "refine" in toml:
+        refine = common.build(pattern.PatternConfig, refine or pattern.PatternConfig(), toml["refine"], "refine")
+    rounds = getattr(args, "refine", None)
+    if rounds is None:
+        return refine
+    if rounds < 0:
+        raise InputError(f"--refine must be >= 0 rounds, got {rounds}")
+    return dataclasses.replace(refine or pattern.PatternConfig(), rounds=rounds) if rounds else None
 
 
 def reference_files(items) -> list:
@@ -248,7 +267,7 @@ def _layers(args, toml):
 
 def run(args):
     toml = common.load_toml(args.config)
-    common.check_sections(toml, common.SECTIONS | {"fit", "set"})
+    common.check_sections(toml, common.SECTIONS | {"fit", "set", "refine"})
     common.settings_table(toml, "truth")  # checked now: the twin reference is simulated while the swarm compiles
     layers = _layers(args, toml)
     config = configure(args, toml)

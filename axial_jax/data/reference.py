@@ -110,13 +110,12 @@ class Reference:
         return Signals(t, units.mm_to_m(at(self.x_mm)), np.deg2rad(at(self.theta_deg)), mean(self.force_N),
                        units.mm_to_m(mean(self.deformation_mm)), weight)
 
-    def resample(self, values, dt: float) -> np.ndarray:
-        """Per-step values of a simulation (…, T) at the recording's samples (…, N), by linear interpolation."""
-        since, t, _ = self._grid(dt)
-        values = np.asarray(values)
-        flat = values.reshape(-1, values.shape[-1])
-        out = np.stack([np.interp(since, t, row) for row in flat])
-        return out.reshape(*values.shape[:-1], len(self.t_s))
+    def at_samples(self, values, dt: float) -> np.ndarray:
+        """Per-step values of a simulation (…, T) at the recording's samples (…, N): each sample's nearest step's,
+        where :meth:`signals` compares it (so a fit's residual is the one its objective saw; interpolated between
+        steps, a sample just after a step where the simulated force drops would read half the drop)."""
+        _, _, step = self._grid(dt)
+        return np.asarray(values)[..., step]
 
     def to_csv(self) -> str:
         """The recording as :func:`read_csv` reads it: a header, floats to 9 significant digits."""

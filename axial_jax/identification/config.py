@@ -7,6 +7,7 @@ from axial_jax.errors import InputError
 from axial_jax.identification import detected
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import KINDS, Objective
+from axial_jax.optim import pattern
 from axial_jax.optim import pso as pso_lib
 
 
@@ -97,6 +98,9 @@ class IdentifyConfig:
       force_only_presliding_mm: with ``detect``, on recordings of the force alone: the friction's presliding
         travel (σ0 follows the stiction level, :class:`axial_jax.model.friction.Friction`) where the scene's
         friction sets none; None: the scene's σ0.
+      refine: the least-squares finish: each reference's best swarm (a joint fit's best) refined by a pattern
+        search (:mod:`axial_jax.optim.pattern`) on the objective's squared errors, the estimate's fits and
+        intervals then at the refined values; None: the best swarm's estimate as it is.
     """
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
@@ -115,16 +119,18 @@ class IdentifyConfig:
     layers: str | int | None = None
     held: tuple = ()
     force_only_presliding_mm: float | None = None
+    refine: pattern.PatternConfig | None = None
 
     @classmethod
     def recording(cls, **fields) -> "IdentifyConfig":
         """The defaults of an identification from recordings (the command line's with ``--reference``): the
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
         restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
-        recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there; ``fields`` as the constructor's."""
+        recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there, the best swarm refined by least
+        squares (``refine``); ``fields`` as the constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
                       "force_only_objective": RECORDING_OBJECTIVE, "force_only_presliding_mm": RECORDING_PRESLIDING_MM,
-                      **fields})
+                      "refine": pattern.PatternConfig(), **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -159,3 +165,5 @@ class IdentifyConfig:
             f = getattr(self, name)
             if f is not None and (isinstance(f, bool) or not isinstance(f, (int, float)) or not 1 <= f < math.inf):
                 raise InputError(f"{name} must be a number >= 1 (or none), got {f!r}")
+        if self.refine is not None and not isinstance(self.refine, pattern.PatternConfig):
+            raise InputError(f"refine must be a PatternConfig (or none), got {self.refine!r}")

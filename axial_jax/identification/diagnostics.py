@@ -116,7 +116,8 @@ def fit_quality(engine, references, pset, base, objective, thetas) -> list:
     their rollouts one batch: R² and RMS per channel over the recording's time (each sample weighted by the time
     it stands for, :meth:`Reference.sample_weights_s`: a regular recording's plain R² and RMS; a digitised curve's
     points traced densely along a vertical drop count for the instant they are), and the fitted signals on the
-    recording's own samples (``force_fit_N``, ``deformation_fit_mm``)."""
+    recording's own samples, each at its nearest step as the objective compares it (``force_fit_N``,
+    ``deformation_fit_mm``)."""
     rows = [ref.signals(engine.scene.dt) for ref in references]
     xs = engine.inputs(stack_signals(rows))
     params = params_lib.apply(pset.free, pset.gap_mm, base, jnp.asarray(np.stack(thetas), xs[0].dtype))
@@ -125,11 +126,11 @@ def fit_quality(engine, references, pset, base, objective, thetas) -> list:
     fits = []
     for reference, signals, force, deformation in zip(references, rows, forces, deformations):
         w = reference.sample_weights_s()
-        force = reference.resample(force[:len(signals.t)], engine.scene.dt)
+        force = reference.at_samples(force[:len(signals.t)], engine.scene.dt)
         fit = {"force_r2": _r2(reference.force_N, force, w), "force_rms_N": _rms(reference.force_N, force, w),
                "force_fit_N": force}
         if reference.has_deformation:
-            deformation = reference.resample(deformation[:len(signals.t)], engine.scene.dt)
+            deformation = reference.at_samples(deformation[:len(signals.t)], engine.scene.dt)
             fit.update(deformation_r2=_r2(reference.deformation_mm, deformation, w),
                        deformation_rms_mm=_rms(reference.deformation_mm, deformation, w),
                        deformation_fit_mm=deformation)

@@ -60,7 +60,9 @@ from axial_jax.identification.result import Result
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
 from axial_jax.model.scene import Config, Scene
+from axial_jax.optim import pattern
 from axial_jax.optim import pso as pso_lib
+from axial_jax.optim.polish import least_squares
 
 FORCE_ONLY_NOTE = ("reference has no deformation: identified from the force alone, which leaves some parameters "
                    "poorly determined; see each parameter's "
@@ -104,15 +106,16 @@ class RowFitness:
 _COMPILED = {}
 
 
-def _compiled_step(fitness_fn, pso_config, states, args):
-    """The compiled swarm step for these shapes and devices, and its compile time (0 when cached)."""
+def _compiled_step(fitness_fn, config, states, args, make=pso_lib.make_step):
+    """The compiled step ``make(fitness_fn, config)`` (the swarm's; the pattern search's rounds) for these shapes
+    and devices, and its compile time (0 when cached)."""
     where = frozenset(states.x.devices()) if isinstance(states.x, jax.Array) else None
-    key = (fitness_fn, pso_config, jax.tree_util.tree_structure(states), states.x.shape,
+    key = (make, fitness_fn, config, jax.tree_util.tree_structure(states), states.x.shape,
            tuple(a.shape for a in jax.tree_util.tree_leaves(args)), where)
     if key in _COMPILED:
         return _COMPILED[key], 0.0
     start = time.perf_counter()
-    step = jax.jit(pso_lib.make_step(fitness_fn, pso_config))
+    step = jax.jit(make(fitness_fn, config))
     _COMPILED[key] = step.lower(states, *args).compile()
     return _COMPILED[key], time.perf_counter() - start
 
@@ -147,18 +150,24 @@ class _Problem(NamedTuple):
     base: object
 
 
-def _traceable_step(problem: _Problem, pso_config, states, xs=None, device=None):
+def _traceable_step(problem: _Problem, pso_config, states, xs=None, device=None, make=pso_lib.make_step):
     """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time
-    (``xs``: the scan inputs of ``states``' rows, default every row's; ``device``: where its inputs are put)."""
-    engine, pset, lay, base = problem.engine, problem.pset, problem.lay, problem.base
-    xs = engine.inputs(problem.signals) if xs is None else xs
+    (``xs``: the scan inputs of ``states``' rows, default every row's; ``device``: where its inputs are put;
+    ``make``: the pattern search's rounds instead, ``pso_config`` then its config)."""
+    xs = problem.engine.inputs(problem.signals) if xs is None else xs
+    fitness_fn, box = _fitness(problem, problem.objective, xs)
+    xs, base, box, states = jax.device_put((xs, problem.base, box, states), device)  # once, not at every call
+    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box), make)
+    return (lambda s: compiled(s, xs, base, box)), compile_s
+
+
+def _fitness(problem: _Problem, objective: Objective, xs) -> tuple:
+    """(fitness of a batch of one row's candidates, or each row's block, or a joint fit's; the box) over ``xs``."""
+    pset, lay = problem.pset, problem.lay
     rows = problem.rows if xs[0].ndim == 1 else xs[0].shape[0]
     box = joint_lib.row_boxes(problem.search, lay, xs[0].dtype) if lay else pset.box(xs[0].dtype)
-    xs, base, box, states = jax.device_put((xs, base, box, states), device)  # once, not at every call
-    one = rollout.CandidateFitness(engine, problem.objective, pset.free, pset.gap_mm)
-    fitness_fn = joint_lib.JointFitness(one, lay) if lay else one if xs[0].ndim == 1 else RowFitness(one, rows)
-    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box))
-    return (lambda s: compiled(s, xs, base, box)), compile_s
+    one = rollout.CandidateFitness(problem.engine, objective, pset.free, pset.gap_mm)
+    return (joint_lib.JointFitness(one, lay) if lay else one if xs[0].ndim == 1 else RowFitness(one, rows)), box
 
 
 COMPACT_BELOW = 0.5
@@ -415,14 +424,21 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     # the diagnostics' programs compiled while the swarms search, where that leaves the host's cores to it: not
     # where the swarms' parts already keep every host CPU device busy (the swarms then run slower)
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
-        if config.diagnostics and not lay and isinstance(engine, rollout.TraceableEngine) and not _devices(engine):
-            pool.submit(_here(diagnostics_ahead), engine, refs, pset, problem.base, objective)
+        if isinstance(engine, rollout.TraceableEngine) and not _devices(engine):
+            if config.diagnostics and not lay:
+                pool.submit(_here(diagnostics_ahead), engine, refs, pset, problem.base, objective)
+            if config.refine:
+                pool.submit(_here(_refine_ahead), problem, config.refine, len(runs))
         states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
                                                       np.repeat(runs, repeats), signals_rows, progress, groups, starts)
     history = search_run.history
     best_f = np.stack([h[0] for h in history]).astype(float)
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
     notes += _capped(stop, search_run.restarts, config.pso.max_iterations)
+    rows_of = np.repeat(np.arange(len(runs)), repeats)
+    refined = (_refined(problem, config.refine, history[-1], rows_of, progress)
+               if config.refine and isinstance(engine, rollout.TraceableEngine) else {})
+    refined_x = refined.pop("estimates", None)
     result = Result(
         parameters=search,
         estimates=best_x[-1],
@@ -430,14 +446,17 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         iterations=np.asarray(states.iterations),
         stop_reason=stop,
         target=np.repeat(target, repeats),
-        row=np.repeat(np.arange(len(runs)), repeats),
+        row=rows_of,
         history_fitness=best_f,
         history=best_x,
         noise_floor=runs,
         force_only=force_only,
-        rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history)),
+        rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history))
+        + refined.get("rollouts", 0) * len(signals_rows[0].t),
         wall_s=time.perf_counter() - start,
-        compile_s=compile_s,
+        compile_s=compile_s + refined.get("compile_s", 0.0),
+        refined=refined_x,
+        refine=refined or None,
         warnings=notes,
         references=refs,
         layout=lay,
@@ -551,6 +570,45 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
               + ", ".join(f"{stop.count(r)} {r}" for r in pso_lib.STOP_REASONS[1:] if r in stop)
               + (f"; {int(search_run.restarts.sum())} restart(s)" if search_run.restarts.any() else ""))
     return states, search_run, stop, compile_s
+
+
+_pattern_done = jax.jit(lambda states, config: jax.vmap(lambda s: pattern.done(s, config))(states), static_argnums=1)
+
+
+def _refine_step(problem: _Problem, config: pattern.PatternConfig, starts) -> tuple:
+    """(the compiled round of the least-squares finish from ``starts`` (runs, S), its first states, compile time)."""
+    states = jax.vmap(lambda start: pattern.init(start, config))(jnp.asarray(starts, jnp.float32))
+    problem = problem._replace(objective=least_squares(problem.objective))
+    return (*_traceable_step(problem, config, states, make=pattern.make_step), states)
+
+
+def _refine_ahead(problem: _Problem, config: pattern.PatternConfig, runs: int):
+    """The least-squares finish's round compiled while the swarms search (:func:`_refine_step`)."""
+    _refine_step(problem, config, np.zeros((runs, problem.search.size)))
+
+
+def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, progress) -> dict:
+    """Each run's best swarm (``last``: the swarms' (fitness, unit-cube position) after the search; ``rows_of``:
+    each swarm's run) refined by the pattern search on the objective's least squares: the refined ``estimates``
+    (runs, S), each run's ``swarm``, its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts``
+    (of one recording each), ``wall_s`` and ``compile_s``."""
+    started = time.perf_counter()
+    f, x = np.asarray(last[0], float), np.asarray(last[1])
+    best = [int(np.flatnonzero(rows_of == r)[np.argmin(f[rows_of == r])]) for r in range(int(rows_of.max()) + 1)]
+    step, compile_s, states = _refine_step(problem, config, x[best])
+    bar = progress_lib.Progress("refine", config.rounds, "round", enabled=progress)
+    bar.running("the best swarm" + ("s'" if len(best) > 1 else "'s") + " squared errors by a pattern search")
+    while not np.asarray(_pattern_done(states, config)).all():
+        states = step(states)
+        bar.update(1, f"ise {float(np.min(states.f)):.4g}")
+    rounds = int(np.max(states.rounds))
+    bar.close(f"{rounds} round(s)")
+    estimates = problem.search.box(float, xp=np).to_physical(np.asarray(states.x, float), xp=np)
+    return {"estimates": estimates, "swarm": best, "objective": least_squares(problem.objective),
+            "before": np.asarray(states.start_f, float), "after": np.asarray(states.f, float),
+            "rounds": np.asarray(states.rounds), "config": config,
+            "rollouts": rounds * problem.rows * config.candidates(x.shape[-1]),
+            "wall_s": time.perf_counter() - started, "compile_s": compile_s}
 
 
 def _seeded(states, pset, starts=()):

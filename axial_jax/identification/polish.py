@@ -41,11 +41,14 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     pset = swarm.parameters
     xs = engine.inputs(reference.signals(engine.scene.dt))
     base = params_lib.base_params(scene_config, engine.scene.gap_mm)
-    res = polish_lib.polish(engine, xs, swarm.estimates, pset, objective, base, polish_config)
+    starts = swarm.estimates.copy()
+    if swarm.refined is not None:  # the best swarm's polish starts where the least-squares finish left it
+        starts[swarm.best_swarm(0)] = swarm.refined[0]
+    res = polish_lib.polish(engine, xs, starts, pset, objective, base, polish_config)
     box = pset.box(xs[0].dtype)
     fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
     fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
-    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after)
+    polished = replace(swarm, estimates=res.estimates, fitness=fitness_after, refined=None)
     polished.fits = fit_quality(engine, [reference], pset, base, objective, [polished.row_best(0)])
     polished.fits[0].update(information([reference], polished.fits, objective, pset.size))
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]

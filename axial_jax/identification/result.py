@@ -48,6 +48,8 @@ class Result:
     information: dict = None  # a joint fit's n_free, n_samples, AIC and BIC over every recording
     unsupported: list = field(default_factory=list)  # why the data cannot support the estimate (the summary says)
     context: dict = None  # what result.json records of the run: config, device, engine, scene, reference
+    refined: np.ndarray = None  # (rows, S) each reference's (a joint fit's) best swarm refined by least squares
+    refine: dict = None  # the refinement's swarms, least squares before and after, rounds and costs
 
     @property
     def names(self) -> tuple:
@@ -97,8 +99,9 @@ class Result:
         return int(idx[np.argmin(self.fitness[idx])])
 
     def row_best(self, row=0) -> np.ndarray:
-        """(S,) the estimate of a reference's best swarm (lowest fitness): robust to a repeat stuck elsewhere."""
-        return self.estimates[self.best_swarm(row)]
+        """(S,) a reference's estimate: its best swarm's (lowest fitness; robust to a repeat stuck elsewhere), refined
+        by least squares where the identification refines it (``refined``)."""
+        return self.refined[row] if self.refined is not None else self.estimates[self.best_swarm(row)]
 
     def agreement(self, row=0) -> dict:
         """How many of a reference's swarms found the best's fitness, within :data:`AGREE` of it."""
@@ -156,6 +159,8 @@ class Result:
             rollout_steps_per_s=self.rollout_steps / max(self.wall_s - self.compile_s, 1e-9),
             parameter_set=self.parameters,
         )
+        if self.refine:
+            out["refine"] = {**self.refine, "estimates": [dict(zip(names, map(float, x))) for x in self.refined]}
         if truth:
             errors = {n: 100 * (float(np.mean(self.values(n))) / truth[n] - 1) for n in names
                       if truth.get(n) not in (None, 0)}
@@ -215,7 +220,8 @@ class Result:
         restarts = int(self.restarts.sum()) if self.restarts is not None else 0
         swarms = (f"{len(self.fitness)} swarm(s): {stops}" + (f", {restarts} restart(s)" if restarts else "")
                   + (f"; {agree['agreed']} of {agree['swarms']} agree with the best (J within "
-                     f"{100 * AGREE:.0f} %)" if agree["swarms"] > 1 else ""))
+                     f"{100 * AGREE:.0f} %)" if agree["swarms"] > 1 else "")
+                  + (f"; least squares refined in {int(self.refine['rounds'][0])} round(s)" if self.refine else ""))
         fits = ""
         if self.layout and self.fits:
             fits = "; force R² " + ", ".join(f"{n} {f['force_r2']:.4f}" for n, f in
