@@ -21,7 +21,7 @@ from dataclasses import replace
 
 import numpy as np
 from arguments import Parser, finish, run_script, seed_list
-from real_tissue import _identify, add_presliding
+from real_tissue import _identify, add_presliding, add_refine
 
 from axial_jax.data.recording import Format, read
 from axial_jax.engines import sharding
@@ -43,6 +43,7 @@ def parser():
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
     add_presliding(p)
+    add_refine(p)
     p.add_argument("--out", metavar="DIR", default="results/published_curve", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     return p

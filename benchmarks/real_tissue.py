@@ -55,9 +55,7 @@ def parser():
     p.add_argument("--objective", choices=("itae", "iae", "ise"), default=RECORDING_OBJECTIVE,
                    help=f"the fitness (default {RECORDING_OBJECTIVE}, the command line's on recordings)")
     add_presliding(p)
-    p.add_argument("--refine-rounds", type=int, default=pattern.PatternConfig().rounds, metavar="N",
-                   help=f"rounds of the least-squares finish after the swarms (default {pattern.PatternConfig().rounds}, "
-                        f"the command line's on recordings; 0: none)")
+    add_refine(p)
     p.add_argument("--parts", default="whole,before,joint", help="which fits (default whole,before,joint)")
     p.add_argument("--out", metavar="DIR", default="results/real_tissue", help="result directory")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -69,6 +67,15 @@ def add_presliding(p):
     p.add_argument("--presliding", type=_presliding, default=RECORDING_PRESLIDING_MM, metavar="MM",
                    help=f"LuGre's presliding travel Fs/σ0 fitted with, mm (default {RECORDING_PRESLIDING_MM}, the "
                         f"command line's on recordings; 'scene': the scene's σ0, 2.3 mm at its friction)")
+
+
+def add_refine(p):
+    """The ``--refine-rounds`` flag of the fits on recordings."""
+    rounds = pattern.PatternConfig().rounds
+    p.add_argument("--refine-rounds", type=lambda text: 0 if text.strip() == "0" else positive_int(text),
+                   default=rounds, metavar="N",
+                   help=f"rounds of the least-squares finish after the swarms (default {rounds}, the command line's on "
+                        f"recordings; 0: none)")
 
 
 def _presliding(text):

@@ -47,7 +47,8 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     res = polish_lib.polish(engine, xs, starts, pset, objective, base, polish_config)
     box = pset.box(xs[0].dtype)
     fitness = jax.jit(rollout.CandidateFitness(engine, objective, pset.free, pset.gap_mm))
-    fitness_after = np.asarray(fitness(box.to_unit(jnp.asarray(res.estimates, xs[0].dtype)), xs, base, box))
+    at = lambda theta: np.asarray(fitness(box.to_unit(jnp.asarray(theta, xs[0].dtype)), xs, base, box))
+    fitness_before, fitness_after = (at(starts) if swarm.refined is not None else swarm.fitness), at(res.estimates)
     polished = replace(swarm, estimates=res.estimates, fitness=fitness_after, refined=None)
     polished.fits = fit_quality(engine, [reference], pset, base, objective, [polished.row_best(0)])
     polished.fits[0].update(information([reference], polished.fits, objective, pset.size))
@@ -55,7 +56,8 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     unc = polished.uncertainty[0]
     table = identifiability(polished)
     out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference),
-           **_legacy(table, unc, pset.free), "polish": _section(swarm, res, fitness_after, objective, polish_config)}
+           **_legacy(table, unc, pset.free), "polish": _section(swarm, starts, res, (fitness_before, fitness_after), objective,
+                                                           polish_config)}
     notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: its 95 % "
@@ -80,17 +82,16 @@ def _legacy(table: dict, unc: dict, free: tuple) -> dict:
     return out
 
 
-def _section(swarm: Result, res: polish_lib.Result, fitness_after, objective: Objective,
+def _section(swarm: Result, starts, res: polish_lib.Result, fitness, objective: Objective,
              polish_config: polish_lib.PolishConfig) -> dict:
-    """result.json's ``polish`` section: the values, least-squares and paper fitness before and after, and costs."""
+    """result.json's ``polish`` section: the values it started from (``starts``), least-squares and paper ``fitness``
+    (before, after), and costs."""
     free = swarm.parameters.free
     return {
         "config": polish_config,
         "objective": polish_lib.least_squares(objective),
-        "before": {**{n: swarm.estimates[:, i] for i, n in enumerate(free)}, "ise": res.ise_before,
-                   "fitness": swarm.fitness},
-        "after": {**{n: res.estimates[:, i] for i, n in enumerate(free)}, "ise": res.ise_after,
-                  "fitness": fitness_after},
+        "before": {**{n: starts[:, i] for i, n in enumerate(free)}, "ise": res.ise_before, "fitness": fitness[0]},
+        "after": {**{n: res.estimates[:, i] for i, n in enumerate(free)}, "ise": res.ise_after, "fitness": fitness[1]},
         "gradient_passes": res.gradient_passes,
         "converged": res.converged,
         "linesearch_rollouts": res.linesearch_rollouts,

@@ -160,7 +160,8 @@ class Result:
             parameter_set=self.parameters,
         )
         if self.refine:
-            out["refine"] = {**self.refine, "estimates": [dict(zip(names, map(float, x))) for x in self.refined]}
+            refined = self.refined if self.refined is not None else ()  # a polish after the finish starts from it
+            out["refine"] = {**self.refine, "estimates": [dict(zip(names, map(float, x))) for x in refined]}
         if truth:
             errors = {n: 100 * (float(np.mean(self.values(n))) / truth[n] - 1) for n in names
                       if truth.get(n) not in (None, 0)}
