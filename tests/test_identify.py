@@ -246,21 +246,24 @@ def test_a_parameter_of_an_ill_conditioned_combination_is_not_identifiable():
 
 def test_the_least_squares_finish_refines_the_best_swarm_and_the_fit_sits_there(scene, scene_config, engine, reduced):
     """refine: the best swarm's estimate refined by the pattern search on the least squares, which never rise and
-    here fall (4 iterations of 8 particles stop far from the minimum); the fit, intervals and summary at the refined
-    estimate; the swarms' own estimates as they were; the recorded least squares those of the refined estimate."""
+    here fall (a few iterations of 30 particles stop far from the minimum), in at most the swarms' rollouts; the fit,
+    intervals and summary at the refined estimate; the swarms' own estimates as they were; the recorded least squares
+    those of the refined estimate."""
     from axial_jax.engines import rollout
     from axial_jax.optim import pattern
     from axial_jax.optim.polish import least_squares
 
     ref = _reference(scene, scene_config, engine)
-    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=8, max_iterations=4), repeats=2, seed=5)
+    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=4), repeats=2, seed=5)
     run = lambda config: identification.identify(ref, scene, scene_config, config, engine=reduced, progress=False)
     plain, refined = run(short), run(dataclasses.replace(short, refine=pattern.PatternConfig(rounds=12)))
     np.testing.assert_array_equal(refined.estimates, plain.estimates)
     assert plain.refine is None and plain.refined is None and "refine" not in plain.to_dict()
     np.testing.assert_array_equal(plain.row_best(0), plain.estimates[plain.best_swarm(0)])
     r = refined.refine
-    assert r["swarm"] == [refined.best_swarm(0)] and 1 <= int(r["rounds"][0]) <= 12
+    rounds, budget = int(r["rounds"][0]), len(plain.history_fitness) * 30 * 2 // 17  # the swarms' rollouts ÷ 17
+    assert r["swarm"] == [refined.best_swarm(0)] and 1 <= rounds <= min(budget, 12)
+    assert refined.rollout_steps == plain.rollout_steps + rounds * 17 * len(ref.signals(scene.dt).t)
     assert r["after"][0] < 0.5 * r["before"][0]
     np.testing.assert_array_equal(refined.row_best(0), refined.refined[0])
     pset = refined.parameters

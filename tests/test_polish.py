@@ -118,15 +118,15 @@ def test_polish_config_is_validated():
 
 
 @pytest.mark.slow
-def test_a_polish_after_the_least_squares_finish_starts_from_it(scene, scene_config, engine):
+def test_a_polish_after_the_least_squares_finish_starts_from_it(scene, scene_config, engine, reduced):
     """--polish on a recording: the best swarm's polish starts at the refined estimate, and the result saves."""
     from axial_jax.optim import pattern
 
     reference = twin.simulate(scene, scene_config, SHORT, 0.02, 0.01, seed=3, engine=engine)
-    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=6, max_iterations=2, fit_target=0.0), repeats=2, seed=5,
+    short = IdentifyConfig(pso=pso.PSOConfig(n_particles=12, max_iterations=4, fit_target=0.0), repeats=2, seed=5,
                            refine=pattern.PatternConfig(rounds=3))
-    swarm = driver.identify(reference, scene, scene_config, short, engine=engine, progress=False)
-    section, polished = polish_after_swarm(swarm, engine=engine, reference=reference, scene_config=scene_config,
+    swarm = driver.identify(reference, scene, scene_config, short, engine=reduced, progress=False)
+    section, polished = polish_after_swarm(swarm, engine=reduced, reference=reference, scene_config=scene_config,
                                            objective=short.objective, polish_config=polish.PolishConfig(steps=2))
     best = swarm.best_swarm(0)
     before = section["polish"]["before"]

@@ -17,7 +17,9 @@ factor of the recording's noise floor,
 is set), when its best fitness stalls, or at the iteration cap; each swarm's
 ``stop_reason`` says which. With ``restart_factor`` a swarm that stalls above that factor of
 its noise floor is started afresh (new positions, the remaining iterations; its best so far
-kept), so the stall rule never ends a search whose fit is far from the noise.
+kept), so the stall rule never ends a search whose fit is far from the noise. With ``refine`` each reference's
+best swarm (a joint fit's best) is then refined by a pattern search on the objective's least squares
+(:mod:`axial_jax.optim.pattern`), and the fits and intervals sit at the refined estimate.
 
 The pieces beside it: what is asked (:mod:`~axial_jax.identification.config`), what comes back
 (:mod:`~axial_jax.identification.result`), what the data say about it
@@ -150,14 +152,14 @@ class _Problem(NamedTuple):
     base: object
 
 
-def _traceable_step(problem: _Problem, pso_config, states, xs=None, device=None, make=pso_lib.make_step):
-    """The compiled swarm step over a traceable engine's batch, ``states -> states``, and its compile time
-    (``xs``: the scan inputs of ``states``' rows, default every row's; ``device``: where its inputs are put;
-    ``make``: the pattern search's rounds instead, ``pso_config`` then its config)."""
+def _traceable_step(problem: _Problem, config, states, xs=None, device=None, make=pso_lib.make_step):
+    """The compiled swarm step (``config``: the swarms') over a traceable engine's batch, ``states -> states``, and
+    its compile time (``xs``: the scan inputs of ``states``' rows, default every row's; ``device``: where its inputs
+    are put; ``make``: the pattern search's rounds instead, ``config`` then its config)."""
     xs = problem.engine.inputs(problem.signals) if xs is None else xs
     fitness_fn, box = _fitness(problem, problem.objective, xs)
     xs, base, box, states = jax.device_put((xs, problem.base, box, states), device)  # once, not at every call
-    compiled, compile_s = _compiled_step(fitness_fn, pso_config, states, (xs, base, box), make)
+    compiled, compile_s = _compiled_step(fitness_fn, config, states, (xs, base, box), make)
     return (lambda s: compiled(s, xs, base, box)), compile_s
 
 
@@ -436,7 +438,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     best_x = search.box(float, xp=np).to_physical(np.stack([h[1] for h in history]).astype(float), xp=np)
     notes += _capped(stop, search_run.restarts, config.pso.max_iterations)
     rows_of = np.repeat(np.arange(len(runs)), repeats)
-    refined = (_refined(problem, config.refine, history[-1], rows_of, progress)
+    searched = len(history) * config.pso.n_particles * repeats  # each run's swarms' rollouts
+    refined = (_refined(problem, config.refine, history[-1], rows_of, searched, progress)
                if config.refine and isinstance(engine, rollout.TraceableEngine) else {})
     refined_x = refined.pop("estimates", None)
     result = Result(
@@ -587,18 +590,21 @@ def _refine_ahead(problem: _Problem, config: pattern.PatternConfig, runs: int):
     _refine_step(problem, config, np.zeros((runs, problem.search.size)))
 
 
-def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, progress) -> dict:
+def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, searched, progress) -> dict:
     """Each run's best swarm (``last``: the swarms' (fitness, unit-cube position) after the search; ``rows_of``:
-    each swarm's run) refined by the pattern search on the objective's least squares: the refined ``estimates``
-    (runs, S), each run's ``swarm``, its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts``
-    (of one recording each), ``wall_s`` and ``compile_s``."""
+    each swarm's run) refined by the pattern search on the objective's least squares, in at most as many rollouts
+    as each run's swarms ran (``searched``; at least one round): the refined ``estimates`` (runs, S), each run's
+    ``swarm``,
+    its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts`` (of one recording each),
+    ``wall_s`` and ``compile_s``."""
     started = time.perf_counter()
     f, x = np.asarray(last[0], float), np.asarray(last[1])
     best = [int(np.flatnonzero(rows_of == r)[np.argmin(f[rows_of == r])]) for r in range(int(rows_of.max()) + 1)]
     step, compile_s, states = _refine_step(problem, config, x[best])
-    bar = progress_lib.Progress("refine", config.rounds, "round", enabled=progress)
+    cap = min(config.rounds, max(1, searched // config.candidates(x.shape[-1])))
+    bar = progress_lib.Progress("refine", cap, "round", enabled=progress)
     bar.running("the best swarm" + ("s'" if len(best) > 1 else "'s") + " squared errors by a pattern search")
-    while not np.asarray(_pattern_done(states, config)).all():
+    while not np.asarray(_pattern_done(states, config)).all() and int(np.max(states.rounds)) < cap:
         states = step(states)
         bar.update(1, f"ise {float(np.min(states.f)):.4g}")
     rounds = int(np.max(states.rounds))
