@@ -127,6 +127,8 @@ def done(state: State, config: PatternConfig):
 
 
 ALGORITHM = swarm.Algorithm(init, ask, tell, done)
+"""The search as the swarm core's ask/tell algorithm, for :func:`make_step` (its ``init`` takes a start, not a key
+and a box, so it is not one for :func:`axial_jax.optim.swarm.run`)."""
 
 
 def make_step(fitness_fn, config: PatternConfig):
