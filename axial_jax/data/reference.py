@@ -113,7 +113,7 @@ class Reference:
     def at_samples(self, values, dt: float) -> np.ndarray:
         """Per-step values of a simulation (…, T) at the recording's samples (…, N): each sample's nearest step's,
         where :meth:`signals` compares it (so a fit's residual is the one its objective saw; interpolated between
-        steps, a sample just after a step where the simulated force drops would read half the drop)."""
+        steps, a sample just after a step where the simulated force drops would read part of the drop)."""
         _, _, step = self._grid(dt)
         return np.asarray(values)[..., step]
 

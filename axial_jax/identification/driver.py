@@ -58,7 +58,7 @@ from axial_jax.identification.diagnostics import (
     misfit_notes,
     noise_floor,
 )
-from axial_jax.identification.result import Result
+from axial_jax.identification.result import Result, best_swarm
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import Objective
 from axial_jax.model.scene import Config, Scene
@@ -454,8 +454,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         history=best_x,
         noise_floor=runs,
         force_only=force_only,
-        rollout_steps=int(sum(len(s.t) for s in signals_rows) * repeats * config.pso.n_particles * len(history))
-        + refined.get("rollouts", 0) * len(signals_rows[0].t),
+        rollout_steps=int(sum(len(s.t) for s in signals_rows)
+                          * (repeats * config.pso.n_particles * len(history) + refined.get("rollouts", 0))),
         wall_s=time.perf_counter() - start,
         compile_s=compile_s + refined.get("compile_s", 0.0),
         refined=refined_x,
@@ -594,12 +594,11 @@ def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, se
     """Each run's best swarm (``last``: the swarms' (fitness, unit-cube position) after the search; ``rows_of``:
     each swarm's run) refined by the pattern search on the objective's least squares, in at most as many rollouts
     as each run's swarms ran (``searched``; at least one round): the refined ``estimates`` (runs, S), each run's
-    ``swarm``,
-    its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts`` (of one recording each),
+    ``swarm``, its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts`` (of each recording),
     ``wall_s`` and ``compile_s``."""
     started = time.perf_counter()
     f, x = np.asarray(last[0], float), np.asarray(last[1])
-    best = [int(np.flatnonzero(rows_of == r)[np.argmin(f[rows_of == r])]) for r in range(int(rows_of.max()) + 1)]
+    best = [best_swarm(f, rows_of, r) for r in range(int(rows_of.max()) + 1)]
     step, compile_s, states = _refine_step(problem, config, x[best])
     cap = min(config.rounds, max(1, searched // config.candidates(x.shape[-1])))
     bar = progress_lib.Progress("refine", cap, "round", enabled=progress)
@@ -613,7 +612,7 @@ def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, se
     return {"estimates": estimates, "swarm": best, "objective": least_squares(problem.objective),
             "before": np.asarray(states.start_f, float), "after": np.asarray(states.f, float),
             "rounds": np.asarray(states.rounds), "config": config,
-            "rollouts": rounds * problem.rows * config.candidates(x.shape[-1]),
+            "rollouts": rounds * config.candidates(x.shape[-1]),
             "wall_s": time.perf_counter() - started, "compile_s": compile_s}
 
 

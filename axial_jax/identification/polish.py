@@ -55,9 +55,9 @@ def polish_after_swarm(swarm: Result, *, engine, reference, scene_config, object
     polished.uncertainty = [uncertainty.at(engine, reference, pset, base, objective, polished.row_best(0))]
     unc = polished.uncertainty[0]
     table = identifiability(polished)
+    section = _section(swarm, starts, res, (fitness_before, fitness_after), objective, polish_config)
     out = {"parameters": table, "condition_number": unc["condition_number"], "noise_std": recorded_noise(reference),
-           **_legacy(table, unc, pset.free), "polish": _section(swarm, starts, res, (fitness_before, fitness_after), objective,
-                                                           polish_config)}
+           **_legacy(table, unc, pset.free), "polish": section}
     notes = [uncertainty.warning(unc["uncertainty"], weak=unc["weak"])] + identifiability_notes(polished)
     if not res.converged:
         notes.append(f"polish stopped at its cap of {polish_config.steps} steps before converging: its 95 % "

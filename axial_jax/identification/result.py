@@ -15,6 +15,12 @@ AGREE = 0.05
 """A swarm agrees with its row's best when its fitness is within this fraction of the best's."""
 
 
+def best_swarm(fitness, rows, row: int) -> int:
+    """The swarm with the lowest ``fitness`` (n,) of those whose reference (``rows``, (n,)) is ``row``."""
+    idx = np.flatnonzero(np.asarray(rows) == row)
+    return int(idx[np.argmin(np.asarray(fitness)[idx])])
+
+
 @dataclass
 class Result:
     """Every swarm's estimate, the run's history and costs, and each reference's fit (mm·s·N).
@@ -95,8 +101,7 @@ class Result:
 
     def best_swarm(self, row=0) -> int:
         """The swarm of a reference with the lowest fitness."""
-        idx = np.flatnonzero(self.row == row)
-        return int(idx[np.argmin(self.fitness[idx])])
+        return best_swarm(self.fitness, self.row, row)
 
     def row_best(self, row=0) -> np.ndarray:
         """(S,) a reference's estimate: its best swarm's (lowest fitness; robust to a repeat stuck elsewhere), refined
