@@ -7,11 +7,13 @@ layers of their own stiffness, coloured noise, irregular sampling, quantisation,
   quadratic for Okamura's law), the
   free set k, tip stiffness and stiffening, puncture and cutting forces, friction scale, contact and tare, no
   ``--bounds``, the command line's recording defaults): force R², RMS against the true noise, each detected
-  rupture's depth against the truth, the noise estimate against the true noise, wall time;
+  rupture's depth below the surface against the truth (the detected contact's error is in it) and its recorded x,
+  the noise estimate against the true noise, wall time;
 * ``before``: the same recording cut before its first internal rupture, identified with no ``--layers``;
 * ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly, the friction's
   velocity dependence (``friction_static_ratio``, ``friction_viscous_Ns_per_mm2``) free as well under LuGre, each
-  one's R² and contact error.
+  one's R² and contact error: the fitted contact's, the part of it not shared with the first recording's (a
+  tissue law's shift moves every contact alike) and the detected onset's.
 
     python benchmarks/real_tissue.py --seeds 0,1,2,3,4 --out results/real_tissue
 """
@@ -119,10 +121,13 @@ def whole(seed, scene, cfg, args) -> dict:
     true_depths = [layer["depth_mm"] for layer in truth["layers"]]
     found = [layer["depth_mm"] for layer in result.context["layers_detected"]]
     errors = [min((abs(f - t) for f in found), default=float("inf")) for t in true_depths]
+    found_x = [layer["x_mm"] for layer in result.context["layers_detected"]]
+    x_errors = [min((abs(f - t["x_mm"]) for f in found_x), default=float("inf")) for t in truth["layers"]]
     fit = _fit(result)
     return {"seed": seed, **fit, "rms_over_true_noise": fit["force_rms_N"] / truth["noise_std_N"],
             "noise_estimate_over_true": events.noise_std(ref) / truth["noise_std_N"],
             "true_depths_mm": true_depths, "detected_depths_mm": found, "depth_errors_mm": errors,
+            "x_errors_mm": x_errors,
             "contact_error_mm": abs(result.context["contact_detected_mm"] - truth["contact_mm"]), "wall_s": wall,
             "stop_reasons": result.stop_counts(), "agreement": result.agreement(0), "warnings": result.warnings}
 
@@ -149,7 +154,11 @@ def joint(seed, scene, cfg, args) -> dict:
     result, wall = _identify(refs, scene, cfg, args, joint=True, fit=FREE + shape)
     best = result.row_best(0)
     contacts = [float(best[result.names.index(f"contact_mm[{i + 1}]")]) for i in range(len(refs))]
-    return {"seed": seed, "recordings": [dict(_fit(result, i), contact_error_mm=abs(contacts[i] - truth["contact_mm"]))
+    shift = [c - truth["contact_mm"] for c, (_, truth) in zip(contacts, pairs)]  # fitted less true, signed
+    detected = result.context["contact_detected_mm"]
+    return {"seed": seed, "recordings": [dict(_fit(result, i), contact_error_mm=abs(shift[i]),
+                                              relative_contact_error_mm=abs(shift[i] - shift[0]),
+                                              detected_contact_error_mm=abs(detected[i] - truth["contact_mm"]))
                                          for i, (_, truth) in enumerate(pairs)], "wall_s": wall}
 
 
@@ -160,13 +169,16 @@ def summary_table(out) -> str:
     lines = [f"device: {out['device']}", ""]
     for row in out.get("whole", []):
         lines.append(f"whole seed {row['seed']}: R² {row['force_r2']:.4f}, RMS/noise {row['rms_over_true_noise']:.2f}, "
-                     f"depth errors {', '.join(f'{e:.2f}' for e in row['depth_errors_mm'])} mm, noise estimate "
+                     f"depth errors {', '.join(f'{e:.2f}' for e in row['depth_errors_mm'])} mm (x: "
+                     f"{', '.join(f'{e:.2f}' for e in row['x_errors_mm'])} mm), noise estimate "
                      f"×{row['noise_estimate_over_true']:.2f}, {row['wall_s']:.1f} s")
     for row in out.get("before", []):
         lines.append(f"before seed {row['seed']}: R² {row['force_r2']:.4f}, {row['wall_s']:.1f} s")
     for row in out.get("joint", []):
         lines.append(f"joint seed {row['seed']}: " + "; ".join(
-            f"R² {r['force_r2']:.4f}, contact error {r['contact_error_mm']:.3f} mm" for r in row["recordings"])
+            f"R² {r['force_r2']:.4f}, contact error {r['contact_error_mm']:.3f} mm (relative to the first "
+            f"{r['relative_contact_error_mm']:.3f}, detected {r['detected_contact_error_mm']:.3f})"
+            for r in row["recordings"])
             + f", {row['wall_s']:.1f} s")
     return "\n".join(lines) + "\n"
 

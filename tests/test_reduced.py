@@ -10,6 +10,7 @@ from axial_jax.data.signals import Signals, signals_from_command
 from axial_jax.engines.reduced import ReducedEngine
 from axial_jax.engines import rollout, sharding
 from axial_jax.engines.rollout import MjxEngine
+from axial_jax.engines.servo import ServoEngine
 from axial_jax.errors import InputError
 from axial_jax.model import drive, fitness, interaction
 from axial_jax.model.tissue import Layer, Tissue
@@ -97,6 +98,7 @@ def test_the_scan_is_unrolled_by_default_on_an_accelerator_alone(reduced, scene,
     assert reduced.unroll == 1  # a CPU: every result as it was
     monkeypatch.setattr(sharding, "cpus", lambda devices: False)
     assert ReducedEngine(scene, scene_config.drive).unroll == rollout.ACCELERATOR_UNROLL
+    assert ServoEngine(scene, scene_config.drive).unroll == 1  # unrolled, a GPU's depth punctures failed
 
 
 def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):

@@ -94,7 +94,11 @@ class ServoEngine(ReducedEngine):
 
     name = "servo"
 
-    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = None):
+    def __init__(self, scene: Scene, drive: Drive = Drive(), devices=None, unroll: int = 1):
+        """``unroll``: as :class:`~axial_jax.engines.rollout.Batched`, but 1 by default everywhere: unrolled 16 steps,
+        the compensate job's depth punctures (chunks of 50-80 mm servo rollouts) failed on an H200 with an illegal
+        memory access inside the compiled program (benchmarks/RESULTS.md), where the reduced engine's swarms run
+        unrolled."""
         try:
             super().__init__(scene, drive, devices, unroll)
         except InputError as e:
