@@ -15,14 +15,15 @@ timed() {  # name, tree, then the command line's arguments
   echo "=== $name ($tree): $*"
   (cd "$tree" && PYTHONPATH="$tree:${PYTHONPATH:-}" /usr/bin/time -v python -m axial_jax "$@" --quiet \
      --out "$work/$name" 2> "$work/$name.time" | tail -3)
-  grep -E "Elapsed|Maximum resident" "$work/$name.time"
+  grep -E "Elapsed|Maximum resident|Exit status" "$work/$name.time"
   grep -E "error|Traceback" "$work/$name.time" | head -3
 }
 if [ -n "${RECORDINGS:-}" ]; then
   echo "=== recordings"
-AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python benchmarks/recordings.py --recordings "$RECORDINGS" \
+AXIAL_JAX_CACHE="$work/cache_new" PYTHONPATH="$root:${PYTHONPATH:-}" /usr/bin/time -v python benchmarks/recordings.py \
+  --recordings "$RECORDINGS" \
   --quiet --out "$work/recordings" 2> "$work/recordings.time"
-grep -E "Elapsed|Maximum resident" "$work/recordings.time"
+grep -E "Elapsed|Maximum resident|Exit status" "$work/recordings.time"
 fi
 for tissue in ${COMPENSATE:-}; do
   for pass in cold warm; do
@@ -38,8 +39,9 @@ if [ -n "$base" ] && [ -n "${COMPENSATE:-}" ]; then
 fi
 if [ -n "${REAL_TISSUE:-}" ]; then
   echo "=== real_tissue"
-  (cd benchmarks && AXIAL_JAX_CACHE="$work/cache_new" /usr/bin/time -v python real_tissue.py --seeds "$REAL_TISSUE" \
+  (cd benchmarks && AXIAL_JAX_CACHE="$work/cache_new" PYTHONPATH="$root:${PYTHONPATH:-}" /usr/bin/time -v \
+     python real_tissue.py --seeds "$REAL_TISSUE" \
      --parts "${REAL_TISSUE_PARTS:-whole}" --quiet --out "$work/real_tissue" 2> "$work/real_tissue.time")
-  grep -E "Elapsed|Maximum resident" "$work/real_tissue.time"
+  grep -E "Elapsed|Maximum resident|Exit status" "$work/real_tissue.time"
 fi
 tar czf "$out/gpu.tgz" -C "$work" --exclude='cache_*' .
