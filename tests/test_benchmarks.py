@@ -151,3 +151,32 @@ def test_published_curve_reads_a_curve_digitised_in_any_order_and_reports_its_fi
     assert fit["ruptures_detected_x_mm"] == pytest.approx([layer["x_mm"] for layer in truth["layers"]], abs=0.5)
     assert -1 < fit["force_r2_per_point"] <= 1 and -1 < fit["force_r2"] <= 1 and fit["force_rms_N"] > 0
     assert published.main(["--file", str(path), "--seeds", "2-1", "--out", str(out)]) == 2  # one line, no traceback
+
+
+def test_real_tissue_small(tmp_path):
+    """A whole curve and a joint fit, tiny swarms: each rupture's depth and x error, each recording's contact
+    error split into what the first recording shares and what the detection alone gives."""
+    out = tmp_path / "rt"
+    argv = ["--seeds", "1", "--parts", "whole,joint", "--particles", "8", "--iterations", "2", "--swarms", "1",
+            "--refine-rounds", "0", "--quiet", "--out", str(out)]
+    assert _load("real_tissue").main(argv) == 0
+    result = json.loads((out / "result.json").read_text())
+    (whole,), (joint,) = result["whole"], result["joint"]
+    assert len(whole["depth_errors_mm"]) == len(whole["x_errors_mm"]) == len(whole["true_depths_mm"]) == 3
+    assert all(0 <= e < 0.5 for e in whole["x_errors_mm"])  # a rupture's x is read from the drop itself
+    first, *others = joint["recordings"]
+    assert first["relative_contact_error_mm"] == 0 and len(others) == 2
+    assert all(r["detected_contact_error_mm"] < 2 and -1 < r["force_r2"] <= 1 for r in joint["recordings"])
+
+
+def test_contact_detection_small(tmp_path):
+    """The detected onset over noise draws: draw 0 is real_tissue.py's own recording of the insertion."""
+    generator, events = _load("generator"), importlib.import_module("axial_jax.data.events")
+    out = tmp_path / "cd"
+    assert _load("contact_detection").main(["--seeds", "0,1", "--draws", "2", "--out", str(out)]) == 0
+    rows = json.loads((out / "result.json").read_text())["seeds"]
+    assert [r["seed"] for r in rows] == [0, 1] and all(len(r["errors_mm"]) == 2 for r in rows)
+    ref, truth = generator.record(generator.draw(1, layers=3), 1)
+    assert rows[1]["errors_mm"][0] == pytest.approx(events.contact_mm(ref) - truth["contact_mm"])
+    assert rows[1]["std_mm"] == pytest.approx(np.std(rows[1]["errors_mm"]))
+    assert "| seed |" in (out / "summary.md").read_text()
