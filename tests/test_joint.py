@@ -188,3 +188,30 @@ def test_a_joint_search_also_starts_from_each_recording_fitted_alone(scene, scen
     for start, own in zip(starts, alone):
         assert start[:2] == pytest.approx(own[:2])
         assert start[2:] == pytest.approx(np.r_[alone[0][2:], alone[1][2:]])
+
+
+def test_the_finish_anchors_a_joint_fits_shared_contact_shift_to_the_recordings_onsets(scene, scene_config, reduced,
+                                                                                       recordings):
+    """The finish moves every recording's contact alike until their median distance to the detected onsets is zero
+    and holds them there: their differences are the swarms', the shift is recorded and said."""
+    from axial_jax.optim.pattern import PatternConfig
+
+    config = dataclasses.replace(JOINT, pso=pso.PSOConfig(n_particles=12, max_iterations=4, fit_target=0.0),
+                                 repeats=1, detect=True, bounds={}, refine=PatternConfig(rounds=3),
+                                 anchor_contacts=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        result = identification.identify(recordings[:2], scene, scene_config, config, engine=reduced, progress=False)
+        free = identification.identify(recordings[:2], scene, scene_config,
+                                       dataclasses.replace(config, anchor_contacts=False, diagnostics=False),
+                                       engine=reduced, progress=False)
+    names = [result.names.index(f"contact_mm[{i}]") for i in (1, 2)]
+    refined, swarm = result.row_best(0)[names], result.estimates[result.best_swarm(0)][names]
+    detected = np.asarray(result.context["contact_detected_mm"])
+    shift = float(result.refine["contact_shift_mm"][0])
+    np.testing.assert_allclose(refined - swarm, [shift, shift], atol=2e-4)  # moved alike, then held
+    assert np.median(detected - refined) == pytest.approx(0.0, abs=2e-4)
+    assert "the contacts moved" in result.summary() and "contact_shift_mm" in result.to_dict()["refine"]
+    assert "contact_shift_mm" not in free.refine and "the contacts moved" not in free.summary()
+    with pytest.raises(Exception, match="anchor_contacts must be true or false"):
+        IdentifyConfig(anchor_contacts="yes")

@@ -28,9 +28,10 @@ def holed(x):
     return jnp.where(x[:, 0] < 0.4, jnp.nan, bowl(x))
 
 
-def run(fitness, starts, config=pattern.PatternConfig(rounds=200)):
-    """Every start searched to its stop (one batch a round); the final states and each round's fitness (R,)."""
-    states = jax.vmap(lambda x: pattern.init(x, config))(jnp.asarray(starts))
+def run(fitness, starts, config=pattern.PatternConfig(rounds=200), free=None):
+    """Every start searched to its stop (one batch a round), moving the coordinates ``free`` (None: all); the final
+    states and each round's fitness (R,)."""
+    states = jax.vmap(lambda x: pattern.init(x, config, free))(jnp.asarray(starts))
     step = jax.jit(pattern.make_step(fitness, config))
     done = jax.jit(jax.vmap(lambda s: pattern.done(s, config)))
     history = []
@@ -46,6 +47,16 @@ def test_finds_an_oblique_valleys_minimum_and_never_worsens():
     np.testing.assert_allclose(np.asarray(states.x), np.tile(CENTRE, (2, 1)), atol=2e-3)
     assert (np.diff(history, axis=0) <= 0).all()
     np.testing.assert_allclose(np.asarray(states.start_f), np.asarray(bowl(jnp.asarray(starts))), rtol=1e-6)
+
+
+def test_held_coordinates_stay_where_they_start_and_the_others_find_their_minimum_there():
+    """The bowl with x0 held at 0.5: its minimum over x1, x2 there is x1 = 0.62 − (5.4 / 6.6)·0.19, x2 = 0.83."""
+    starts = np.array([[0.5, 0.1, 0.1], [0.5, 0.9, 0.6]], np.float32)
+    states, history = run(bowl, starts, free=np.array([False, True, True]))
+    x = np.asarray(states.x)
+    assert (x[:, 0] == 0.5).all()
+    np.testing.assert_allclose(x[:, 1:], np.tile([0.62 - 5.4 / 6.6 * 0.19, 0.83], (2, 1)), atol=2e-3)
+    assert (np.diff(history, axis=0) <= 0).all()
 
 
 def test_descends_a_staircase_a_gradient_cannot():

@@ -101,6 +101,9 @@ class IdentifyConfig:
       refine: the least-squares finish: each reference's best swarm (a joint fit's best) refined by a pattern
         search (:mod:`axial_jax.optim.pattern`) on the objective's squared errors, the estimate's fits and
         intervals then at the refined values; None: the best swarm's estimate as it is.
+      anchor_contacts: with ``detect`` and ``refine``, in a joint fit whose every recording's contact is free and
+        boxed by the recordings: the finish moves the contacts alike until the median of their distances to the
+        detected onsets is zero, then holds them there (their differences stay the swarms') and refines the rest.
     """
 
     pso: pso_lib.PSOConfig = field(default_factory=lambda: pso_lib.PSOConfig(fit_target=0.0, stall_iterations=15))
@@ -120,6 +123,7 @@ class IdentifyConfig:
     held: tuple = ()
     force_only_presliding_mm: float | None = None
     refine: pattern.PatternConfig | None = None
+    anchor_contacts: bool = False
 
     @classmethod
     def recording(cls, **fields) -> "IdentifyConfig":
@@ -127,10 +131,11 @@ class IdentifyConfig:
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
         restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
         recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there, the best swarm refined by least
-        squares (``refine``); ``fields`` as the constructor's."""
+        squares (``refine``), a joint fit's contacts anchored to the recordings' onsets (``anchor_contacts``);
+        ``fields`` as the constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
                       "force_only_objective": RECORDING_OBJECTIVE, "force_only_presliding_mm": RECORDING_PRESLIDING_MM,
-                      "refine": pattern.PatternConfig(), **fields})
+                      "refine": pattern.PatternConfig(), "anchor_contacts": True, **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -167,3 +172,5 @@ class IdentifyConfig:
                 raise InputError(f"{name} must be a number >= 1 (or none), got {f!r}")
         if self.refine is not None and not isinstance(self.refine, pattern.PatternConfig):
             raise InputError(f"refine must be a PatternConfig (or none), got {self.refine!r}")
+        if not isinstance(self.anchor_contacts, bool):
+            raise InputError(f"anchor_contacts must be true or false, got {self.anchor_contacts!r}")

@@ -439,7 +439,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     notes += _capped(stop, search_run.restarts, config.pso.max_iterations)
     rows_of = np.repeat(np.arange(len(runs)), repeats)
     searched = len(history) * config.pso.n_particles * repeats  # each run's swarms' rollouts
-    refined = (_refined(problem, config.refine, history[-1], rows_of, searched, progress)
+    refined = (_refined(problem, config.refine, history[-1], rows_of, searched, progress,
+                        _contact_anchor(problem, config, found, given[1]))
                if config.refine and isinstance(engine, rollout.TraceableEngine) else {})
     refined_x = refined.pop("estimates", None)
     result = Result(
@@ -578,9 +579,10 @@ def _swarms(problem: _Problem, config: IdentifyConfig, target, floors, signals_r
 _pattern_done = jax.jit(lambda states, config: jax.vmap(lambda s: pattern.done(s, config))(states), static_argnums=1)
 
 
-def _refine_step(problem: _Problem, config: pattern.PatternConfig, starts) -> tuple:
-    """(the compiled round of the least-squares finish from ``starts`` (runs, S), its first states, compile time)."""
-    states = jax.vmap(lambda start: pattern.init(start, config))(jnp.asarray(starts, jnp.float32))
+def _refine_step(problem: _Problem, config: pattern.PatternConfig, starts, free=None) -> tuple:
+    """(the compiled round of the least-squares finish from ``starts`` (runs, S), moving the coordinates ``free``
+    (S,) bool (None: all), its first states, compile time)."""
+    states = jax.vmap(lambda start: pattern.init(start, config, free))(jnp.asarray(starts, jnp.float32))
     problem = problem._replace(objective=least_squares(problem.objective))
     return (*_traceable_step(problem, config, states, make=pattern.make_step), states)
 
@@ -590,16 +592,51 @@ def _refine_ahead(problem: _Problem, config: pattern.PatternConfig, runs: int):
     _refine_step(problem, config, np.zeros((runs, problem.search.size)))
 
 
-def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, searched, progress) -> dict:
+def _contact_anchor(problem: _Problem, config: IdentifyConfig, found: dict, given: IdentifyConfig):
+    """(the search coordinates of a joint fit's contacts, each recording's detected contact) where the finish
+    anchors their shared shift (``config.anchor_contacts``: every recording's contact free, detected, and not boxed
+    by the caller); None elsewhere."""
+    detected = found.get("contact_detected_mm")
+    if not (config.anchor_contacts and problem.lay is not None and isinstance(detected, list) and len(detected) > 1
+            and "contact_mm" not in dict(given.bounds.items())):
+        return None
+    names = [params_lib.recording_name("contact_mm", r) for r in range(len(detected))]
+    if not all(n in problem.search.free for n in names):
+        return None
+    return [problem.search.free.index(n) for n in names], np.asarray(detected, float)
+
+
+def _anchor(problem: _Problem, starts, anchor):
+    """(``starts`` (runs, S) with the contacts moved alike until the median of their distances to the detected
+    onsets is zero, that move (runs,) in mm, the coordinates the finish still moves): a joint fit places its
+    recordings' contacts against each other sharply, but their shared shift trades against what the tissue's
+    law cannot draw, where each recording's onset says where it met the tissue (docs/model.md §5.7)."""
+    index, detected = anchor
+    box = problem.search.box(jnp.float32)
+    theta = np.asarray(box.to_physical(jnp.asarray(starts, jnp.float32)), float)
+    shift = np.median(detected[None] - theta[:, index], axis=1)
+    theta[:, index] += shift[:, None]
+    moved = np.asarray(box.to_unit(jnp.asarray(theta, jnp.float32)), float)
+    starts = np.array(starts, float)
+    starts[:, index] = np.clip(moved[:, index], 0.0, 1.0)
+    free = np.ones(starts.shape[-1], bool)
+    free[index] = False
+    return starts, shift, free
+
+
+def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, searched, progress,
+             anchor=None) -> dict:
     """Each run's best swarm (``last``: the swarms' (fitness, unit-cube position) after the search; ``rows_of``:
     each swarm's run) refined by the pattern search on the objective's least squares, in at most as many rollouts
-    as each run's swarms ran (``searched``; at least one round): the refined ``estimates`` (runs, S), each run's
-    ``swarm``, its least squares ``before`` and ``after``, the ``rounds``, the ``rollouts`` (of each recording),
-    ``wall_s`` and ``compile_s``."""
+    as each run's swarms ran (``searched``; at least one round); with ``anchor`` (:func:`_contact_anchor`) a joint
+    fit's contacts held at their anchored shift (:func:`_anchor`): the refined ``estimates`` (runs, S), each run's
+    ``swarm``, its least squares ``before`` (at the anchored start) and ``after``, the ``rounds``, the ``rollouts``
+    (of each recording), ``wall_s``, ``compile_s`` and with ``anchor`` the ``contact_shift_mm``."""
     started = time.perf_counter()
     f, x = np.asarray(last[0], float), np.asarray(last[1])
     best = [best_swarm(f, rows_of, r) for r in range(int(rows_of.max()) + 1)]
-    step, compile_s, states = _refine_step(problem, config, x[best])
+    starts, shift, free = _anchor(problem, x[best], anchor) if anchor else (x[best], None, None)
+    step, compile_s, states = _refine_step(problem, config, starts, free)
     cap = min(config.rounds, max(1, searched // config.candidates(x.shape[-1])))
     bar = progress_lib.Progress("refine", cap, "round", enabled=progress)
     bar.running("the best swarm" + ("s'" if len(best) > 1 else "'s") + " squared errors by a pattern search")
@@ -613,7 +650,8 @@ def _refined(problem: _Problem, config: pattern.PatternConfig, last, rows_of, se
             "before": np.asarray(states.start_f, float), "after": np.asarray(states.f, float),
             "rounds": np.asarray(states.rounds), "config": config,
             "rollouts": rounds * config.candidates(x.shape[-1]),
-            "wall_s": time.perf_counter() - started, "compile_s": compile_s}
+            "wall_s": time.perf_counter() - started, "compile_s": compile_s,
+            **({} if shift is None else {"contact_shift_mm": shift})}
 
 
 def _seeded(states, pset, starts=()):

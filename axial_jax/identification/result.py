@@ -227,7 +227,9 @@ class Result:
         swarms = (f"{len(self.fitness)} swarm(s): {stops}" + (f", {restarts} restart(s)" if restarts else "")
                   + (f"; {agree['agreed']} of {agree['swarms']} agree with the best (J within "
                      f"{100 * AGREE:.0f} %)" if agree["swarms"] > 1 else "")
-                  + (f"; least squares refined in {int(self.refine['rounds'][0])} round(s)" if self.refine else ""))
+                  + (f"; least squares refined in {int(self.refine['rounds'][0])} round(s)" if self.refine else "")
+                  + (f", the contacts moved {float(self.refine['contact_shift_mm'][0]):+.3g} mm alike to the "
+                     "recordings' onsets" if self.refine and "contact_shift_mm" in self.refine else ""))
         fits = ""
         if self.layout and self.fits:
             fits = "; force R² " + ", ".join(f"{n} {f['force_r2']:.4f}" for n, f in

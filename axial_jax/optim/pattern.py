@@ -75,12 +75,15 @@ class State(NamedTuple):
     start_f: jnp.ndarray  # () the start's fitness (+inf until the first round has told it)
 
 
-def init(x, config: PatternConfig) -> State:
-    """The search from ``x`` (S,), its fitness not yet known: the first round's pattern move is ``x`` itself."""
+def init(x, config: PatternConfig, free=None) -> State:
+    """The search from ``x`` (S,), its fitness not yet known: the first round's pattern move is ``x`` itself.
+    ``free`` (S,) bool: the coordinates it moves (None: all); the others keep a step of zero, so stay where they
+    start."""
     x = jnp.asarray(x)
     inf = jnp.asarray(jnp.inf, x.dtype)
-    return State(x, inf, jnp.full(x.shape, config.step, x.dtype), jnp.zeros_like(x), jnp.zeros((), jnp.int32),
-                 jnp.zeros((), jnp.int32), inf)
+    step = jnp.full(x.shape, config.step, x.dtype)
+    step = step if free is None else jnp.where(jnp.asarray(free, bool), step, 0.0)
+    return State(x, inf, step, jnp.zeros_like(x), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), inf)
 
 
 def _moves(state: State, config: PatternConfig):
