@@ -608,9 +608,10 @@ def _contact_anchor(problem: _Problem, config: IdentifyConfig, found: dict, give
 
 def _anchor(problem: _Problem, starts, anchor):
     """(``starts`` (runs, S) with the contacts moved alike until the median of their distances to the detected
-    onsets is zero, that move (runs,) in mm, the coordinates the finish still moves): a joint fit places its
-    recordings' contacts against each other sharply, but their shared shift trades against what the tissue's
-    law cannot draw, where each recording's onset says where it met the tissue (docs/model.md §5.7)."""
+    onsets is zero (each kept within its box), that move (runs,) in mm, the coordinates the finish still moves):
+    a joint fit places its recordings' contacts against each other sharply, but their shared shift trades against
+    what the tissue's law cannot draw, where each recording's onset says where it met the tissue (docs/model.md
+    §5.7)."""
     index, detected = anchor
     box = problem.search.box(jnp.float32)
     theta = np.asarray(box.to_physical(jnp.asarray(starts, jnp.float32)), float)
