@@ -163,10 +163,11 @@ def test_real_tissue_small(tmp_path):
     result = json.loads((out / "result.json").read_text())
     (whole,), (joint,) = result["whole"], result["joint"]
     assert len(whole["depth_errors_mm"]) == len(whole["x_errors_mm"]) == len(whole["true_depths_mm"]) == 3
-    assert all(0 <= e < 0.5 for e in whole["x_errors_mm"])  # a rupture's x is read from the drop itself
+    assert all(0 <= e < 0.3 for e in whole["x_errors_mm"])  # a rupture's x is read from the drop itself (0.08-0.12)
     first, *others = joint["recordings"]
     assert first["relative_contact_error_mm"] == 0 and len(others) == 2
-    assert all(r["detected_contact_error_mm"] < 2 and -1 < r["force_r2"] <= 1 for r in joint["recordings"])
+    assert all(r["detected_contact_error_mm"] < 0.3 and -1 < r["force_r2"] <= 1  # detected 0.025-0.225 mm off
+               for r in joint["recordings"])
 
 
 def test_contact_detection_small(tmp_path):

@@ -194,6 +194,7 @@ def test_the_finish_anchors_a_joint_fits_shared_contact_shift_to_the_recordings_
                                                                                        recordings):
     """The finish moves every recording's contact alike until their median distance to the detected onsets is zero
     and holds them there: their differences are the swarms', the shift is recorded and said."""
+    from axial_jax.errors import InputError
     from axial_jax.optim.pattern import PatternConfig
 
     config = dataclasses.replace(JOINT, pso=pso.PSOConfig(n_particles=12, max_iterations=4, fit_target=0.0),
@@ -213,5 +214,5 @@ def test_the_finish_anchors_a_joint_fits_shared_contact_shift_to_the_recordings_
     assert np.median(detected - refined) == pytest.approx(0.0, abs=2e-4)
     assert "the contacts moved" in result.summary() and "contact_shift_mm" in result.to_dict()["refine"]
     assert "contact_shift_mm" not in free.refine and "the contacts moved" not in free.summary()
-    with pytest.raises(Exception, match="anchor_contacts must be true or false"):
+    with pytest.raises(InputError, match="anchor_contacts must be true or false"):
         IdentifyConfig(anchor_contacts="yes")
