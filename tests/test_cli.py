@@ -1,6 +1,7 @@
 """The command line end to end, and every kind of bad input: exit 2, one line, nothing written."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -283,6 +284,22 @@ def test_the_command_line_starts_without_jax_mujoco_or_matplotlib():
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-2:] == ["[]", "True"]
     assert "invalid choice: 'bogus'" in proc.stderr
+
+
+def test_the_process_command_line_tunes_its_collector_and_loads_no_gl_but_a_caller_keeps_its_own():
+    probe = ("import gc, os, sys\nfrom axial_jax.cli import main as cli\n"
+             "before = gc.get_threshold()\n"
+             "assert cli.main(['bogus']) == 2 and gc.get_threshold() == before and gc.get_freeze_count() == 0\n"
+             "sys.argv = ['axial-jax', 'bogus']\n"
+             "try:\n    cli.console()\nexcept SystemExit as stop:\n    assert stop.code == 2\n"
+             "print(gc.get_threshold()[0], gc.get_freeze_count() > 0, os.environ['MUJOCO_GL'])\n")
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == [str(cli.GC_YOUNG_THRESHOLD), "True", "disable"]
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120,
+                          env={**env, "MUJOCO_GL": "egl"})
+    assert proc.stdout.split()[-1] == "egl", proc.stderr
 
 
 def test_result_save_writes_what_identify_writes_but_the_command(reference_csv, tmp_path, capsys):

@@ -130,3 +130,14 @@ def test_a_poorly_determined_positive_parameter_gets_a_log_interval_that_stays_p
     np.testing.assert_allclose([np.log(lo), np.log(hi)], np.log(0.5) + np.array([-1, 1]) * z * sd[1] / 0.5)
     np.testing.assert_allclose(log.ci95[0, 0], linear.ci95[0, 0])  # the other stays linear
     np.testing.assert_allclose(log.covariance, linear.covariance)
+
+
+@pytest.mark.parametrize("dof", [1, 2, 3, 5, 10, 30, 198, 1000, 10**5, 10**7])
+def test_t_quantile_is_scipys(dof):
+    for probability in (0.6, 0.9, 0.975, 0.995, 0.9995, 1 - 1e-9):
+        assert uncertainty.t_quantile(dof, probability) == pytest.approx(
+            scipy.special.stdtrit(dof, probability), rel=1e-8, abs=1e-12)
+
+
+def test_t_quantile_of_no_degree_of_freedom_is_nan():
+    assert np.isnan(uncertainty.t_quantile(0, 0.975)) and np.isnan(uncertainty.t_quantile(-4, 0.975))

@@ -1,6 +1,7 @@
 """The ``axial-jax`` command line. Bad input: one line on stderr, exit status 2."""
 
 import argparse
+import gc
 import importlib
 import os
 import sys
@@ -58,12 +59,33 @@ def _distributed():
 
 
 def main(argv=None) -> int:
+    """Run the command ``argv`` (default ``sys.argv[1:]``) in this process; its exit status."""
+    return _main(argv, process=False)
+
+
+def _main(argv, process: bool) -> int:
+    """:func:`main`; ``process``: the command is the process's (:func:`console`), whose collector it tunes."""
     # the library's warnings land in each result and its summary: printed once, by the command
     warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
     argv = sys.argv[1:] if argv is None else list(argv)
     commands = parser(argv)  # imports the named command and with it JAX: a SIGINT now ends the process at once
+    if process:
+        _collect_less()
     with interrupt.during_run():
         return _run(commands, argv)
+
+
+GC_YOUNG_THRESHOLD = 10_000
+"""Allocations between collections of the youngest generation (Python's default 700): tracing a program allocates
+many short-lived objects, and the default collects some 500 times in a default ``identify``."""
+
+
+def _collect_less():
+    """The command's imports kept out of every later garbage collection (they live as long as the process), and
+    young objects collected less often: a third of a second of a default ``identify`` on two cores. Only where the
+    command is the process: a caller of :func:`main` keeps its collector as it is."""
+    gc.freeze()
+    gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 
 
 def _run(commands, argv) -> int:
@@ -91,8 +113,10 @@ def _run(commands, argv) -> int:
 
 def console():
     """The ``axial-jax`` script and ``python -m axial_jax``: :func:`main`'s status as the process's. After a SIGINT
-    the process ends at once: a compile another thread still runs must not crash the interpreter's teardown."""
-    status = main()
+    the process ends at once: a compile another thread still runs must not crash the interpreter's teardown.
+    No command renders with OpenGL, so MuJoCo loads no GL library (a tenth of a second) unless ``MUJOCO_GL`` says."""
+    os.environ.setdefault("MUJOCO_GL", "disable")
+    status = _main(None, process=True)
     if status == interrupt.STATUS:
         sys.stdout.flush()
         sys.stderr.flush()

@@ -25,12 +25,12 @@ noise per sample; memory is O(rows × steps) for the recorded residuals.
 """
 
 import functools
+import math
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy import special
 
 from axial_jax import units
 from axial_jax.data.signals import stack_signals
@@ -90,7 +90,7 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95, log=None) -> Un
         meat += var[:, None, None] * np.einsum("rni,rnj->rij", jac[:, sel], jac[:, sel])
     cov = inv @ meat @ inv
     sd = np.sqrt(np.diagonal(cov, axis1=1, axis2=2))
-    z = special.stdtrit(n - p, 0.5 + level / 2)  # the Student-t quantile (scipy.stats costs a second to import)
+    z = t_quantile(n - p, 0.5 + level / 2)
     ci = interval(estimate, sd, z, np.zeros(p, bool) if log is None else np.asarray(log, bool))
     with np.errstate(divide="ignore", invalid="ignore"):
         corr = cov[:, 0, 1] / (sd[:, 0] * sd[:, 1]) if p == 2 else np.full(r.shape[0], np.nan)
@@ -102,6 +102,63 @@ def gauss_newton(r, jac, groups=None, estimate=None, level=0.95, log=None) -> Un
         cond = np.where(eig[:, 0] > 0, eig[:, -1] / eig[:, 0], np.inf)
     return Uncertainty(estimate, cov, ci, corr, cond, noise, n - p,
                        corr_matrix)
+
+
+def t_quantile(dof: int, probability: float) -> float:
+    """The quantile of Student's t distribution with ``dof`` degrees of freedom at ``probability`` in (0.5, 1); NaN
+    for no degree of freedom. Newton's method on the upper tail from the Cornish–Fisher start, kept within a
+    bracket (scipy.special, which has it, takes a fifth of a second to import)."""
+    if not dof >= 1:
+        return math.nan
+    nu, tail = float(dof), 1.0 - probability
+    z = _normal_quantile(probability)
+    t = z + (z**3 + z) / (4 * nu) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * nu**2)
+    log_density = math.lgamma((nu + 1) / 2) - math.lgamma(nu / 2) - 0.5 * math.log(nu * math.pi)
+    lo, hi = 0.0, math.inf
+    for _ in range(200):
+        excess = 0.5 * _incomplete_beta(nu / 2, 0.5, nu / (nu + t * t), t * t / (nu + t * t)) - tail  # the tail beyond t
+        if excess > 0:
+            lo = t
+        else:
+            hi = t
+        density = math.exp(log_density - (nu + 1) / 2 * math.log1p(t * t / nu))
+        step = t + excess / density
+        if not lo < step < hi:
+            step = 0.5 * (lo + hi) if hi < math.inf else 2 * max(t, 1.0)
+        if abs(step - t) <= 1e-14 * max(1.0, abs(t)):
+            return step
+        t = step
+    return t
+
+
+def _normal_quantile(probability: float) -> float:
+    from statistics import NormalDist
+
+    return NormalDist().inv_cdf(probability)
+
+
+def _incomplete_beta(a: float, b: float, x: float, y: float) -> float:
+    """The regularised incomplete beta function I_x(a, b), by its continued fraction (Lentz); ``y`` = 1 − x,
+    given apart so that an x near 1 keeps its precision."""
+    if x <= 0.0 or y <= 0.0:
+        return 0.0 if x <= 0.0 else 1.0
+    if x > (a + 1) / (a + b + 2):
+        return 1.0 - _incomplete_beta(b, a, y, x)
+    front = math.exp(math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log(y))
+    tiny, c, d = 1e-300, 1.0, 1.0 - (a + b) * x / (a + 1)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 100000):
+        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1.0 + numerator * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + numerator / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+        if abs(d * c - 1.0) < 1e-15:
+            break
+    return front * h / a
 
 
 def interval(estimate, sd, z, log):
