@@ -26,6 +26,7 @@ noise per sample; memory is O(rows × steps) for the recorded residuals.
 
 import functools
 import math
+from statistics import NormalDist
 from typing import NamedTuple
 
 import jax
@@ -111,7 +112,7 @@ def t_quantile(dof: int, probability: float) -> float:
     if not dof >= 1:
         return math.nan
     nu, tail = float(dof), 1.0 - probability
-    z = _normal_quantile(probability)
+    z = NormalDist().inv_cdf(probability)
     t = z + (z**3 + z) / (4 * nu) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * nu**2)
     log_density = math.lgamma((nu + 1) / 2) - math.lgamma(nu / 2) - 0.5 * math.log(nu * math.pi)
     lo, hi = 0.0, math.inf
@@ -129,12 +130,6 @@ def t_quantile(dof: int, probability: float) -> float:
             return step
         t = step
     return t
-
-
-def _normal_quantile(probability: float) -> float:
-    from statistics import NormalDist
-
-    return NormalDist().inv_cdf(probability)
 
 
 def _incomplete_beta(a: float, b: float, x: float, y: float) -> float:
