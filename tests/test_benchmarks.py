@@ -181,3 +181,16 @@ def test_contact_detection_small(tmp_path):
     assert rows[1]["errors_mm"][0] == pytest.approx(events.contact_mm(ref) - truth["contact_mm"])
     assert rows[1]["std_mm"] == pytest.approx(np.std(rows[1]["errors_mm"]))
     assert "| seed |" in (out / "summary.md").read_text()
+
+
+def test_generator_variants_fits_a_fast_insertion_as_a_user_would(tmp_path):
+    """One variant through the README's layered command: what the table reports, measured R² 0.9994, RMS 1.07 × the
+    noise, depths 0.11-0.15 mm off; an unknown variant is one line and exit 2."""
+    variants = _load("generator_variants")
+    out = tmp_path / "gv"
+    assert variants.main(["--variants", "fast15", "--out", str(out)]) == 0
+    (row,) = json.loads((out / "result.json").read_text())["variants"]
+    assert row["variant"] == "fast15" and len(row["depth_errors_mm"]) == 3
+    assert row["force_r2"] > 0.997 and row["rms_over_true_noise"] < 1.3 and max(row["depth_errors_mm"]) < 0.3
+    assert 0.8 < row["noise_estimate_over_true"] < 1.2 and abs(row["contact_error_mm"]) < 0.4
+    assert variants.main(["--variants", "bogus", "--out", str(tmp_path / "bad")]) == 2
