@@ -1,7 +1,7 @@
 """Where the default ``axial-jax identify`` spends its wall time (issue 27: the whole process ≤ 5 s on a
 2-core CPU with warm caches).
 
-    python benchmarks/identify_start.py [--out DIR] [--process N]
+    python benchmarks/identify_start.py [--out DIR] [--process N [--trees A,B]]
 
 In this process: the library's imports (JAX, MuJoCo), then the command as ``python -m axial_jax`` runs it, and
 in it the twin reference (:func:`axial_jax.engines.twin.simulate`), the swarm's compile (overlapped with the
@@ -15,6 +15,7 @@ start.
 import argparse
 import os
 import runpy
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -60,14 +61,17 @@ def in_process(out) -> dict:
     return phases
 
 
-def whole_processes(n, out) -> list:
-    """Wall times (s) of ``n`` whole processes of the default command."""
-    times = []
+def whole_processes(n, out, trees=(None,)) -> dict:
+    """{tree: wall times (s)} of ``n`` whole processes of the default command in each of ``trees`` (a source tree put
+    first on ``PYTHONPATH``; None: the installed package), the trees interleaved (A, B, A, B, ...)."""
+    times = {tree: [] for tree in trees}
     for _ in range(n):
-        t = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "axial_jax", "identify", "--quiet", "--out", out], check=True,
-                       stdout=subprocess.DEVNULL)
-        times.append(time.perf_counter() - t)
+        for tree in trees:
+            env = dict(os.environ) if tree is None else {**os.environ, "PYTHONPATH": os.path.abspath(tree)}
+            t = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "axial_jax", "identify", "--quiet", "--out", out], check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+            times[tree].append(time.perf_counter() - t)
     return times
 
 
@@ -75,6 +79,9 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default=None, help="result directory (default: a temporary one)")
     p.add_argument("--process", type=int, default=0, help="also time N whole processes")
+    p.add_argument("--trees", default=None,
+                   help="comma-separated source trees (e.g. `git archive` copies) whose whole processes --process "
+                        "times, interleaved (default: the installed package)")
     args = p.parse_args()
     out = args.out or tempfile.mkdtemp(prefix="identify_start_")
     phases = in_process(out)
@@ -83,8 +90,10 @@ def main():
         print(f"  {name:28s} {s:6.2f} s")
     print(f"  {'in-process total':28s} {time.perf_counter() - START:6.2f} s")
     if args.process:
-        times = whole_processes(args.process, out)
-        print("whole processes: " + ", ".join(f"{s:.2f}" for s in times) + f" s (min {min(times):.2f})")
+        trees = args.trees.split(",") if args.trees else [None]
+        for tree, times in whole_processes(args.process, out, trees).items():
+            print(f"whole processes{'' if tree is None else ' of ' + tree}: " + ", ".join(f"{s:.2f}" for s in times)
+                  + f" s (median {statistics.median(times):.2f}, min {min(times):.2f})")
 
 
 if __name__ == "__main__":
