@@ -2,6 +2,7 @@
 
 import contextlib
 import json
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -195,3 +196,29 @@ def test_compensate_patient_bad_input_exits_2_with_one_line(tmp_path, capsys, ar
     err = capsys.readouterr().err.strip()
     assert err.startswith("axial-jax: error:") and "\n" not in err
     assert not out.exists()
+
+
+def _without_timing(value):
+    """``value`` with its wall and compile times dropped (all that two runs of the same work differ by) and NaN as
+    None (NaN equals nothing)."""
+    timing = {"wall_s", "identify_wall_s", "swarm_wall_s", "compile_s", "diagnostics_s"}
+    if isinstance(value, dict):
+        return {k: _without_timing(v) for k, v in value.items() if k not in timing}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_without_timing(v) for v in value]
+    if isinstance(value, (float, np.floating)) and np.isnan(value):
+        return None
+    return value
+
+
+def test_both_experiments_side_by_side_give_what_each_gives_alone(monkeypatch, engine, scene, scene_config):
+    threads = []
+    for name in ("positioning", "depth"):
+        monkeypatch.setattr(experiments, name, lambda *a, run=getattr(experiments, name), **k: (
+            threads.append(threading.current_thread().name), run(*a, **k))[1])
+    setups = (POSITIONING, experiments.Depth(depths_mm=(LOOP.depth_mm,), dwell_s=LOOP.dwell_s))
+    run = [experiments.compensate(engine, scene, scene_config, CONTROLLER, TRIALS, setups, modes=MODES,
+                                  cohort=COHORT, side_by_side=side).to_dict() for side in (False, True)]
+    assert threads[:2] == ["MainThread"] * 2 and all(t.startswith("experiment") for t in threads[2:])
+    assert run[0]["positioning"]["patients"] and run[0]["depth"]["patients"]
+    assert _without_timing(run[1]) == _without_timing(run[0])

@@ -17,6 +17,7 @@ identified from that patient's first needle(s), recorded on the twin before
 """
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import jax
@@ -206,12 +207,15 @@ def rollouts(setup, modes, cohort: Cohort = None) -> int:
 
 def compensate(engine, scene, scene_config, controller: compensation.Compensation,
                trial_config: trials_lib.TrialConfig, setups, *, modes=("direct", "nominal"), cohort: Cohort = None,
-               nominal: dict = None, progress=False) -> Compensated:
+               nominal: dict = None, progress=False, side_by_side: bool = None) -> Compensated:
     """Run each experiment of ``setups`` (a :class:`Positioning`, a :class:`Depth`, or both) in every mode
     on the servo ``engine``.
 
     ``nominal`` records where the controller's k and c came from (default: the controller's own);
-    ``progress`` shows each batch on stderr (:mod:`axial_jax.progress`).
+    ``progress`` shows each batch on stderr (:mod:`axial_jax.progress`); ``side_by_side``: both experiments
+    at once, one thread each (None: where the engine is on an accelerator, whose long scans of small steps
+    leave it waiting on the host between them; a CPU's cores already run each batch). The experiments share
+    nothing, so each gives what it gives alone.
     """
     modes = check_modes(modes)
     kinds = {Positioning: "positioning", Depth: "depth"}
@@ -223,11 +227,24 @@ def compensate(engine, scene, scene_config, controller: compensation.Compensatio
     twin = Twin(progress_lib.Counting(engine, bar), scene, scene_config, controller)
     records = {}
     start = time.perf_counter()
+    experiment = {name: (positioning if name == "positioning" else depth) for name in chosen}
+    if side_by_side is None:
+        side_by_side = not sharding.cpus(engine.mesh.devices.flat)
     with bar:
-        for i, (name, setup) in enumerate(chosen.items()):
-            bar.phase(f"{name}: {rollouts(setup, modes, cohort)} punctures" + (", compiling" if i == 0 else ""))
-            run = positioning if name == "positioning" else depth
-            records[name] = run(twin, setup, trial_config, modes, cohort)
+        if side_by_side and len(chosen) > 1:
+            bar.phase(" and ".join(f"{name}: {rollouts(setup, modes, cohort)} punctures"
+                                   for name, setup in chosen.items()) + ", side by side")
+            pool = ThreadPoolExecutor(len(chosen), thread_name_prefix="experiment")
+            try:
+                started = {name: pool.submit(experiment[name], twin, setup, trial_config, modes, cohort)
+                           for name, setup in chosen.items()}
+                records = {name: future.result() for name, future in started.items()}
+            finally:
+                pool.shutdown(wait=False, cancel_futures=True)  # an interrupt or a failure does not wait
+        else:
+            for i, (name, setup) in enumerate(chosen.items()):
+                bar.phase(f"{name}: {rollouts(setup, modes, cohort)} punctures" + (", compiling" if i == 0 else ""))
+                records[name] = experiment[name](twin, setup, trial_config, modes, cohort)
         bar.close(f"{len(chosen)} experiment(s) done")
     nominal = nominal or {"k_N_per_mm": controller.k_N_per_mm, "c_Ns_per_mm": controller.c_Ns_per_mm,
                           "source": "controller"}
