@@ -279,6 +279,30 @@ def test_the_least_squares_finish_refines_the_best_swarm_and_the_fit_sits_there(
     assert saved["estimates"][0]["k_N_per_mm"] == pytest.approx(float(refined.refined[0][0]))
 
 
+def test_the_finish_and_the_intervals_step_one_timestep_a_loop_iteration(scene, scene_config, engine, monkeypatch):
+    """An engine's unrolled scan (an accelerator's default) serves its swarms; the programs that run a few times,
+    the least-squares finish and the fits and intervals, run a clone of it that is not unrolled, whose compile is
+    short (a layered tissue's took more than a minute unrolled on an H200)."""
+    from axial_jax.engines.reduced import ReducedEngine
+    from axial_jax.optim import pattern
+
+    traced = []
+    rollout = ReducedEngine._rollout
+    monkeypatch.setattr(ReducedEngine, "_rollout", lambda self, p, xs, objective, record, cst: (
+        traced.append((self.unroll, record, objective.kind == "ise")), rollout(self, p, xs, objective, record, cst))[1])
+    unrolled = ReducedEngine(scene, scene_config.drive, unroll=2)
+    config = IdentifyConfig(pso=pso.PSOConfig(n_particles=30, max_iterations=3), repeats=1, seed=5,
+                            refine=pattern.PatternConfig(rounds=2))
+    result = identification.identify(_reference(scene, scene_config, engine), scene, scene_config, config,
+                                     engine=unrolled, progress=False)
+    assert result.refine["rounds"][0] >= 1 and result.fits and result.uncertainty
+    assert (2, False, False) in traced  # the swarms'
+    assert {u for u, record, squared in traced if record or squared} == {1}  # the finish's and the fits'
+    clone = identification._step_by_step(unrolled)
+    assert clone.unroll == 1 and unrolled.unroll == 2 and identification._step_by_step(unrolled) is clone
+    assert identification._step_by_step(engine) is engine
+
+
 def test_a_bad_refine_is_refused():
     with pytest.raises(InputError, match="refine must be a PatternConfig"):
         IdentifyConfig(refine=40)

@@ -182,6 +182,9 @@ COMPACT_SMALLEST = 0.25
 _ON_DEVICE = weakref.WeakKeyDictionary()
 """{engine: the engine with its batches on one device} (:func:`_one_device`)."""
 
+_STEP_BY_STEP = weakref.WeakKeyDictionary()
+"""{engine: the engine of its few-call programs} (:func:`_step_by_step`)."""
+
 
 def _one_device(engine):
     """``engine`` with its batches on one device, not laid over several: its programs run on the device
@@ -206,8 +209,23 @@ def _here(fn):
 
 
 def _diagnostics_engine(engine):
-    """The engine of the fits and intervals: one recording at a time, so on one device, as the swarms' parts."""
-    return _one_device(engine) if _devices(engine) else engine
+    """The engine of the fits and intervals: one recording at a time, so on one device, as the swarms' parts,
+    and a few calls (:func:`_step_by_step`)."""
+    return _step_by_step(_one_device(engine) if _devices(engine) else engine)
+
+
+def _step_by_step(engine):
+    """``engine`` with its scan over time not unrolled, for programs that run a few times (the finish's rounds,
+    the fits and intervals). An unrolled scan saves an accelerator's launches on each call, but over a few calls
+    less than its compile costs: more than a minute for a layered tissue's finish and intervals on an H200 at 16,
+    against seconds at 1 (benchmarks/RESULTS.md)."""
+    if getattr(engine, "unroll", 1) == 1:
+        return engine
+    if engine not in _STEP_BY_STEP:
+        clone = copy.copy(engine)
+        clone.unroll, clone._compiled = 1, {}
+        _STEP_BY_STEP[engine] = clone
+    return _STEP_BY_STEP[engine]
 
 
 def _devices(engine) -> list:
@@ -428,7 +446,8 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     with concurrent.futures.ThreadPoolExecutor(1) as pool:
         if isinstance(engine, rollout.TraceableEngine) and not _devices(engine):
             if config.diagnostics and not lay:
-                pool.submit(_here(diagnostics_ahead), engine, refs, pset, problem.base, objective)
+                pool.submit(_here(diagnostics_ahead), _diagnostics_engine(engine), refs, pset, problem.base,
+                            objective)
             if config.refine:
                 pool.submit(_here(_refine_ahead), problem, config.refine, len(runs))
         states, search_run, stop, compile_s = _swarms(problem, config, np.repeat(target, repeats),
@@ -583,7 +602,7 @@ def _refine_step(problem: _Problem, config: pattern.PatternConfig, starts, free=
     """(the compiled round of the least-squares finish from ``starts`` (runs, S), moving the coordinates ``free``
     (S,) bool (None: all), its first states, compile time)."""
     states = jax.vmap(lambda start: pattern.init(start, config, free))(jnp.asarray(starts, jnp.float32))
-    problem = problem._replace(objective=least_squares(problem.objective))
+    problem = problem._replace(objective=least_squares(problem.objective), engine=_step_by_step(problem.engine))
     return (*_traceable_step(problem, config, states, make=pattern.make_step), states)
 
 
