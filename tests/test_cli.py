@@ -54,10 +54,29 @@ def test_identify_end_to_end(reference_csv, tmp_path, capsys):
     assert result["engine"] == "reduced"  # --engine auto: the bundled scene admits the exact reduced engine
     assert result["config"]["objective"]["kind"] == "itae"  # with a deformation channel: the paper's
     assert result["scene"]["config"]["friction"]["presliding_mm"] is None  # and the twin's own bristles
+    assert result["scene"]["timestep_ms"] == 1.0  # 12.3 mm/s: the scene's own step
     history = np.load(out / "history.npz")
     assert history["best_fitness"].shape == (3, 2)
     for fig in ("convergence.png", "trajectories.png", "scatter.png"):
         assert (out / fig).stat().st_size > 1000
+
+
+@pytest.mark.parametrize("flags, step_ms", [([], 4.0), (["--timestep-ms", "2"], 2.0)])
+def test_a_slow_recording_is_simulated_in_coarser_steps_unless_told(reference_csv, tmp_path, capsys, flags, step_ms):
+    """The twin's recording played ten times slower (1.23 mm/s): auto steps 4 ms (4.9 µm of travel a step), and
+    says so; a given step is kept."""
+    lines = reference_csv.read_text().splitlines()
+    rows = [",".join([f"{10 * float(line.split(',')[0]):.6g}"] + line.split(",")[1:3]) for line in lines[1:]]
+    slow = tmp_path / "slow.csv"
+    slow.write_text("t_s,x_mm,force_N\n" + "\n".join(rows) + "\n")
+    out = tmp_path / "run"
+    quiet = [a for a in SMALL if a != "--quiet"]
+    assert cli.main(["identify", "--reference", str(slow), "--fit", "k_N_per_mm", "--out", str(out), *quiet,
+                     *flags]) == 0
+    said = "simulated every 4 ms, not the scene's 1 ms" in capsys.readouterr().err
+    assert said == (not flags)
+    result = json.loads((out / "result.json").read_text())
+    assert result["scene"]["timestep_ms"] == step_ms
 
 
 BRISTLES = "[friction]\nbristle_stiffness_N_per_mm2 = 0.5\n"
@@ -132,6 +151,8 @@ def test_bad_reference(tmp_path, capsys, case, message):
     (["--levy-beta", "0"], "levy_beta"),
     (["--scene", "/no/such/scene.xml"], "scene file not found"),
     (["--seed", "-1"], "seed"),
+    (["--timestep-ms", "0"], "--timestep-ms: must be auto or a positive number of ms"),
+    (["--timestep-ms", "fine"], "--timestep-ms: must be auto or a positive number of ms"),
 ])
 def test_bad_flags(tmp_path, capsys, flags, message):
     _bad(tmp_path, capsys, ["identify", "--reference", _csv(tmp_path, GOOD_ROWS), *flags], message)

@@ -59,6 +59,22 @@ def test_noise_of_a_known_sigma_under_a_curve_and_outliers_and_the_quantisation_
     assert events.noise_std(Reference(t, t, quantised)) >= 0.002 / np.sqrt(12) * 0.999
 
 
+def test_the_insertion_speed_and_the_fit_step_it_allows():
+    speeds = []
+    for seed in SEEDS:
+        ins = generator.draw(seed, 2)
+        ref, _ = generator.record(ins, seed)
+        speeds.append(events.speed_mm_s(ref) / ins.velocity_mm_s)
+    np.testing.assert_allclose(speeds, 1.0, atol=0.02)
+    t = np.linspace(0.0, 10.0, 2001)
+    at = lambda v: Reference(t, v * t, np.zeros_like(t))
+    assert events.speed_mm_s(Reference(t, np.full_like(t, 3.0), t)) == 0.0
+    steps = [detected.timestep_s([at(v)], 1e-3) for v in (0.5, 1.0, 1.25, 2.0, 2.6, 5.0, 12.3)]
+    np.testing.assert_allclose(steps, [4e-3, 4e-3, 4e-3, 2e-3, 1e-3, 1e-3, 1e-3])  # ≤ 5 µm a step, ≤ 4 steps
+    assert detected.timestep_s([at(1.0), at(5.0)], 1e-3) == 1e-3  # the fastest recording's
+    assert detected.timestep_s([at(0.0)], 1e-3) == 1e-3
+
+
 @pytest.mark.parametrize("layers", [2, 3])
 def test_contact_within_a_fraction_of_a_mm_with_tare(layers):
     errors = []

@@ -50,3 +50,27 @@ def test_unknown_or_broken_scene_is_an_input_error(tmp_path):
                    "</worldbody></mujoco>")
     with pytest.raises(InputError, match="no joint named 'rotation'"):
         Scene(bad)
+
+
+def test_a_scene_stepped_coarser_draws_a_slow_insertion_as_its_own_step_does(scene, scene_config, reduced):
+    """with_timestep: the copy steps at its dt (its tuned model too), the scene keeps its own; a 1 mm/s puncture through
+    the capsule at 4 ms is the 1 ms one at the shared instants, to a few mN (its rupture a step off at most)."""
+    from axial_jax.data.reference import Reference
+    from axial_jax.engines.reduced import ReducedEngine
+    from axial_jax.model import interaction
+
+    coarse = scene.with_timestep(4e-3)
+    assert coarse.dt == coarse.model.opt.timestep == coarse.tuned_model(scene_config.drive).opt.timestep == 4e-3
+    assert scene.dt == scene.model.opt.timestep == scene.tuned_model(scene_config.drive).opt.timestep == 1e-3
+    for bad in (0.0, -1e-3, float("nan"), "1"):
+        with pytest.raises(InputError, match="timestep must be a positive number"):
+            scene.with_timestep(bad)
+    t = np.arange(0.0, 32.0, 1e-3)
+    ref = Reference(t, np.minimum(t, 30.0), np.zeros_like(t))  # 1 mm/s from 20 mm off the tissue to 10 mm deep
+    params = interaction.make_params(scene_config.tissue, scene_config.friction)
+    fine = reduced.traces(params, ref.signals(scene.dt), prescribed=True)
+    step = ReducedEngine(coarse, scene_config.drive).traces(params, ref.signals(coarse.dt), prescribed=True)
+    assert fine.ruptured[0].any() and step.ruptured[0].any()
+    assert abs(fine.x_mm[0][np.argmax(fine.ruptured[0])] - step.x_mm[0][np.argmax(step.ruptured[0])]) <= 0.0041
+    gap = np.abs(fine.force_N[0][::4][: step.force_N.shape[1]] - step.force_N[0])
+    assert np.median(gap) < 2e-3 and np.mean(gap < 0.01) > 0.99, (np.median(gap), np.mean(gap < 0.01))

@@ -5,16 +5,19 @@ identifications runs against its own twin reference, drawn from the tissue prese
 (:mod:`axial_jax.control.trials`), and all N swarms are one batched job.
 """
 
+import argparse
 import dataclasses
 import glob
 import json
+import math
+import sys
 from pathlib import Path
 
 from axial_jax import progress
 from axial_jax.cli import common, formats
 from axial_jax.control import tissue_study
 from axial_jax.control import trials as trials_lib
-from axial_jax.data import recording
+from axial_jax.data import events, recording
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import detected, validation
@@ -50,6 +53,10 @@ def register(p):
                         "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
                         "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
                         "capsule's; TOML [tissue] layers = \"auto\"")
+    p.add_argument("--timestep-ms", metavar="auto|MS", type=_timestep, default="auto",
+                   help="simulation step of the fit, ms: auto (default) is the scene's (1 ms bundled), coarsened "
+                        "with --reference up to 4 times where the needle advances slowly (at most 0.005 mm a step: "
+                        "4 ms at 1 mm/s); MS: that step")
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
                    help="identify against N references drawn from this tissue preset (paper Fig. 14) "
                         "instead of one reference")
@@ -124,6 +131,35 @@ def _add_swarm_arguments(p):
                         "on the squared force (N) and deformation (mm) errors, its fit and intervals there "
                         f"(default {pattern.PatternConfig().rounds} with --reference, off on the twin reference; "
                         "0: off; TOML [refine] sets any of its fields)")
+
+
+def _timestep(text):
+    """``--timestep-ms``: "auto" or a positive step in ms."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"must be auto or a positive number of ms, got {text!r}")
+    return value
+
+
+def _stepped(args, scene, refs):
+    """The scene at ``--timestep-ms``'s step (auto: :func:`~axial_jax.identification.detected.timestep_s` of the
+    recordings ``refs``, the scene's own for a twin reference), said on stderr where it is not the scene's."""
+    if args.timestep_ms == "auto":
+        dt = detected.timestep_s(refs, scene.dt) if refs else scene.dt
+    else:
+        dt = args.timestep_ms * 1e-3
+    if dt == scene.dt:
+        return scene
+    if args.timestep_ms == "auto" and not args.quiet:
+        speed = max(events.speed_mm_s(r) for r in refs)
+        print(f"axial-jax: a slow insertion ({speed:.3g} mm/s): simulated every {dt * 1e3:g} ms, not the scene's "
+              f"{scene.dt * 1e3:g} ms (--timestep-ms)", file=sys.stderr)
+    return scene.with_timestep(dt)
 
 
 def _box(name, text):
@@ -277,16 +313,18 @@ def run(args):
     fit, held, boxes = settings(args, toml)
     scene_cfg = common.with_settings(scene_base, held, "--set")
     params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
-    engine = common.engine(args, scene, scene_cfg)
-    if args.tissue is not None:
-        return _run_tissue(args, toml, config, scene, scene_cfg, engine)
     if args.polish and args.reference is not None and len(reference_files(args.reference)) > 1:
         raise InputError("--polish refines one recording's swarms; a joint fit of several recordings has none yet")
     validations = [_recording(path, args, scene) for path in args.validate or []]  # read before any work
-    found = []
+    found = [] if args.reference is None else [_references(args, toml, scene, scene_base)]  # their step is theirs
+    scene = _stepped(args, scene, [ref for ref, _ in found[0][0]] if found else [])
+    engine = common.engine(args, scene, scene_cfg)
+    if args.tissue is not None:
+        return _run_tissue(args, toml, config, scene, scene_cfg, engine)
 
     def record():
-        found.append(_references(args, toml, scene, scene_base))
+        if not found:
+            found.append(_references(args, toml, scene, scene_base))
         refs = [ref for ref, _ in found[0][0]]
         return refs[0] if len(refs) == 1 else refs
 

@@ -139,6 +139,19 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
 
 
 @_per_recording
+def speed_mm_s(reference: Reference) -> float:
+    """The insertion's speed: the forward travel from 10 % to 90 % of its reach over the time it took (mm/s; 0 for a
+    recording that does not advance)."""
+    reach = np.maximum.accumulate(reference.x_mm)
+    span = float(reach[-1] - reach[0])
+    if not span > 0:
+        return 0.0
+    start, end = (int(np.argmax(reach >= reach[0] + q * span)) for q in (0.1, 0.9))
+    took = float(reference.t_s[end] - reference.t_s[start])
+    return 0.8 * span / took if took > 0 else math.inf
+
+
+@_per_recording
 def contact_mm(reference: Reference) -> float:
     """Recorded x at which the sustained force rise begins (the tip meets the tissue)."""
     x, f = _binned(reference)

@@ -14,7 +14,8 @@ at contact). A free ``force_bias_N`` (the sensor's tare)
 starts at the force before contact and searches within :data:`TARE_NOISE_FACTOR` noise standard deviations of
 it, where the recording has a pre-contact window. A free ``friction_scale`` searches
 :data:`RECORDING_FRICTION_BOX` unless boxed, and a free ``k_N_per_mm`` on a recording of force alone
-:data:`FORCE_ONLY_K_BOX`.
+:data:`FORCE_ONLY_K_BOX`. A recording's fit may step coarser than the scene where its needle moves slowly
+(:func:`timestep_s`).
 """
 
 from dataclasses import dataclass, replace
@@ -28,6 +29,13 @@ from axial_jax.model import interaction
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.scene import Config
 from axial_jax.model.tissue import Layer
+
+TRAVEL_PER_STEP_MM = 0.005
+"""A recording's fit steps at most this far along the needle's travel (:func:`timestep_s`): 1 mm/s at 4 ms fits as
+at the scene's 1 ms (benchmarks/RESULTS.md), which the generator's 2–8 mm/s insertions already step 2–8 µm."""
+
+MAX_STEP_FACTOR = 4
+"""… and at most this many of the scene's own timesteps at once."""
 
 CONTACT_BOX_MM = 2.0
 """Half-width of contact_mm's box around the detected contact, mm."""
@@ -91,6 +99,16 @@ class Setup:
     contacts_mm: tuple = ()  # with several recordings, each one's detected contact
     own_boxes: dict = None  # {name: each recording's own box}: where a joint fit's copies of an offset search
     start: dict = None  # {name: value} where a search starts that the configuration does not hold (friction_scale)
+
+
+def timestep_s(references, dt: float) -> float:
+    """The simulation step of a fit of ``references``: the scene's ``dt`` times the largest whole factor, up to
+    :data:`MAX_STEP_FACTOR`, at which the fastest recording's needle advances at most :data:`TRAVEL_PER_STEP_MM` a
+    step. A fit's time is its steps', so a slow insertion fits in the time of a faster one."""
+    speed = max(events.speed_mm_s(r) for r in references)
+    if not 0 < speed < np.inf:
+        return dt
+    return dt * int(np.clip(np.floor(TRAVEL_PER_STEP_MM / (speed * dt) + 1e-9), 1, MAX_STEP_FACTOR))
 
 
 def layers_request(value, source: str):

@@ -720,7 +720,7 @@ def _context(config: IdentifyConfig, engine, scene: Scene, scene_config: Config,
     """What result.json records of the run: its configurations, device, engine, references and detection."""
     described = [{"samples": len(r.t_s), "columns": list(r.columns)} for r in refs]
     return {"config": config, "device": sharding.device_name(), "engine": engine.name,
-            "scene": {"path": str(scene.path), "config": scene_config},
+            "scene": {"path": str(scene.path), "timestep_ms": scene.dt * 1e3, "config": scene_config},
             "reference": described[0] if len(described) == 1 else described, **found}
 
 

@@ -8,6 +8,8 @@ bodies ``outer_needle`` and ``tissue``; sites ``tip`` and ``surface``; sensors
 tissue's interaction defaults (SI).
 """
 
+import copy
+import math
 import os
 from dataclasses import dataclass, replace
 from math import pi
@@ -194,6 +196,16 @@ class Scene:
         )
         return Config(tissue, fric, Drive(), Rig())
 
+    def with_timestep(self, dt: float) -> "Scene":
+        """This scene stepped every ``dt`` s instead of its file's timestep: a slow recording's fit needs fewer
+        steps for the same travel per step (:func:`axial_jax.identification.detected.timestep_s`)."""
+        if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < math.inf:
+            raise InputError(f"the timestep must be a positive number of seconds, got {dt!r}")
+        scene = copy.copy(self)
+        scene.model = copy.deepcopy(self.model)
+        scene.model.opt.timestep = scene.dt = float(dt)
+        return scene
+
     def contact_mm(self, rig: Rig) -> float:
         """The recorded x at which the tip meets the surface: the rig's, or the scene's gap."""
         return self.gap_mm if rig.contact_mm is None else rig.contact_mm
@@ -201,6 +213,7 @@ class Scene:
     def tuned_model(self, drive: Drive) -> mujoco.MjModel:
         """A copy of the model whose feed and rotation servos realise the drive's lags."""
         m = mujoco.MjModel.from_xml_path(os.fspath(self.path))
+        m.opt.timestep = self.dt
         for name, hz, zeta in (("feed", drive.natural_frequency_hz, drive.damping_ratio),
                                ("rotation", drive.rotation_bandwidth_hz, drive.damping_ratio)):
             a, wn = self.actuator[f"{name}_motor"], 2 * pi * hz
