@@ -313,6 +313,8 @@ def run(args):
     fit, held, boxes = settings(args, toml)
     scene_cfg = common.with_settings(scene_base, held, "--set")
     params_lib.choose(scene_cfg, scene.gap_mm, fit, boxes, held)  # names, boxes and values, before any work
+    if args.tissue is not None and args.reference is not None:
+        raise InputError("--tissue draws its own references; it cannot be combined with --reference")
     if args.polish and args.reference is not None and len(reference_files(args.reference)) > 1:
         raise InputError("--polish refines one recording's swarms; a joint fit of several recordings has none yet")
     validations = [_recording(path, args, scene) for path in args.validate or []]  # read before any work
@@ -400,14 +402,13 @@ def _validate(args, result, validations, scene, scene_cfg, config, engine) -> li
 
 def _run_tissue(args, toml, config, scene, scene_cfg, engine):
     """``--tissue``: the tissue's N identifications, per-trial (k, c) with their truth, mean, min and max."""
-    if args.reference is not None:
-        raise InputError("--tissue draws its own references; it cannot be combined with --reference")
     trial_config = trials_lib.TrialConfig(tissue=args.tissue, vary_friction=args.tissue_friction, seed=config.seed)
     prot = common.protocol(args, toml)
     out = tissue_study.identify_tissue(engine, scene, scene_cfg, prot, trial_config, args.trials, config,
                                        progress=not args.quiet)
     out = {"command": "identify --tissue", **out, "protocol": prot, "trial_config": trial_config, "config": config,
-           "device": sharding.device_name(), "scene": {"path": str(scene.path), "config": scene_cfg}}
+           "device": sharding.device_name(),
+           "scene": {"path": str(scene.path), "timestep_ms": scene.dt * 1e3, "config": scene_cfg}}
     results.write(args.out, out, figures={"tissue.png": plots.tissue(out)})
     k, c = out["k_summary_N_per_mm"], out["c_summary_Ns_per_mm"]
     stops = ", ".join(f"{out['stop_reason'].count(r)} {r}" for r in dict.fromkeys(out["stop_reason"]))

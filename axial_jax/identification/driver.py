@@ -186,14 +186,20 @@ _STEP_BY_STEP = weakref.WeakKeyDictionary()
 """{engine: the engine of its few-call programs} (:func:`_step_by_step`)."""
 
 
+def _variant(made: weakref.WeakKeyDictionary, engine, **fields):
+    """``engine`` with ``fields`` replaced and programs of its own, one such per engine in ``made`` (so each of its
+    programs traces once)."""
+    if engine not in made:
+        clone = copy.copy(engine)
+        vars(clone).update(fields, _compiled={})
+        made[engine] = clone
+    return made[engine]
+
+
 def _one_device(engine):
     """``engine`` with its batches on one device, not laid over several: its programs run on the device
     their inputs are on (one such engine per engine, so each program traces once for all devices)."""
-    if engine not in _ON_DEVICE:
-        clone = copy.copy(engine)
-        clone.mesh, clone._compiled = sharding.mesh(list(engine.mesh.devices.flat)[:1]), {}
-        _ON_DEVICE[engine] = clone
-    return _ON_DEVICE[engine]
+    return _variant(_ON_DEVICE, engine, mesh=sharding.mesh(list(engine.mesh.devices.flat)[:1]))
 
 
 def _here(fn):
@@ -219,13 +225,7 @@ def _step_by_step(engine):
     the fits and intervals). An unrolled scan saves an accelerator's launches on each call, but over a few calls
     less than its compile costs: more than a minute for a layered tissue's finish and intervals on an H200 at 16,
     against seconds at 1 (benchmarks/RESULTS.md)."""
-    if getattr(engine, "unroll", 1) == 1:
-        return engine
-    if engine not in _STEP_BY_STEP:
-        clone = copy.copy(engine)
-        clone.unroll, clone._compiled = 1, {}
-        _STEP_BY_STEP[engine] = clone
-    return _STEP_BY_STEP[engine]
+    return engine if getattr(engine, "unroll", 1) == 1 else _variant(_STEP_BY_STEP, engine, unroll=1)
 
 
 def _devices(engine) -> list:
