@@ -31,14 +31,14 @@ def from_contact(ref, contact):
 
 NOISES = {"white": dict(coloured_noise_N=0.0, white_noise_N=0.02),
           "coloured": dict(white_noise_N=0.002, band_hz=20.0),
-          "digitised": dict(digitise_mm=0.2),
+          "digitised": dict(digitise_mm=0.3),
           "quantised": dict(quantum_N=0.02, coloured_noise_N=0.003, white_noise_N=0.002)}
 
 
 @pytest.mark.parametrize("kind", NOISES)
 @pytest.mark.parametrize("window", [True, False], ids=["pre-contact", "no-pre-contact"])
 def test_noise_within_a_factor_1_5_of_the_truth(kind, window):
-    fields = dict(NOISES[kind], digitise_mm=0.1) if kind == "digitised" and not window else NOISES[kind]
+    fields = dict(NOISES[kind], digitise_mm=0.2) if kind == "digitised" and not window else NOISES[kind]
     for seed in SEEDS:
         ref, truth = generated(seed, **fields)
         if not window:
@@ -73,6 +73,19 @@ def test_the_insertion_speed_and_the_fit_step_it_allows():
     np.testing.assert_allclose(steps, [4e-3, 4e-3, 4e-3, 2e-3, 1e-3, 1e-3, 1e-3])  # ≤ 5 µm a step, ≤ 4 steps
     assert detected.timestep_s([at(1.0), at(5.0)], 1e-3) == 1e-3  # the fastest recording's
     assert detected.timestep_s([at(0.0)], 1e-3) == 1e-3
+
+
+def test_noise_interpolated_between_independent_points_is_read_on_points_that_far_apart():
+    """Noise linearly interpolated between independent values every 10 samples, over 2,000 samples of a curve and
+    no pre-contact window: the segments' quadratics follow it (0.56-0.72 of its std); every 8th sample does not."""
+    t = np.linspace(0.0, 5.0, 2000)
+    for seed in range(6):
+        knots = np.arange(0, len(t) + 10, 10)
+        noise = np.interp(np.arange(len(t)), knots, np.random.default_rng(seed).normal(0.0, 0.03, len(knots)))
+        ref = Reference(t, t, 2.0 * np.sin(t) + t**2 + noise)
+        assert not events.pre_contact(ref).any()
+        assert 0.75 <= events.noise_std(ref) / noise.std() <= 1.25, seed
+        assert events._segment_scatter(ref.force_N) / noise.std() < 0.75
 
 
 @pytest.mark.parametrize("layers", [2, 3])

@@ -65,6 +65,18 @@ MAX_SEGMENTS = 64
 SHORTEST_SEGMENT = 16
 """Samples of the shortest segment of the local quadratic fits."""
 
+CORRELATION_SEGMENT = 64
+"""Samples of the segments whose residuals' autocorrelation measures how far the noise is correlated."""
+
+STRIDE_PER_CORRELATION = 1.2
+"""The scatter takes every s-th sample, s the power of two at or above this many half-correlation lengths ..."""
+
+MIN_STRIDED = 128
+"""... keeping at least this many samples ..."""
+
+UNCORRELATED = 1.5
+"""... and every sample where that is at most this many (white noise's autocorrelation halves within one)."""
+
 
 @dataclass(frozen=True)
 class Rupture:
@@ -124,13 +136,14 @@ def _per_recording(fn):
 def noise_std(reference: Reference, channel: str = "force_N") -> float:
     """The per-sample noise standard deviation of a channel (``force_N`` or ``deformation_mm``).
 
-    The larger of the segments' scatter and, where the recording has a pre-contact window, that
-    window's robust detrended scatter: both underestimate noise correlated over longer than they
-    see (a window of a few digitised points, segments of few), neither overestimates it much.
+    The larger of the segments' scatter (of every s-th sample, where the noise is correlated over s: :func:`_scatter`)
+    and, where the recording has a pre-contact window, that window's robust detrended scatter: both underestimate
+    noise correlated over longer than they see (a window of a few digitised points, a recording of few), neither
+    overestimates it much.
     """
     values = np.asarray(getattr(reference, channel), float)
     window = pre_contact(reference)
-    sigma = _segment_scatter(values)
+    sigma = _scatter(values)
     if window.sum() >= MIN_WINDOW:
         t, v = reference.t_s[window], values[window]
         trend = np.polyval(np.polyfit(t - t[0], v, 1), t - t[0])
@@ -158,7 +171,7 @@ def contact_mm(reference: Reference) -> float:
     smooth = _running_mean(f, _bins(x, SMOOTH_MM))
     base = float(np.median(f[: max(3, len(f) // 50)]))
     rise = float(smooth.max()) - base
-    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _segment_scatter(reference.force_N))
+    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _scatter(reference.force_N))
              if smooth[p] - base > rise / 4]
     peak = drops[0] if drops else int(np.argmax(smooth))
     end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (smooth[peak] - base)))
@@ -220,6 +233,55 @@ def pre_contact(reference: Reference, contact: float = None) -> np.ndarray:
     return ahead <= (contact_mm(reference) if contact is None else contact) - PRE_CONTACT_MARGIN_MM
 
 
+def _scatter(values) -> float:
+    """The noise's scatter (:func:`_segment_scatter`) where it is correlated too: the segments' quadratics follow
+    noise correlated over many samples (an interpolated, filtered or digitised signal) and so read it low, but every
+    s-th sample of it, s about its correlation length (:func:`_half_correlation`), is nearly independent: the median
+    over four offsets of those samples' scatter."""
+    values = np.asarray(values, float)
+    wanted = STRIDE_PER_CORRELATION * _half_correlation(values)
+    stride = 1 if wanted <= UNCORRELATED else 2 ** math.ceil(math.log2(wanted))
+    while stride > 1 and len(values) // stride < MIN_STRIDED:
+        stride //= 2
+    if stride == 1:
+        return _segment_scatter(values)
+    offsets = sorted({int(o) for o in np.linspace(0, stride, 4, endpoint=False)})
+    return float(np.median([_segment_scatter(values[o::stride]) for o in offsets]))
+
+
+def _half_correlation(values) -> float:
+    """Samples over which the noise's autocorrelation falls to ½: of the residuals of quadratic fits over
+    :data:`CORRELATION_SEGMENT` samples (the median over segments), read at lags up to a quarter of that, and on every
+    fourth sample, then sixteenth, ... where the correlation reaches further (the segments kept short, so that the
+    signal's own curvature stays out of their residuals)."""
+    stride = 1
+    while True:
+        strided = values[::stride]
+        width = min(CORRELATION_SEGMENT, len(strided) // 8)
+        if width < SHORTEST_SEGMENT:
+            return float(stride)
+        residuals = _residuals(strided, width, MAX_SEGMENTS)
+        variance = float(np.median(np.mean(residuals**2, axis=1)))
+        if not variance > 0:
+            return 1.0
+        before = 1.0
+        for lag in range(1, width // 4):
+            rho = float(np.median(np.mean(residuals[:, lag:] * residuals[:, :-lag], axis=1))) / variance
+            if rho < 0.5:
+                return stride * (lag - 1 + (before - 0.5) / (before - rho))
+            before = rho
+        stride *= 4
+
+
+def _residuals(values, width, most) -> np.ndarray:
+    """(segments, width) residuals of quadratic fits over at most ``most`` segments of ``width`` values, evenly
+    spread."""
+    starts = np.linspace(0, len(values) - width, min(len(values) // width, most)).astype(int)
+    segments = values[starts[:, None] + np.arange(width)]
+    design = np.vander(np.linspace(-1.0, 1.0, width), 3)
+    return segments - segments @ np.linalg.pinv(design).T @ design.T
+
+
 def _segment_scatter(values) -> float:
     """The median robust scatter about quadratic fits over segments (at most :data:`MAX_SEGMENTS`, evenly
     spread), at the segment length
@@ -227,13 +289,9 @@ def _segment_scatter(values) -> float:
     long segments hold correlated noise, the median ignores those that hold a contact or a rupture."""
     best, width = 0.0, SHORTEST_SEGMENT
     while len(values) // width >= MIN_SEGMENTS or width == SHORTEST_SEGMENT:
-        count = len(values) // width
-        if count == 0:
+        if len(values) < width:
             break
-        starts = np.linspace(0, len(values) - width, min(count, MAX_SEGMENTS)).astype(int)
-        segments = values[starts[:, None] + np.arange(width)]
-        design = np.vander(np.linspace(-1.0, 1.0, width), 3)
-        residuals = segments - segments @ np.linalg.pinv(design).T @ design.T
+        residuals = _residuals(values, width, MAX_SEGMENTS)
         spread = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)), axis=1)
         best = max(best, float(MAD_TO_STD * np.median(spread) * np.sqrt(width / (width - 3))))
         width *= 2
