@@ -64,6 +64,23 @@ def positive_int(text):
     return value
 
 
+def positive_or(word: str, what: str, means=None):
+    """argparse type: ``word`` (read as ``means``) or a positive finite number, ``what`` naming it in the error."""
+
+    def parse(text):
+        if text == word:
+            return means
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not 0 < value < float("inf"):
+            raise argparse.ArgumentTypeError(f"expected {word} or {what}, got {text!r}")
+        return value
+
+    return parse
+
+
 def positive_finite(config, names, or_zero=False):
     """Raise InputError unless each named field of ``config`` is finite and > 0 (>= 0 ``or_zero``): the
     one check the configs' scales, levels and tolerances share."""

@@ -18,7 +18,6 @@ layers of their own stiffness, coloured noise, irregular sampling, quantisation,
     python benchmarks/real_tissue.py --seeds 0,1,2,3,4 --out results/real_tissue
 """
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -33,7 +32,7 @@ from axial_jax.engines import sharding
 from axial_jax.errors import InputError
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import RECORDING_OBJECTIVE, RECORDING_PRESLIDING_MM, IdentifyConfig
-from axial_jax.inputs import positive_int
+from axial_jax.inputs import positive_int, positive_or
 from axial_jax.model import parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pattern, pso
@@ -66,7 +65,8 @@ def parser():
 
 def add_presliding(p):
     """The ``--presliding`` flag of the fits on recordings."""
-    p.add_argument("--presliding", type=_presliding, default=RECORDING_PRESLIDING_MM, metavar="MM",
+    p.add_argument("--presliding", type=positive_or("scene", "a travel in mm > 0"), default=RECORDING_PRESLIDING_MM,
+                   metavar="MM",
                    help=f"LuGre's presliding travel Fs/σ0 fitted with, mm (default {RECORDING_PRESLIDING_MM}, the "
                         f"command line's on recordings; 'scene': the scene's σ0, 2.3 mm at its friction)")
 
@@ -78,19 +78,6 @@ def add_refine(p):
                    default=rounds, metavar="N",
                    help=f"rounds of the least-squares finish after the swarms (default {rounds}, the command line's on "
                         f"recordings; 0: none)")
-
-
-def _presliding(text):
-    """argparse type: a travel in mm > 0, or "scene" (None)."""
-    if text == "scene":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = 0.0
-    if not 0 < value < float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a travel in mm > 0 or 'scene', got {text!r}")
-    return value
 
 
 def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0):

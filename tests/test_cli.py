@@ -151,8 +151,8 @@ def test_bad_reference(tmp_path, capsys, case, message):
     (["--levy-beta", "0"], "levy_beta"),
     (["--scene", "/no/such/scene.xml"], "scene file not found"),
     (["--seed", "-1"], "seed"),
-    (["--timestep-ms", "0"], "--timestep-ms: must be auto or a positive number of ms"),
-    (["--timestep-ms", "fine"], "--timestep-ms: must be auto or a positive number of ms"),
+    (["--timestep-ms", "0"], "--timestep-ms: expected auto or a positive number of ms"),
+    (["--timestep-ms", "fine"], "--timestep-ms: expected auto or a positive number of ms"),
 ])
 def test_bad_flags(tmp_path, capsys, flags, message):
     _bad(tmp_path, capsys, ["identify", "--reference", _csv(tmp_path, GOOD_ROWS), *flags], message)

@@ -5,15 +5,13 @@ identifications runs against its own twin reference, drawn from the tissue prese
 (:mod:`axial_jax.control.trials`), and all N swarms are one batched job.
 """
 
-import argparse
 import dataclasses
 import glob
 import json
-import math
 import sys
 from pathlib import Path
 
-from axial_jax import progress
+from axial_jax import inputs, progress
 from axial_jax.cli import common, formats
 from axial_jax.control import tissue_study
 from axial_jax.control import trials as trials_lib
@@ -53,7 +51,8 @@ def register(p):
                         "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
                         "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
                         "capsule's; TOML [tissue] layers = \"auto\"")
-    p.add_argument("--timestep-ms", metavar="auto|MS", type=_timestep, default="auto",
+    p.add_argument("--timestep-ms", metavar="auto|MS", type=inputs.positive_or("auto", "a positive number of ms", "auto"),
+                   default="auto",
                    help="simulation step of the fit, ms: auto (default) is the scene's (1 ms bundled), coarsened "
                         "with --reference up to 4 times where the needle advances slowly (at most 0.005 mm a step: "
                         "4 ms at 1 mm/s); MS: that step")
@@ -131,19 +130,6 @@ def _add_swarm_arguments(p):
                         "on the squared force (N) and deformation (mm) errors, its fit and intervals there "
                         f"(default {pattern.PatternConfig().rounds} with --reference, off on the twin reference; "
                         "0: off; TOML [refine] sets any of its fields)")
-
-
-def _timestep(text):
-    """``--timestep-ms``: "auto" or a positive step in ms."""
-    if text == "auto":
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not 0 < value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be auto or a positive number of ms, got {text!r}")
-    return value
 
 
 def _stepped(args, scene, refs):
