@@ -51,8 +51,8 @@ def register(p):
                         "frees each layer's depth (mm) and rupture force (N) in narrow boxes around the drop and "
                         "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
                         "capsule's; TOML [tissue] layers = \"auto\"")
-    p.add_argument("--timestep-ms", metavar="auto|MS", type=inputs.positive_or("auto", "a positive number of ms", "auto"),
-                   default="auto",
+    p.add_argument("--timestep-ms", metavar="auto|MS", default="auto",
+                   type=inputs.positive_or("auto", "a positive number of ms", "auto"),
                    help="simulation step of the fit, ms: auto (default) is the scene's (1 ms bundled), coarsened "
                         "with --reference up to 4 times where the needle advances slowly (at most 0.005 mm a step: "
                         "4 ms at 1 mm/s); MS: that step")

@@ -143,7 +143,7 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
     """
     values = np.asarray(getattr(reference, channel), float)
     window = pre_contact(reference)
-    sigma = _scatter(values)
+    sigma = _channel_scatter(reference, channel)
     if window.sum() >= MIN_WINDOW:
         t, v = reference.t_s[window], values[window]
         trend = np.polyval(np.polyfit(t - t[0], v, 1), t - t[0])
@@ -171,7 +171,7 @@ def contact_mm(reference: Reference) -> float:
     smooth = _running_mean(f, _bins(x, SMOOTH_MM))
     base = float(np.median(f[: max(3, len(f) // 50)]))
     rise = float(smooth.max()) - base
-    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _scatter(reference.force_N))
+    drops = [p for p in _drops(x, smooth, DROP_NOISE_FACTOR * _channel_scatter(reference, "force_N"))
              if smooth[p] - base > rise / 4]
     peak = drops[0] if drops else int(np.argmax(smooth))
     end = int(np.argmax(f[: peak + 1] >= base + RISE_FRACTION * (smooth[peak] - base)))
@@ -231,6 +231,12 @@ def pre_contact(reference: Reference, contact: float = None) -> np.ndarray:
     :func:`contact_mm` unless given)."""
     ahead = np.maximum.accumulate(reference.x_mm)
     return ahead <= (contact_mm(reference) if contact is None else contact) - PRE_CONTACT_MARGIN_MM
+
+
+@_per_recording
+def _channel_scatter(reference: Reference, channel: str) -> float:
+    """:func:`_scatter` of a channel, once per recording: the noise and the contact's drop threshold both read it."""
+    return _scatter(getattr(reference, channel))
 
 
 def _scatter(values) -> float:

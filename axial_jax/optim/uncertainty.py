@@ -117,7 +117,8 @@ def t_quantile(dof: int, probability: float) -> float:
     log_density = math.lgamma((nu + 1) / 2) - math.lgamma(nu / 2) - 0.5 * math.log(nu * math.pi)
     lo, hi = 0.0, math.inf
     for _ in range(200):
-        excess = 0.5 * _incomplete_beta(nu / 2, 0.5, nu / (nu + t * t), t * t / (nu + t * t)) - tail  # the tail beyond t
+        beyond = 0.5 * _incomplete_beta(nu / 2, 0.5, nu / (nu + t * t), t * t / (nu + t * t))  # the tail beyond t
+        excess = beyond - tail
         if excess > 0:
             lo = t
         else:
