@@ -18,7 +18,7 @@ from pathlib import Path
 
 import generator
 from arguments import Parser, finish, markdown_table, run_script
-from real_tissue import FREE, _nearest
+from real_tissue import FREE, nearest
 
 from axial_jax.errors import InputError
 
@@ -71,7 +71,7 @@ def one(name, folder) -> dict:
     return {"variant": name, "samples": len(ref.t_s), "force_r2": r["fit"]["force_r2"],
             "rms_over_true_noise": r["fit"]["force_rms_N"] / truth["noise_std_N"],
             "noise_estimate_over_true": r["noise_std"]["force_N"] / truth["noise_std_N"],
-            "depth_errors_mm": _nearest(found, true),
+            "depth_errors_mm": nearest(found, true),
             "contact_error_mm": r["contact_detected_mm"] - truth["contact_mm"], "wall_s": wall}
 
 

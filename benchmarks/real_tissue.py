@@ -101,7 +101,7 @@ def _fit(result, row=0) -> dict:
     return {"force_r2": fit["force_r2"], "force_rms_N": fit["force_rms_N"]}
 
 
-def _nearest(found, true) -> list:
+def nearest(found, true) -> list:
     """Each true value's distance to the nearest found one (infinite where none was found)."""
     return [min((abs(f - t) for f in found), default=float("inf")) for t in true]
 
@@ -112,8 +112,8 @@ def whole(seed, scene, cfg, args) -> dict:
     result, wall = _identify([ref], scene, cfg, args, layers="auto")
     true_depths = [layer["depth_mm"] for layer in truth["layers"]]
     found = [layer["depth_mm"] for layer in result.context["layers_detected"]]
-    errors = _nearest(found, true_depths)
-    x_errors = _nearest([layer["x_mm"] for layer in result.context["layers_detected"]],
+    errors = nearest(found, true_depths)
+    x_errors = nearest([layer["x_mm"] for layer in result.context["layers_detected"]],
                         [layer["x_mm"] for layer in truth["layers"]])
     fit = _fit(result)
     return {"seed": seed, **fit, "rms_over_true_noise": fit["force_rms_N"] / truth["noise_std_N"],

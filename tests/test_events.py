@@ -65,7 +65,7 @@ def test_the_insertion_speed_and_the_fit_step_it_allows():
         ins = generator.draw(seed, 2)
         ref, _ = generator.record(ins, seed)
         speeds.append(events.speed_mm_s(ref) / ins.velocity_mm_s)
-    np.testing.assert_allclose(speeds, 1.0, atol=0.02)
+    np.testing.assert_allclose(speeds, 1.0, atol=2e-3)
     t = np.linspace(0.0, 10.0, 2001)
     at = lambda v: Reference(t, v * t, np.zeros_like(t))
     assert events.speed_mm_s(Reference(t, np.full_like(t, 3.0), t)) == 0.0

@@ -54,7 +54,8 @@ def test_unknown_or_broken_scene_is_an_input_error(tmp_path):
 
 def test_a_scene_stepped_coarser_draws_a_slow_insertion_as_its_own_step_does(scene, scene_config, reduced):
     """with_timestep: the copy steps at its dt (its tuned model too), the scene keeps its own; a 1 mm/s puncture through
-    the capsule at 4 ms is the 1 ms one at the shared instants, to a few mN (its rupture a step off at most)."""
+    the capsule at 4 ms is the 1 ms one at the shared instants, to a few µN at the median and 2 mN at the 99th
+    percentile (its rupture a step off at most)."""
     from axial_jax.data.reference import Reference
     from axial_jax.engines.reduced import ReducedEngine
     from axial_jax.model import interaction
@@ -73,4 +74,5 @@ def test_a_scene_stepped_coarser_draws_a_slow_insertion_as_its_own_step_does(sce
     assert fine.ruptured[0].any() and step.ruptured[0].any()
     assert abs(fine.x_mm[0][np.argmax(fine.ruptured[0])] - step.x_mm[0][np.argmax(step.ruptured[0])]) <= 0.0041
     gap = np.abs(fine.force_N[0][::4][: step.force_N.shape[1]] - step.force_N[0])
-    assert np.median(gap) < 2e-3 and np.mean(gap < 0.01) > 0.99, (np.median(gap), np.mean(gap < 0.01))
+    assert np.median(gap) < 2e-5 and np.percentile(gap, 99) < 2e-3 and np.mean(gap < 0.01) > 0.999, (
+        np.median(gap), np.percentile(gap, 99), np.mean(gap < 0.01))
