@@ -75,7 +75,7 @@ def test_the_protocols_state_what_callers_use():
     assert _members(rollout.TraceableEngine) == USED_TRACEABLE
 
 
-@pytest.mark.parametrize("name", ENGINES)
+@pytest.mark.parametrize("name", [pytest.param("mjx", marks=pytest.mark.slow), "reduced", "native"])
 def test_every_engine_has_what_its_protocol_states(name, engines, recording, scene, scene_config):
     e = engines[name]
     traceable = name != "native"

@@ -140,13 +140,15 @@ def test_rows_per_call_one_on_a_cpu_all_on_an_accelerator():
     assert diagnostics.rows_per_call(on("gpu"), 80) == 80
 
 
-def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine):
+def test_noisy_twin_recovers_the_truth_within_5_percent(scene, scene_config, engine, reduced):
+    """The MJX twin's noisy recordings, searched on the reduced engine (MJX's step, exact; the noise-free test
+    searches on MJX itself)."""
     ref = _reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=1)
-    result = identification.identify(ref, scene, scene_config, CONFIG, engine=engine, progress=False)
+    result = identification.identify(ref, scene, scene_config, CONFIG, engine=reduced, progress=False)
     k_err, c_err = _errors(result)
     assert k_err < 0.05 and c_err < 0.05
     again = identification.identify(_reference(scene, scene_config, engine, noise_N=0.02, noise_mm=0.01, seed=2),
-                                    scene, scene_config, CONFIG, engine=engine, progress=False)
+                                    scene, scene_config, CONFIG, engine=reduced, progress=False)
     assert again.compile_s == 0.0  # another recording of the same shape reuses the compiled step
 
 

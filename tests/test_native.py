@@ -27,7 +27,7 @@ def setup(scene, scene_config):
     return base, params, signals
 
 
-@pytest.mark.parametrize("prescribed", [False, True])
+@pytest.mark.parametrize("prescribed", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_traces_match_mjx_within_float32(engine, native, setup, prescribed):
     _, params, signals = setup
     a = engine.traces(params, signals, prescribed=prescribed)

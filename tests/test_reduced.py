@@ -101,6 +101,7 @@ def test_the_scan_is_unrolled_by_default_on_an_accelerator_alone(reduced, scene,
     assert ServoEngine(scene, scene_config.drive).unroll == 1  # unrolled, a GPU's depth punctures failed
 
 
+@pytest.mark.slow
 def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
     with jax.enable_x64():
         mjx64, reduced64 = MjxEngine(scene, scene_config.drive), ReducedEngine(scene, scene_config.drive)
@@ -116,6 +117,7 @@ def test_float64_agrees_with_mjx_to_round_off(scene, scene_config, recorded):
                                    mjx64.fitness(params, signals, objective), rtol=1e-12)  # measured 3e-14
 
 
+@pytest.mark.slow
 def test_forward_derivative_in_k_matches_mjx(engine, reduced, scene_config, recorded):
     base = interaction.make_params(scene_config.tissue, scene_config.friction)
     params = interaction.broadcast(base, 2)._replace(k=jnp.array([1800.0, 2600.0]), c=jnp.array([600.0, 1200.0]))

@@ -78,6 +78,7 @@ def test_float32_rollout_agrees_with_float64(scene, scene_config, servo):
     assert np.abs(tr32.deformation_mm - tr64.deformation_mm).max() < 1e-4 * np.abs(tr64.deformation_mm).max()
 
 
+@pytest.mark.slow
 def test_fitness_memory_does_not_grow_with_rollout_length(engine, scene, scene_config):
     """The objective accumulates in the scan: temporary memory is O(batch), not O(batch × steps)."""
     params = interaction.broadcast(interaction.make_params(scene_config.tissue, scene_config.friction), 8)
@@ -170,6 +171,7 @@ def test_constant_solves_equal_mjx_for_one_step(engine, scene):
     np.testing.assert_array_equal(ours.time, theirs.time)
 
 
+@pytest.mark.slow
 def test_constant_solves_fall_back_where_a_varying_damping_is_coupled(replay, generic, scene, scene_config,
                                                                       monkeypatch):
     """Where a dof whose damping varies is coupled to another in the inertia (two slides in one

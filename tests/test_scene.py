@@ -1,5 +1,6 @@
 """The bundled virtual prototype loads in MuJoCo and MJX with the parts the paper names."""
 
+import jax
 import mujoco
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ def test_bundled_scene_loads_in_mujoco_and_mjx(scene):
     d = mujoco.MjData(m)
     mujoco.mj_step(m, d)
     mx = mjx.put_model(m)
-    dx = mjx.step(mx, mjx.make_data(mx))
+    dx = jax.jit(mjx.step)(mx, mjx.make_data(mx))
     assert np.all(np.isfinite(np.asarray(dx.qpos)))
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
     assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT

@@ -52,6 +52,7 @@ def test_servo_traces_match_mjx(engine, servo, scene, scene_config):
                                    err_msg=channel)
 
 
+@pytest.mark.slow
 def test_float64_compensated_punctures_agree_with_mjx_to_round_off(scene, scene_config):
     """The controller's thresholds turn float32 rounding into a step earlier or later (MJX's own float32
     and float64 runs differ as much); in float64 both engines are the same loop to round-off."""
