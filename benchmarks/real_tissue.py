@@ -30,6 +30,7 @@ from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.engines import sharding
 from axial_jax.errors import InputError
+from axial_jax.identification import detected
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import RECORDING_OBJECTIVE, RECORDING_PRESLIDING_MM, IdentifyConfig
 from axial_jax.inputs import positive_int, positive_or
@@ -82,7 +83,9 @@ def add_refine(p):
 
 def _identify(refs, scene, cfg, args, layers=None, joint=False, fit=FREE, seed=0):
     """(result, wall s) of one fit as the command line makes it on recordings (:meth:`IdentifyConfig.recording`:
-    the start read from the recordings, several swarms, restarts), its swarms from ``seed``."""
+    the start read from the recordings, several swarms, restarts; a slow insertion in coarser steps, as
+    ``--timestep-ms auto``), its swarms from ``seed``."""
+    scene = scene.with_timestep(detected.timestep_s(refs, scene.dt))
     config = IdentifyConfig.recording(
         pso=pso.PSOConfig(n_particles=args.particles, max_iterations=args.iterations, fit_target=0.0,
                           stall_iterations=15),

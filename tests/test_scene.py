@@ -64,6 +64,7 @@ def test_a_scene_stepped_coarser_draws_a_slow_insertion_as_its_own_step_does(sce
     coarse = scene.with_timestep(4e-3)
     assert coarse.dt == coarse.model.opt.timestep == coarse.tuned_model(scene_config.drive).opt.timestep == 4e-3
     assert scene.dt == scene.model.opt.timestep == scene.tuned_model(scene_config.drive).opt.timestep == 1e-3
+    assert scene.with_timestep(scene.dt) is scene
     for bad in (0.0, -1e-3, float("nan"), "1"):
         with pytest.raises(InputError, match="timestep must be a positive number"):
             scene.with_timestep(bad)

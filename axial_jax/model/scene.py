@@ -198,9 +198,12 @@ class Scene:
 
     def with_timestep(self, dt: float) -> "Scene":
         """This scene stepped every ``dt`` s instead of its file's timestep: a slow recording's fit needs fewer
-        steps for the same travel per step (:func:`axial_jax.identification.detected.timestep_s`)."""
+        steps for the same travel per step (:func:`axial_jax.identification.detected.timestep_s`); at its own
+        timestep, this scene itself."""
         if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not 0 < dt < math.inf:
             raise InputError(f"the timestep must be a positive number of seconds, got {dt!r}")
+        if dt == self.dt:
+            return self
         scene = copy.copy(self)
         scene.model = copy.deepcopy(self.model)
         scene.model.opt.timestep = scene.dt = float(dt)
