@@ -69,8 +69,8 @@ def test_the_insertion_speed_and_the_fit_step_it_allows():
     t = np.linspace(0.0, 10.0, 2001)
     at = lambda v: Reference(t, v * t, np.zeros_like(t))
     assert events.speed_mm_s(Reference(t, np.full_like(t, 3.0), t)) == 0.0
-    steps = [detected.timestep_s([at(v)], 1e-3) for v in (0.5, 1.0, 1.25, 2.0, 2.6, 5.0, 12.3)]
-    np.testing.assert_allclose(steps, [4e-3, 4e-3, 4e-3, 2e-3, 1e-3, 1e-3, 1e-3])  # ≤ 5 µm a step, ≤ 4 steps
+    steps = [detected.timestep_s([at(v)], 1e-3) for v in (0.5, 1.0, 2.0, 2.6, 4.0, 5.0, 12.3)]
+    np.testing.assert_allclose(steps, [4e-3, 4e-3, 4e-3, 3e-3, 2e-3, 1e-3, 1e-3])  # ≤ 8 µm a step, ≤ 4 steps
     assert detected.timestep_s([at(1.0), at(5.0)], 1e-3) == 1e-3  # the fastest recording's
     assert detected.timestep_s([at(0.0)], 1e-3) == 1e-3
 

@@ -54,8 +54,8 @@ def register(p):
     p.add_argument("--timestep-ms", metavar="auto|MS", default="auto",
                    type=inputs.positive_or("auto", "a positive number of ms", "auto"),
                    help="simulation step of the fit, ms: auto (default) is the scene's (1 ms bundled), coarsened "
-                        "with --reference up to 4 times where the needle advances slowly (at most 0.005 mm a step: "
-                        "4 ms at 1 mm/s); MS: that step")
+                        "with --reference up to 4 times where the needle advances slowly (at most 0.008 mm a step: "
+                        "4 ms at 2 mm/s or slower, 2 ms at 4 mm/s); MS: that step")
     p.add_argument("--tissue", choices=tuple(trials_lib.PRESETS), default=None,
                    help="identify against N references drawn from this tissue preset (paper Fig. 14) "
                         "instead of one reference")

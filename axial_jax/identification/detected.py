@@ -30,9 +30,10 @@ from axial_jax.model import parameters as params_lib
 from axial_jax.model.scene import Config
 from axial_jax.model.tissue import Layer
 
-TRAVEL_PER_STEP_MM = 0.005
-"""A recording's fit steps at most this far along the needle's travel (:func:`timestep_s`): 1 mm/s at 4 ms fits as
-at the scene's 1 ms (benchmarks/RESULTS.md), which the generator's 2–8 mm/s insertions already step 2–8 µm."""
+TRAVEL_PER_STEP_MM = 0.008
+"""A recording's fit steps at most this far along the needle's travel (:func:`timestep_s`): an 8 mm/s insertion's
+step at the scene's 1 ms, whose fits are as close to the noise as slower ones'; 1 mm/s at 4 ms fits as at 1 ms, and
+2–4 mm/s at 2–3 ms as at 1 ms (benchmarks/RESULTS.md)."""
 
 MAX_STEP_FACTOR = 4
 """… and at most this many of the scene's own timesteps at once."""
