@@ -43,6 +43,7 @@ _API = {
     "axial_jax.engines.twin": ("simulate",),
     "axial_jax.errors": ("InputError",),
     "axial_jax.identification.config": ("Bounds", "IdentifyConfig"),
+    "axial_jax.identification.detected": ("timestep_s",),
     "axial_jax.identification.driver": ("compile_ahead", "identify", "identify_recording"),
     "axial_jax.identification.result": ("Result",),
     "axial_jax.model.drive": ("Drive", "Protocol"),

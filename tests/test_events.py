@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import axial_jax
 from axial_jax.data import events
 from axial_jax.data.reference import Reference
 from axial_jax.identification import detected
@@ -73,6 +74,7 @@ def test_the_insertion_speed_and_the_fit_step_it_allows():
     np.testing.assert_allclose(steps, [4e-3, 4e-3, 4e-3, 3e-3, 2e-3, 1e-3, 1e-3])  # ≤ 8 µm a step, ≤ 4 steps
     assert detected.timestep_s([at(1.0), at(5.0)], 1e-3) == 1e-3  # the fastest recording's
     assert detected.timestep_s([at(0.0)], 1e-3) == 1e-3
+    assert axial_jax.timestep_s is detected.timestep_s  # public, as the README's "From Python" uses it
 
 
 def test_noise_interpolated_between_independent_points_is_read_on_points_that_far_apart():
