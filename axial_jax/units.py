@@ -19,6 +19,9 @@ MM_PER_UM = 1e-3
 S_PER_MS = 1e-3
 """Seconds per millisecond (a recording's time column in ms)."""
 
+N_PER_MN = 1e-3
+"""Newtons per millinewton (a recording's force column in mN)."""
+
 
 def mm_to_m(x):
     """Millimetres (or mm/s) to metres (or m/s): ``x * 1e-3``."""

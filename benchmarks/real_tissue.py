@@ -104,6 +104,11 @@ def _fit(result, row=0) -> dict:
     return {"force_r2": fit["force_r2"], "force_rms_N": fit["force_rms_N"]}
 
 
+def fitted_contact_error(result, truth) -> float:
+    """The fitted contact's error against the truth, signed (mm): where the twin's law draws the rise from."""
+    return float(result.row_best(0)[result.names.index("contact_mm")]) - truth["contact_mm"]
+
+
 def nearest(found, true) -> list:
     """Each true value's distance to the nearest found one (infinite where none was found)."""
     return [min((abs(f - t) for f in found), default=float("inf")) for t in true]
@@ -123,7 +128,8 @@ def whole(seed, scene, cfg, args) -> dict:
             "noise_estimate_over_true": events.noise_std(ref) / truth["noise_std_N"],
             "true_depths_mm": true_depths, "detected_depths_mm": found, "depth_errors_mm": errors,
             "x_errors_mm": x_errors,
-            "contact_error_mm": abs(result.context["contact_detected_mm"] - truth["contact_mm"]), "wall_s": wall,
+            "contact_error_mm": abs(result.context["contact_detected_mm"] - truth["contact_mm"]),
+            "fitted_contact_error_mm": fitted_contact_error(result, truth), "wall_s": wall,
             "stop_reasons": result.stop_counts(), "agreement": result.agreement(0), "warnings": result.warnings}
 
 
@@ -166,7 +172,8 @@ def summary_table(out) -> str:
         lines.append(f"whole seed {row['seed']}: R² {row['force_r2']:.4f}, RMS/noise {row['rms_over_true_noise']:.2f}, "
                      f"depth errors {', '.join(f'{e:.2f}' for e in row['depth_errors_mm'])} mm (x: "
                      f"{', '.join(f'{e:.2f}' for e in row['x_errors_mm'])} mm), noise estimate "
-                     f"×{row['noise_estimate_over_true']:.2f}, {row['wall_s']:.1f} s")
+                     f"×{row['noise_estimate_over_true']:.2f}, fitted contact {row['fitted_contact_error_mm']:+.2f} mm, "
+                     f"{row['wall_s']:.1f} s")
     for row in out.get("before", []):
         lines.append(f"before seed {row['seed']}: R² {row['force_r2']:.4f}, {row['wall_s']:.1f} s")
     for row in out.get("joint", []):

@@ -104,6 +104,18 @@ def test_time_in_ms_and_negative_force_sign(tmp_path):
     np.testing.assert_array_equal(got.force_N, [0.1, 0.4, 0.9])
 
 
+def test_positions_that_count_down_and_a_force_in_millinewtons(tmp_path):
+    """The feed axis's sign turns x, the target and the deformation alike; the force's unit scales it to N."""
+    path = write(tmp_path, "t_s,x_mm,force_N,deformation_mm,target_mm\n0,0,100,0,-30\n1,-5,400,-0.5,-30.5\n")
+    got = read(path, Format(x_sign=-1, force_unit="mN", force_sign=-1))
+    np.testing.assert_array_equal(got.x_mm, [0, 5])
+    np.testing.assert_array_equal(got.deformation_mm, [0, 0.5])
+    np.testing.assert_array_equal(got.target_mm, [30, 30.5])
+    np.testing.assert_allclose(got.force_N, [-0.1, -0.4])
+    backwards = read(write(tmp_path, "x_mm,force_N\n-2,0\n-5,0.2\n", "v.csv"), Format(velocity_mm_s=3.0, x_sign=-1))
+    np.testing.assert_allclose(backwards.t_s, [0, 1])
+
+
 def test_force_against_displacement_with_velocity(tmp_path):
     path = write(tmp_path, "x_mm,force_N\n2,0\n5,0.2\n11,1.4\n")
     got = read(path, Format(velocity_mm_s=3.0))
@@ -196,6 +208,9 @@ def test_sample_rates_100_hz_to_10_khz(tmp_path, rate_hz):
     ({"delimiter": "|"}, "delimiter must be one of"),
     ({"force_sign": 2}, "force_sign must be 1 or -1"),
     ({"force_sign": True}, "force_sign must be 1 or -1"),
+    ({"x_sign": 0}, "x_sign must be 1 or -1"),
+    ({"x_sign": False}, "x_sign must be 1 or -1"),
+    ({"force_unit": "kN"}, "force_unit must be one of"),
     ({"velocity_mm_s": 0.0}, "velocity must be a positive"),
     ({"velocity_mm_s": float("nan")}, "velocity must be a positive"),
     ({"velocity_mm_s": 3.0, "columns": {"t_s": "time"}}, "ambiguous"),
@@ -322,7 +337,16 @@ def test_repeated_timestamps_read_at_their_distinct_rate():
 
 def test_huge_force_refused():
     ref = puncture()
-    refuses(shifted(ref, force_N=ref.force_N * 1e3), f"{MAX_FORCE_N:g} N", "--force-sign")
+    refuses(shifted(ref, force_N=ref.force_N * 1e3), f"{MAX_FORCE_N:g} N", "--force-unit mN")
+    refuses(shifted(ref, force_N=ref.force_N * 1e9), f"{MAX_FORCE_N:g} N", "check its unit")
+
+
+def test_an_insertion_toward_negative_x_suggests_the_sign_flag():
+    ref = puncture()
+    refuses(shifted(ref, x_mm=-ref.x_mm), "below its start", "--x-sign -1")
+    refuses(shifted(ref, x_mm=5.0 - ref.x_mm), "below its start", "--x-sign -1")
+    retracted = np.concatenate([ref.x_mm[: ref.x_mm.size // 2], ref.x_mm[ref.x_mm.size // 2 - 1:: -1]])
+    assert check_plausible(shifted(ref, x_mm=retracted)) == []  # in and back out: it advanced first
 
 
 def test_negative_force_suggests_the_sign_flag():
@@ -364,9 +388,11 @@ def parser(velocity=False):
 
 def test_flags_make_a_format():
     args = parser().parse_args(["--columns", "t_s=time, x_mm=2,force_N=fz", "--x-unit", "m",
-                                "--time-unit", "ms", "--force-sign", "-1", "--delimiter", "tab"])
+                                "--time-unit", "ms", "--force-sign", "-1", "--delimiter", "tab", "--x-sign", "-1",
+                                "--force-unit", "mN"])
     assert formats.from_args(args) == Format(columns={"t_s": "time", "x_mm": 2, "force_N": "fz"}, x_unit="m",
-                                             time_unit="ms", force_sign=-1, delimiter="\t")
+                                             time_unit="ms", force_sign=-1, delimiter="\t", x_sign=-1,
+                                             force_unit="mN")
     assert formats.from_args(parser().parse_args([])) == Format()
     assert formats.from_args(parser().parse_args(["--no-header"])).header is False
 

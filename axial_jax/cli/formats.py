@@ -21,6 +21,11 @@ def add_arguments(parser):
                    help="unit of the needle (and target) displacement columns, mm, m or um (default mm)")
     g.add_argument("--time-unit", choices=("s", "ms"), default=None,
                    help="unit of the time column, s or ms (default s)")
+    g.add_argument("--x-sign", type=int, choices=(1, -1), default=None,
+                   help="multiplies the positions along the feed axis (x, target and deformation, in the units "
+                        "above): -1 for a rig whose positions count down as the needle advances (default 1)")
+    g.add_argument("--force-unit", choices=("N", "mN"), default=None,
+                   help="unit of the force column, N or mN (default N)")
     g.add_argument("--force-sign", type=int, choices=(1, -1), default=None,
                    help="multiplies the force column, in N: -1 for a sensor whose compression reads "
                         "negative (default 1)")
@@ -36,12 +41,14 @@ def add_arguments(parser):
 def given(args) -> bool:
     """Whether any recording format flag was given."""
     return bool(args.columns or args.no_header or getattr(args, "sort_x", False)) or any(
-        getattr(args, n) is not None for n in ("x_unit", "time_unit", "force_sign", "delimiter"))
+        getattr(args, n) is not None for n in ("x_unit", "x_sign", "time_unit", "force_unit", "force_sign",
+                                              "delimiter"))
 
 
 def from_args(args) -> Format:
     """The Format the flags describe; with ``args.velocity`` (mm/s, when the command has it) for time."""
-    given = {"x_unit": args.x_unit, "time_unit": args.time_unit, "force_sign": args.force_sign,
+    given = {"x_unit": args.x_unit, "x_sign": args.x_sign, "time_unit": args.time_unit,
+             "force_unit": args.force_unit, "force_sign": args.force_sign,
              "delimiter": DELIMITER_FLAGS.get(args.delimiter),
              "velocity_mm_s": getattr(args, "velocity", None)}
     return Format(columns=parse_columns(args.columns), header=False if args.no_header else "auto",

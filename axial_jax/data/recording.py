@@ -31,6 +31,9 @@ LENGTH_UNITS = {"mm": 1.0, "m": units.MM_PER_M, "um": units.MM_PER_UM}
 TIME_UNITS = {"s": 1.0, "ms": units.S_PER_MS}
 """Seconds per unit of the time column."""
 
+FORCE_UNITS = {"N": 1.0, "mN": units.N_PER_MN}
+"""Newtons per unit of the force column."""
+
 DELIMITERS = {",": ",", ";": ";", "\t": "\t", "whitespace": None}
 """Field separators (``whitespace``: any run of spaces or tabs); ``auto`` picks one from the first row."""
 
@@ -69,8 +72,10 @@ class Format:
     ``columns`` maps our names (:data:`NAMES`) to the file's column names, or to 0-based indices;
     names it leaves out are taken from a header column of the same name, or in a header-less file
     from the first columns: t_s, x_mm, force_N (x_mm, force_N with ``velocity_mm_s``).
-    ``x_unit`` applies to x_mm and target_mm; ``force_sign`` multiplies the force (-1 for sensors
-    whose compression reads negative); ``velocity_mm_s`` gives t = (x - x[0]) / v for a
+    ``x_unit`` applies to x_mm and target_mm; ``x_sign`` multiplies the three positions along the feed
+    axis, x_mm, target_mm and deformation_mm (-1 for a rig whose positions count down as the needle
+    advances); ``force_sign`` multiplies the force (-1 for sensors whose compression reads negative),
+    ``force_unit`` gives its unit; ``velocity_mm_s`` gives t = (x - x[0]) / v for a
     force-displacement file of a constant-speed insertion, and ``sort_x`` with it reads the samples in
     order of x (a curve digitised from a figure, its points in any order; points of one x, as a vertical
     drop traced, keep the file's order).
@@ -81,6 +86,8 @@ class Format:
     x_unit: str = "mm"
     deformation_unit: str = "mm"
     time_unit: str = "s"
+    force_unit: str = "N"
+    x_sign: int = 1
     force_sign: int = 1
     velocity_mm_s: Optional[float] = None
     delimiter: str = ","
@@ -106,12 +113,14 @@ class Format:
         if self.header is False and any(isinstance(c, str) for c in columns.values()):
             raise InputError("a header-less file's columns must be 0-based indices, not names")
         for name, known in (("x_unit", LENGTH_UNITS), ("deformation_unit", LENGTH_UNITS),
-                            ("time_unit", TIME_UNITS), ("delimiter", dict(DELIMITERS, auto=None))):
+                            ("time_unit", TIME_UNITS), ("force_unit", FORCE_UNITS),
+                            ("delimiter", dict(DELIMITERS, auto=None))):
             if getattr(self, name) not in known:
                 choices = ", ".join(map(repr, known))
                 raise InputError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-        if self.force_sign not in (1, -1) or isinstance(self.force_sign, bool):
-            raise InputError(f"force_sign must be 1 or -1, got {self.force_sign!r}")
+        for name in ("x_sign", "force_sign"):
+            if getattr(self, name) not in (1, -1) or isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be 1 or -1, got {getattr(self, name)!r}")
         v = self.velocity_mm_s
         if v is not None:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -184,8 +193,9 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
         notes.append(f"recording sampled at {rate:.6g} Hz, outside {MIN_RATE_HZ:g} Hz to {MAX_RATE_HZ:g} Hz")
     peak = float(np.max(np.abs(force)))
     if peak > MAX_FORCE_N:
-        raise InputError(f"recording force reaches {peak:.6g} N, beyond {MAX_FORCE_N:g} N for this rig: "
-                         f"the force column must be in N (not mN or raw counts), check it and --force-sign")
+        hint = ("give --force-unit mN if it is in millinewtons (raw counts need converting to N)"
+                if peak * FORCE_UNITS["mN"] <= MAX_FORCE_N else "the force column must be in N or mN, check its unit")
+        raise InputError(f"recording force reaches {peak:.6g} N, beyond {MAX_FORCE_N:g} N for this rig: {hint}")
     start, noise = float(np.median(force[:START_SAMPLES])), noise_std(reference)
     floor = RISE_NOISE_FACTOR * noise
     if force.max() <= 0 or force.max() - start <= floor:
@@ -193,6 +203,10 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
                f"its peak is {force.max() - start:.3g} N above its start, noise {noise:.3g} N")
         hint = ", give --force-sign -1 if compression reads negative" if start - force.min() > floor else ""
         raise InputError(f"recording force never rises: {why}{hint}")
+    ahead, back = float(x.max() - x[0]), float(x[0] - x.min())
+    if back > ahead and back >= MIN_SPAN_MM:
+        raise InputError(f"recording x_mm runs {back:.6g} mm below its start and {ahead:.6g} mm above it: the twin's "
+                         f"needle advances toward +x; give --x-sign -1 if the rig's positions count down as it advances")
     lo, hi = feed_range_mm
     feed, moved = hi - lo, float(x.max() - x.min())
     if moved > feed:
@@ -322,10 +336,10 @@ def _not_utf8(path):
 def _converted(path, fmt, columns, where):
     """Our signals in mm·s·N from the file's columns in its units."""
     scale = lambda a, factor: a if factor == 1 else a * factor
-    out = {"x_mm": scale(columns["x_mm"], LENGTH_UNITS[fmt.x_unit]),
-           "force_N": scale(columns["force_N"], fmt.force_sign)}
-    for name, factor in (("target_mm", LENGTH_UNITS[fmt.x_unit]), ("theta_deg", 1),
-                         ("deformation_mm", LENGTH_UNITS[fmt.deformation_unit])):
+    out = {"x_mm": scale(columns["x_mm"], fmt.x_sign * LENGTH_UNITS[fmt.x_unit]),
+           "force_N": scale(columns["force_N"], fmt.force_sign * FORCE_UNITS[fmt.force_unit])}
+    for name, factor in (("target_mm", fmt.x_sign * LENGTH_UNITS[fmt.x_unit]), ("theta_deg", 1),
+                         ("deformation_mm", fmt.x_sign * LENGTH_UNITS[fmt.deformation_unit])):
         if name in columns:
             out[name] = scale(columns[name], factor)
     if fmt.velocity_mm_s is None:
