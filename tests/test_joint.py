@@ -216,3 +216,25 @@ def test_the_finish_anchors_a_joint_fits_shared_contact_shift_to_the_recordings_
     assert "contact_shift_mm" not in free.refine and "the contacts moved" not in free.summary()
     with pytest.raises(InputError, match="anchor_contacts must be true or false"):
         IdentifyConfig(anchor_contacts="yes")
+
+
+def test_a_contact_fitted_far_from_the_recordings_onset_is_said(scene, scene_config, reduced, recordings):
+    """A contact held 1.5-2 mm past the detected onset gets one line naming both and another tip law; one boxed
+    around the onset gets none."""
+    config = dataclasses.replace(JOINT, pso=pso.PSOConfig(n_particles=12, max_iterations=4, fit_target=0.0),
+                                 repeats=1, detect=True, joint=False, diagnostics=False)
+    onset = RIGS[0]["contact_mm"]
+    said = lambda result: [w for w in result.warnings if w.startswith("contact_mm is fitted")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        late = identification.identify(recordings[0], scene, scene_config,
+                                       dataclasses.replace(config, bounds=dict(contact_mm=(onset + 1.5, onset + 2.0))),
+                                       engine=reduced, progress=False)
+        near = identification.identify(recordings[0], scene, scene_config,
+                                       dataclasses.replace(config, bounds=dict(contact_mm=(onset - 0.3, onset + 0.3))),
+                                       engine=reduced, progress=False)
+    detected = late.context["contact_detected_mm"]
+    assert abs(detected - onset) < 0.3
+    (line,) = said(late)
+    assert f"from the force's onset at {detected:.2f} mm" in line and "--set tip_law=quadratic" in line
+    assert said(near) == []

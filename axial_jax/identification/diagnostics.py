@@ -39,6 +39,12 @@ MISFIT = 2.0
 above 1 % of the force's range) means the twin does not explain the recording."""
 
 
+CONTACT_DEPARTURE_MM = 1.0
+"""A fitted contact this far from the recording's detected onset, mm, is said: the tip law then draws the
+capsule's rise from another place than the recording shows (on the benchmark's insertions the onset is within
+0.3 mm of the truth on most, and within 0.7 mm on flat-starting capsules)."""
+
+
 def noise_floor(reference: Reference, objective: Objective, signals: Signals) -> float:
     """The expected fitness at the truth: what the recording's own sensor noise alone contributes.
 
@@ -270,6 +276,31 @@ def misfit_notes(result, objective: Objective = None) -> list:
     remedy = f"free more parameters ({', '.join(untried)}) or check the model" if untried else "check the model"
     return [f"the twin does not explain {len(missed)} of {len(result.fits)} recording(s): {'; '.join(missed[0])}; "
             f"{remedy}"]
+
+
+def contact_notes(result) -> list:
+    """One line per recording whose fitted contact lies more than :data:`CONTACT_DEPARTURE_MM` from its detected
+    onset (``contact_detected_mm``): its rise is drawn from there, so the contact and the layers' depths below the
+    surface are the law's, not the recording's."""
+    detected = (result.context or {}).get("contact_detected_mm")
+    if detected is None:
+        return []
+    detected, estimate = np.atleast_1d(np.asarray(detected, float)), result.row_best(0)
+    names = ["contact_mm"] if detected.size == 1 else [params_lib.recording_name("contact_mm", r)
+                                                        for r in range(detected.size)]
+    law = result.context["scene"]["config"].tissue.tip_law
+    other = "quadratic" if law != "quadratic" else "exponential"
+    notes = []
+    for name, onset in zip(names, detected):
+        if name not in result.names:
+            continue
+        fitted = float(estimate[result.names.index(name)])
+        if abs(fitted - onset) > CONTACT_DEPARTURE_MM:
+            notes.append(f"{name} is fitted at x = {fitted:.2f} mm, {fitted - onset:+.2f} mm from the force's onset "
+                         f"at {onset:.2f} mm: the {law} tip law draws the capsule's rise from there, and the layers' "
+                         f"depths below the surface with it; --set tip_law={other} may draw it from the onset "
+                         "(compare their fit.aic)")
+    return notes
 
 
 def identifiability_notes(result) -> list:

@@ -52,6 +52,7 @@ from axial_jax.identification import joint as joint_lib
 from axial_jax.identification.config import Bounds, IdentifyConfig
 from axial_jax.identification.diagnostics import (
     compile_ahead as diagnostics_ahead,
+    contact_notes,
     diagnose,
     early_stop_notes,
     identifiability_notes,
@@ -487,6 +488,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
         unsupported=unsupported,
         context=_context(replace(config, objective=objective), engine, scene, scene_config, refs, found),
     )
+    notes += contact_notes(result)
     if isinstance(engine, rollout.TraceableEngine) and config.diagnostics:
         _diagnosed(result, problem, progress)
     for note in notes:
