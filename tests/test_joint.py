@@ -238,3 +238,24 @@ def test_a_contact_fitted_far_from_the_recordings_onset_is_said(scene, scene_con
     (line,) = said(late)
     assert f"from the force's onset at {detected:.2f} mm" in line and "--set tip_law=quadratic" in line
     assert said(near) == []
+
+
+def test_recordings_at_several_speeds_free_the_frictions_velocity_dependence(scene_config, recordings, capsys):
+    """10, 12.3 and 15 mm/s show how the friction grows with speed; one speed, a friction whose level is held, a
+    law without that dependence, or a shape the caller already chose leave the fit as it is."""
+    from axial_jax.identification import detected
+
+    fit = ("k_N_per_mm", "friction_scale", "contact_mm")
+    assert detected.speeds_seen(recordings[:3], scene_config, fit, {}) == parameters.FRICTION_SHAPE
+    assert detected.speeds_seen([recordings[1], recordings[3]], scene_config, fit, {}) == ()  # both 12.3 mm/s
+    assert detected.speeds_seen(recordings[:1], scene_config, fit, {}) == ()
+    assert detected.speeds_seen(recordings[:3], scene_config, ("k_N_per_mm", "contact_mm"), {}) == ()
+    assert detected.speeds_seen(recordings[:3], scene_config, fit, {"friction_viscous_Ns_per_mm2": (0, 1)}) == ()
+    assert detected.speeds_seen(recordings[:3], scene_config, fit, {}, held=("friction_static_ratio",)) == ()
+    coulomb = dataclasses.replace(scene_config, friction=dataclasses.replace(scene_config.friction, model="coulomb"))
+    assert detected.speeds_seen(recordings[:3], coulomb, fit, {}) == ()
+    config = IdentifyConfig.recording(fit=fit, joint=True)
+    freed = identification._speeds_seen(recordings[:3], scene_config, config, say=True)
+    assert freed.fit == fit + parameters.FRICTION_SHAPE and "the recordings' speeds differ" in capsys.readouterr().err
+    alone = IdentifyConfig.recording(fit=fit)
+    assert identification._speeds_seen(recordings[:3], scene_config, alone, say=True) is alone

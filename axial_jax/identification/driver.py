@@ -353,6 +353,18 @@ def identify_recording(record, steps: int, scene: Scene, scene_config: Config, c
     return result
 
 
+def _speeds_seen(refs, scene_config: Config, config: IdentifyConfig, say: bool) -> IdentifyConfig:
+    """A joint fit from recordings (``config.detect``) with the friction's velocity dependence freed where their
+    speeds show it (:func:`axial_jax.identification.detected.speeds_seen`); said on stderr when ``say``."""
+    if not (config.joint and config.detect):
+        return config
+    added = detected.speeds_seen(refs, scene_config, config.fit, dict(config.bounds.items()), config.held)
+    if added and say:
+        print(f"axial-jax: the recordings' speeds differ: {', '.join(added)} fitted too (the friction's velocity "
+              "dependence)", file=sys.stderr)
+    return replace(config, fit=config.fit + added) if added else config
+
+
 def _detected(refs, scene_config: Config, config: IdentifyConfig, say: bool):
     """The scene and identification configurations the recordings start from (``config.detect``; on recordings of
     the force alone, the friction's presliding travel ``config.force_only_presliding_mm`` where the scene sets
@@ -422,6 +434,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
     refs = _references(references, config, groups)
+    config = _speeds_seen(refs, scene_config, config, progress)
     found, given = {}, (scene_config, config)
     if config.detect:
         scene_config, config, found = _detected(refs, scene_config, config, progress)
