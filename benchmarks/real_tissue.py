@@ -10,8 +10,8 @@ layers of their own stiffness, coloured noise, irregular sampling, quantisation,
   rupture's depth below the surface against the truth (the detected contact's error is in it) and its recorded x,
   the noise estimate against the true noise, wall time;
 * ``before``: the same recording cut before its first internal rupture, identified with no ``--layers``;
-* ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly, the friction's
-  velocity dependence (``friction_static_ratio``, ``friction_viscous_Ns_per_mm2``) free as well under LuGre, each
+* ``joint``: three recordings of one tissue (different contact, tare and velocity) fitted jointly with the same free
+  set (their speeds free the friction's velocity dependence as well under LuGre, as a user's would), each
   one's R² and contact error: the fitted contact's, the part of it not shared with the first recording's (a
   tissue law's shift moves every contact alike) and the detected onset's.
 
@@ -34,7 +34,6 @@ from axial_jax.identification import detected
 from axial_jax.identification import driver as identify_lib
 from axial_jax.identification.config import RECORDING_OBJECTIVE, RECORDING_PRESLIDING_MM, IdentifyConfig
 from axial_jax.inputs import positive_int, positive_or
-from axial_jax.model import parameters
 from axial_jax.model.scene import Scene
 from axial_jax.optim import pattern, pso
 
@@ -151,8 +150,7 @@ def joint(seed, scene, cfg, args) -> dict:
     pairs = [generator.record(dataclasses.replace(base, contact_mm=c, tare_N=tare, velocity_mm_s=v), seed + i)
              for i, (c, tare, v) in enumerate(rigs)]
     refs = [ref for ref, _ in pairs]
-    shape = parameters.FRICTION_SHAPE if cfg.friction.model == "lugre" else ()  # several speeds see it
-    result, wall = _identify(refs, scene, cfg, args, joint=True, fit=FREE + shape)
+    result, wall = _identify(refs, scene, cfg, args, joint=True)  # their speeds free the friction's shape too
     best = result.row_best(0)
     contacts = [float(best[result.names.index(f"contact_mm[{i + 1}]")]) for i in range(len(refs))]
     shift = [c - truth["contact_mm"] for c, (_, truth) in zip(contacts, pairs)]  # fitted less true, signed
