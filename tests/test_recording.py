@@ -285,6 +285,8 @@ def test_time_from_a_column_or_a_velocity_never_both_nor_neither(tmp_path):
     assert "ambiguous" in refused(with_time, Format(velocity_mm_s=2.0))
     backwards = write(tmp_path, "x_mm,force_N\n0,0\n2,1\n1,1\n", "b.csv")
     assert "line 4: x decreases" in refused(backwards, Format(velocity_mm_s=2.0))
+    counting_down = write(tmp_path, "x_mm,force_N\n0,0\n-1,0.5\n-2,1\n", "d.csv")
+    assert "--x-sign -1" in refused(counting_down, Format(velocity_mm_s=2.0))
 
 
 # --- plausibility ------------------------------------------------------------------------------------------

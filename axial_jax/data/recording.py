@@ -357,6 +357,7 @@ def _converted(path, fmt, columns, where):
         if back.any():
             line = where(int(np.argmax(back)) + 1)
             raise InputError(f"recording {path} line {line}: x decreases, but a constant-speed insertion "
-                             f"(velocity given) never moves back (a curve digitised in any order: --sort-x)")
+                             f"(velocity given) never moves back (a curve digitised in any order: --sort-x; positions that "
+                             f"count down as the needle advances: --x-sign -1)")
         t = (x - x[0]) / fmt.velocity_mm_s
     return dict(out, t_s=t)
