@@ -33,7 +33,8 @@ from axial_jax.version import __version__  # noqa: F401 (public)
 _API = {
     "axial_jax.control.compensation": ("Compensation",),
     "axial_jax.control.experiments": ("Depth", "Positioning"),
-    "axial_jax.control.trials": ("TissuePreset", "TrialConfig"),
+    "axial_jax.control.presets": ("TissuePreset",),
+    "axial_jax.control.trials": ("TrialConfig",),
     "axial_jax.data.recording": ("Format", "read"),
     "axial_jax.data.reference": ("Reference", "read_csv"),
     "axial_jax.data.signals": ("Measurement", "Signals", "Trace"),

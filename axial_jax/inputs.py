@@ -1,6 +1,6 @@
 """What a user hands in, checked: input files opened safely (regular files only, opened without blocking, within
-a size bound), the counts of a command line (:func:`positive_int`), and the positive finite fields of a
-config (:func:`positive_finite`).
+a size bound), the counts, seeds and levels of a command line (:func:`positive_int`, :func:`seed`,
+:func:`non_negative`), and the positive finite fields of a config (:func:`positive_finite`).
 
 A FIFO with no writer would block ``open`` forever and ``/dev/zero`` never ends, so a path that
 is not a regular file is refused in one line (:class:`~axial_jax.errors.InputError`), as is a
@@ -9,6 +9,8 @@ through to the reader, which names them in its own words.
 """
 
 import argparse
+import glob
+import math
 import os
 import stat
 
@@ -18,6 +20,21 @@ MIB = 1 << 20
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
           (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"))
+
+
+FILES = {"reference": "reference file", "validate": "reference file", "config": "config file",
+         "scene": "scene file", "data": "data file", "identified": "identified result"}
+"""The parsed arguments that name input files (a list where the flag repeats), and the words their readers use."""
+
+
+def present(args):
+    """Refuse an input file that does not exist, in its reader's words, before any library is imported (a glob
+    pattern is its command's to expand)."""
+    for name, what in FILES.items():
+        given = getattr(args, name, None)
+        for path in given if isinstance(given, list) else [given]:
+            if path is not None and not glob.has_magic(path) and not os.path.lexists(path):
+                raise InputError(f"{what} not found: {path}")
 
 
 def kind(mode: int) -> str:
@@ -53,32 +70,35 @@ def read_bytes(path, what: str, limit_bytes: int) -> bytes:
     return data
 
 
-def positive_int(text):
-    """argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if not 1 <= value < 2**31:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
+def _argument(convert, fits, expected: str):
+    """argparse type: ``convert(text)`` where the value ``fits``, else an error saying what was ``expected``."""
+
+    def parse(text):
+        try:
+            value = convert(text)
+        except ValueError:
+            value = None
+        if value is None or not fits(value):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    return parse
+
+
+positive_int = _argument(int, lambda v: 1 <= v < 2**31, "a positive integer")
+"""argparse type: an integer >= 1 (and below 2**31: batch sizes and caps, not seeds)."""
+
+seed = _argument(int, lambda v: 0 <= v < 2**32, "an integer in [0, 2**32)")
+"""argparse type: a PRNG seed."""
+
+non_negative = _argument(float, lambda v: 0 <= v < math.inf, "a finite number >= 0")
+"""argparse type: a finite number >= 0 (a noise level, N or mm)."""
 
 
 def positive_or(word: str, what: str, means=None):
     """argparse type: ``word`` (read as ``means``) or a positive finite number, ``what`` naming it in the error."""
-
-    def parse(text):
-        if text == word:
-            return means
-        try:
-            value = float(text)
-        except ValueError:
-            value = float("nan")
-        if not 0 < value < float("inf"):
-            raise argparse.ArgumentTypeError(f"expected {word} or {what}, got {text!r}")
-        return value
-
-    return parse
+    number = _argument(float, lambda v: 0 < v < math.inf, f"{word} or {what}")
+    return lambda text: means if text == word else number(text)
 
 
 def positive_finite(config, names, or_zero=False):

@@ -291,27 +291,43 @@ def test_a_python_user_gets_what_the_cli_writes(tmp_path, capsys):
     assert sorted(p.name for p in (tmp_path / "py").iterdir()) == ["result.json", "velocity_fine.png"]
 
 
-def test_the_command_line_starts_without_jax_mujoco_or_matplotlib():
-    """``--help``, ``--version``, an unknown command and ``import axial_jax`` import none of the heavy libraries;
-    a public name loads its module on first use."""
+REFUSED_AT_ONCE = (["bogus"], ["identify", "--particles", "0"], ["identify", "--reference", "missing.csv"],
+                   ["identify", "--tissue", "liver"], ["compensate", "--seed", "-1"], ["velocity", "--data", "no.csv"],
+                   ["simulate", "--noise", "-1", "--out", "x.csv"], ["landscape", "--grid-k", "x"],
+                   ["identify", "--config", "none.toml"], ["identify", "--out", "."])
+"""Bad command lines that are refused before the library is imported: each argument's kind, the inputs' presence
+and the output path."""
+
+
+def test_the_command_line_starts_without_jax_mujoco_or_matplotlib(tmp_path):
+    """``--help`` (also each command's), ``--version``, the refusals of :data:`REFUSED_AT_ONCE` and
+    ``import axial_jax`` import none of the heavy libraries; a public name loads its module on first use."""
+    helps = [["--help"], ["--version"]] + [[name, "--help"] for name in cli.COMMANDS]
     probe = ("import sys\nfrom axial_jax.cli.main import main\n"
              "import axial_jax\n"
-             "for argv in (['--help'], ['--version']):\n"
-             "    try:\n        main(argv)\n    except SystemExit:\n        pass\n"
-             "assert main(['bogus']) == 2\n"
-             "print(sorted(m for m in ('jax', 'mujoco', 'matplotlib') if m in sys.modules))\n"
+             f"for argv in {helps!r}:\n"
+             "    try:\n        main(argv)\n    except SystemExit as stop:\n        assert stop.code == 0\n"
+             f"for argv in {list(REFUSED_AT_ONCE)!r}:\n"
+             "    assert main(argv) == 2, argv\n"
+             "print(sorted(m for m in ('jax', 'mujoco', 'matplotlib', 'numpy') if m in sys.modules))\n"
              "axial_jax.Scene\nprint('mujoco' in sys.modules)\n")
-    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    (tmp_path / "notes.txt").write_text("the user's")  # ``--out .``: a directory holding the user's files
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-2:] == ["[]", "True"]
-    assert "invalid choice: 'bogus'" in proc.stderr
+    refusals = proc.stderr.splitlines()
+    assert len(refusals) == len(REFUSED_AT_ONCE) and all(r.startswith("axial-jax: error: ") for r in refusals)
+    for words, line in zip(("invalid choice: 'bogus'", "--particles", "reference file not found: missing.csv",
+                            "invalid choice: 'liver'", "--seed", "data file not found", "--noise", "--grid-k",
+                            "config file not found", "--out"), refusals):
+        assert words in line
 
 
 def test_the_process_command_line_tunes_its_collector_and_loads_no_gl_but_a_caller_keeps_its_own():
     probe = ("import gc, os, sys\nfrom axial_jax.cli import main as cli\n"
              "before = gc.get_threshold()\n"
-             "assert cli.main(['bogus']) == 2 and gc.get_threshold() == before and gc.get_freeze_count() == 0\n"
-             "sys.argv = ['axial-jax', 'bogus']\n"
+             "assert cli.main(['report', 'absent']) == 2 and gc.get_threshold() == before and gc.get_freeze_count() == 0\n"
+             "sys.argv = ['axial-jax', 'report', 'absent']\n"
              "try:\n    cli.console()\nexcept SystemExit as stop:\n    assert stop.code == 2\n"
              "print(gc.get_threshold()[0], gc.get_freeze_count() > 0, os.environ['MUJOCO_GL'])\n")
     env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}

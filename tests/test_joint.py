@@ -129,6 +129,7 @@ def test_a_reference_pattern_that_matches_nothing_is_one_line(tmp_path, capsys):
     code = cli.main(["identify", "--reference", str(tmp_path / "none*.csv"), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "matches no file" in err and not (tmp_path / "o").exists()
+    (tmp_path / "one.csv").write_text("t_s,x_mm,force_N\n")  # refused before it is read
     code = cli.main(["identify", "--reference", str(tmp_path / "one.csv"), "--per-recording", "friction_scale",
                      "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err

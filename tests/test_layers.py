@@ -28,9 +28,10 @@ LAYERS = (
 package; "" is the package itself (its ``__init__``, the public API)."""
 
 COMMANDS = "cli"
-SHARED = {"cli", "cli.common", "cli.formats", "cli.main"}
-"""The command line's package: its command modules import none of each other, only what they share (``cli.common``,
-``cli.formats``); ``cli.main`` finds the commands by name."""
+SHARED = {"cli", "cli.common", "cli.formats", "cli.main", "cli.flags", "cli.flags.shared"}
+"""The command line's package: a command (its module ``cli.NAME`` and its arguments ``cli.flags.NAME``) imports no
+other command's, only what they share (``cli.common``, ``cli.formats``, ``cli.flags.shared``); ``cli.main`` finds
+the commands by name."""
 
 BENCHMARKS = "benchmarks"
 """On top of everything: the benchmark scripts use the library, never the command line's modules."""
@@ -87,9 +88,12 @@ def _imports() -> list:
     return edges
 
 
-def _command(module: str) -> bool:
+def _command(module: str):
+    """The command a module of the command line belongs to (its own or its arguments'), or None for a shared one."""
     key = module.removeprefix("axial_jax.")
-    return key.startswith(f"{COMMANDS}.") and key not in SHARED
+    if not key.startswith(f"{COMMANDS}.") or key in SHARED:
+        return None
+    return key.rpartition(".")[2]
 
 
 def _where(path, line) -> str:
@@ -113,7 +117,7 @@ def test_no_module_imports_a_higher_layer_or_a_sibling_command():
         if high > low:
             problems.append(f"{_where(path, line)}: {importer} ({low_name}) imports {imported}, of the higher "
                             f"layer {high_name}")
-        elif _command(importer) and _command(imported):
+        elif _command(importer) and _command(imported) and _command(importer) != _command(imported):
             problems.append(f"{_where(path, line)}: {importer} imports {imported}: one command imports no "
                             f"other (shared pieces go to cli/common or the library)")
     assert not problems, "imports against the layers:\n" + "\n".join(problems)

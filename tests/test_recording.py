@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from axial_jax.cli import formats
+from axial_jax.cli.flags import shared
 from axial_jax.data.recording import MAX_FORCE_N, MAX_SIMULATED_S, Format, check_plausible, read
 from axial_jax.data.reference import Reference, read_csv
 from axial_jax.errors import InputError
@@ -382,7 +383,7 @@ def test_tiny_displacement_suggests_metres_only_when_it_fits():
 
 def parser(velocity=False):
     p = argparse.ArgumentParser()
-    formats.add_arguments(p)
+    shared.add_recording_format(p)
     if velocity:
         p.add_argument("--velocity", type=float, default=None)
     return p

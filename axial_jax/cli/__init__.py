@@ -1,2 +1,3 @@
-"""The ``axial-jax`` command line: one module per command, what they share in ``common`` and ``formats``,
-the parser and entry point in ``main``."""
+"""The ``axial-jax`` command line: each command's arguments in ``flags`` (plain data: no JAX), the command itself
+in a module of its name, what the commands share in ``common`` and ``formats``, the parser and entry point in
+``main``."""

@@ -1,6 +1,5 @@
 """What the subcommands share: TOML configuration, the scene flag, overrides, the twin reference."""
 
-import argparse
 import dataclasses
 import json
 import math
@@ -14,7 +13,6 @@ from axial_jax import inputs, progress
 from axial_jax.data.reference import read_csv
 from axial_jax.engines import twin
 from axial_jax.errors import InputError
-from axial_jax.inputs import positive_int
 from axial_jax.model import drive, parameters
 from axial_jax.model.scene import Scene
 
@@ -111,63 +109,6 @@ def build(cls, base, values: dict, section: str):
 def overrides(args, mapping: dict) -> dict:
     """{field: flag value} for the flags the user gave (argparse default None means not given)."""
     return {field: getattr(args, flag) for flag, field in mapping.items() if getattr(args, flag, None) is not None}
-
-
-def add_scene(parser):
-    parser.add_argument("--scene", metavar="PATH", default=None,
-                        help="MJCF scene file (SI units inside); default: the bundled prostate phantom")
-    parser.add_argument("--config", metavar="FILE.toml", default=None,
-                        help="TOML configuration; flags override its values")
-
-
-ENGINE_HELP = {"mjx": "mjx (MuJoCo MJX)", "reduced": "reduced (the exact prescribed-motion engine, verified against MJX)",
-               "native": "native (MuJoCo C on CPU threads)"}
-
-
-def add_engine(parser, what: str, names=("auto", "mjx", "reduced", "native")):
-    """``--engine``: the engine of a command's prescribed-motion batches (``what`` says which)."""
-    parser.add_argument("--engine", choices=names, default="auto",
-                        help=f"rollout engine of {what}: auto (default: reduced where the scene admits it, else "
-                             f"mjx, saying why), " + ", ".join(ENGINE_HELP[n] for n in names if n != "auto"))
-
-
-def add_servo_engine(parser, what: str):
-    """``--engine``: the engine of a command's servo rollouts (``what`` says which)."""
-    parser.add_argument("--engine", choices=("auto", "mjx"), default="auto",
-                        help=f"rollout engine of {what}: auto (default: the exact servo engine, verified against "
-                             f"MJX, where the scene admits it, else mjx, saying why), mjx (MuJoCo MJX, the reference)")
-
-
-def add_devices(parser):
-    parser.add_argument("--devices", type=positive_int, default=None, metavar="N",
-                        help="lay the rollout batch over the first N devices (default: all visible devices)")
-
-
-def add_quiet(parser):
-    parser.add_argument("--quiet", action="store_true",
-                        help="no progress on stderr (the bar on a terminal, its start and end lines elsewhere); "
-                             "the summary line and the warnings still print")
-
-
-def add_result_options(parser, command: str):
-    """A study command's scene (:func:`add_scene`), devices, result directory (default results/COMMAND) and
-    ``--quiet``."""
-    add_scene(parser)
-    add_devices(parser)
-    parser.add_argument("--out", metavar="DIR", default=f"results/{command}",
-                        help=f"result directory (default results/{command})")
-    add_quiet(parser)
-
-
-def add_protocol(p):
-    """The puncture protocol flags of the twin reference (simulate, identify, landscape)."""
-    p.add_argument("--depth", type=float, default=None, metavar="MM",
-                   help="insertion depth past the tissue surface, mm (default 60)")
-    p.add_argument("--velocity", type=float, default=None, metavar="MM_S",
-                   help="insertion velocity, mm/s (default 12.3)")
-    p.add_argument("--rotation", action=argparse.BooleanOptionalAction, default=None,
-                   help="sinusoidal rotation puncture (default) or direct puncture (--no-rotation); "
-                        "rotation f = 1.32 Hz, peak-to-peak angle 202.88 deg")
 
 
 PROTOCOL_FLAGS = {"depth": "depth_mm", "velocity": "velocity_mm_s", "rotation": "rotation"}

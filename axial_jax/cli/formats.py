@@ -1,42 +1,8 @@
-"""Flags for how a rig recording is laid out, and the :class:`~axial_jax.data.recording.Format` they give."""
+"""The :class:`~axial_jax.data.recording.Format` the recording format flags give (:func:`~axial_jax.cli.flags.shared.add_recording_format`)."""
 
+from axial_jax.cli.flags.shared import DELIMITER_FLAGS
 from axial_jax.data.recording import NAMES, Format
 from axial_jax.errors import InputError
-
-DELIMITER_FLAGS = {"comma": ",", "semicolon": ";", "tab": "\t", "whitespace": "whitespace", "auto": "auto"}
-"""--delimiter values and the Format delimiter each stands for."""
-
-
-def add_arguments(parser):
-    g = parser.add_argument_group("recording format (--reference)")
-    g.add_argument("--columns", metavar="NAME=COL,...", default=None,
-                   help="map our columns t_s,x_mm,force_N,deformation_mm,theta_deg,target_mm to the file's "
-                        "column names or 0-based indices, e.g. t_s=time,x_mm=pos,force_N=fz (units as set by "
-                        "--x-unit, --time-unit; theta in degrees); default: columns named like ours, or "
-                        "t_s,x_mm,force_N as columns 0,1,2 of a header-less file")
-    g.add_argument("--no-header", action="store_true",
-                   help="the file has no header row: --columns gives 0-based indices (default: detected, "
-                        "a first row of numbers is data)")
-    g.add_argument("--x-unit", choices=("mm", "m", "um"), default=None,
-                   help="unit of the needle (and target) displacement columns, mm, m or um (default mm)")
-    g.add_argument("--time-unit", choices=("s", "ms"), default=None,
-                   help="unit of the time column, s or ms (default s)")
-    g.add_argument("--x-sign", type=int, choices=(1, -1), default=None,
-                   help="multiplies the positions along the feed axis (x, target and deformation, in the units "
-                        "above): -1 for a rig whose positions count down as the needle advances (default 1)")
-    g.add_argument("--force-unit", choices=("N", "mN"), default=None,
-                   help="unit of the force column, N or mN (default N)")
-    g.add_argument("--force-sign", type=int, choices=(1, -1), default=None,
-                   help="multiplies the force column, in N: -1 for a sensor whose compression reads "
-                        "negative (default 1)")
-    g.add_argument("--delimiter", choices=tuple(DELIMITER_FLAGS), default=None,
-                   help="field separator of the file (no units): comma, semicolon, tab, whitespace (any run "
-                        "of spaces or tabs) or auto (picked from the first row) (default comma)")
-    g.add_argument("--sort-x", action="store_true",
-                   help="with --velocity (mm/s): read a force-displacement curve's samples in order of x (mm), "
-                        "as one constant-speed insertion: a curve digitised from a figure, its points in any "
-                        "order (points of one x keep the file's order)")
-
 
 def given(args) -> bool:
     """Whether any recording format flag was given."""

@@ -15,36 +15,6 @@ from axial_jax.model.fitness import Objective
 from axial_jax.output import plots, results
 
 
-def register(p):
-    """The command's arguments on its subparser ``p``."""
-    p.description = ("Evaluate the identification fitness at every point of a grid over the "
-                     "(k N/mm, c N·s/mm) box as one batch of rollouts, and draw it. Without --reference, "
-                     "against a twin reference with the paper's values.")
-    p.add_argument("--reference", metavar="FILE.csv", default=None,
-                   help="recorded puncture: columns t_s,x_mm,force_N[,deformation_mm,theta_deg]; "
-                        "default: a twin reference with the paper's values")
-    p.add_argument("--grid-k", type=common.positive_int, default=41, metavar="N",
-                   help="grid points along k (N/mm), >= 2 (default 41)")
-    p.add_argument("--grid-c", type=common.positive_int, default=41, metavar="N",
-                   help="grid points along c (N·s/mm), >= 2 (default 41)")
-    p.add_argument("--objective", choices=("itae", "iae", "ise"), default=None,
-                   help="fitness: ITAE (default), IAE or ISE of the force (N) and deformation (mm) errors")
-    p.add_argument("--noise", type=float, default=0.0, metavar="N",
-                   help="twin reference only: force-sensor noise standard deviation, N (default 0)")
-    p.add_argument("--deformation-noise", type=float, default=0.0, metavar="MM",
-                   help="twin reference only: deformation noise standard deviation, mm (default 0)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="seed of the twin's sensor noise, 0 to 2**32 - 1 (default 0)")
-    common.add_protocol(p)
-    common.add_scene(p)
-    common.add_engine(p, "the grid's batch", names=("auto", "mjx", "reduced"))
-    common.add_devices(p)
-    p.add_argument("--out", metavar="DIR", default="results/landscape",
-                   help="result directory (default results/landscape)")
-    common.add_quiet(p)
-    p.set_defaults(func=run)
-
-
 def check_twin_only(args, toml):
     """With --reference the recording gives the puncture: the twin's flags and sections are refused, not ignored."""
     for flag in ("depth", "velocity", "rotation", "seed"):
@@ -60,12 +30,6 @@ def check_twin_only(args, toml):
 
 
 def run(args):
-    for name in ("noise", "deformation_noise"):
-        value = getattr(args, name)
-        if not 0 <= value < float("inf"):
-            raise InputError(f"--{name.replace('_', '-')} must be a finite number >= 0, got {value}")
-    if args.seed is not None and not 0 <= args.seed < 2**32:
-        raise InputError(f"--seed must be in [0, 2**32), got {args.seed}")
     for flag in ("grid_k", "grid_c"):
         if getattr(args, flag) < 2:
             raise InputError(f"--{flag.replace('_', '-')} must be >= 2, got {getattr(args, flag)}")

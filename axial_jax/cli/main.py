@@ -7,7 +7,7 @@ import os
 import sys
 import warnings
 
-from axial_jax import interrupt
+from axial_jax import inputs, interrupt
 from axial_jax.cache import compile_cache
 from axial_jax.errors import InputError
 from axial_jax.output import checks as outputs
@@ -21,7 +21,7 @@ COMMANDS = {
     "landscape": "fitness over a (k, c) grid: which combination the data fix",
     "compensate": "positioning and depth experiments with and without axial compensation",
 }
-"""Each command and its one-line help: ``axial-jax --help`` lists them without importing any (nor JAX)."""
+"""Each command and its one-line help."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -29,10 +29,8 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(message)
 
 
-def parser(argv=None) -> argparse.ArgumentParser:
-    """The command line's parser: every command's arguments, or with ``argv`` only the named command's (a
-    command module imports the library, and with it JAX)."""
-    named = next((a for a in argv if not a.startswith("-")), None) if argv is not None else None
+def parser() -> argparse.ArgumentParser:
+    """The command line's parser: every command's arguments (:mod:`axial_jax.cli.flags`), built without JAX."""
     p = _Parser(prog="axial-jax", description="The axial-jax command line: needle-tissue identification "
                 "and axial compensation (units: mm, s, N).")
     p.add_argument("--version", action="version", version=f"axial-jax {__version__}")
@@ -41,9 +39,7 @@ def parser(argv=None) -> argparse.ArgumentParser:
                         "(every process runs the same command; the cluster is detected from the environment)")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, help in COMMANDS.items():
-        command = sub.add_parser(name, help=help)
-        if argv is None or name == named:
-            importlib.import_module(f"axial_jax.cli.{name}").register(command)
+        importlib.import_module(f"axial_jax.cli.flags.{name}").register(sub.add_parser(name, help=help))
     return p
 
 
@@ -64,15 +60,24 @@ def main(argv=None) -> int:
 
 
 def _main(argv, process: bool) -> int:
-    """:func:`main`; ``process``: the command is the process's (:func:`console`), whose collector it tunes."""
+    """:func:`main`; ``process``: the command is the process's (:func:`console`), whose collector it tunes.
+
+    The arguments, the output path and the inputs' presence are checked before the command's module imports the
+    library (and with it JAX): a refusal or ``--help`` answers at once."""
     # the library's warnings land in each result and its summary: printed once, by the command
     warnings.filterwarnings("ignore", category=UserWarning, module="axial_jax")
     argv = sys.argv[1:] if argv is None else list(argv)
-    commands = parser(argv)  # imports the named command and with it JAX: a SIGINT now ends the process at once
+    try:
+        args = parser().parse_args(argv)
+        outputs.check(args)
+        inputs.present(args)
+    except (InputError, OSError) as e:
+        return _refused(e)
+    command = importlib.import_module(f"axial_jax.cli.{args.command}")  # a SIGINT from now on ends the process
     if process:
         _collect_less()
     with interrupt.during_run():
-        return _run(commands, argv)
+        return _run(command.run, args)
 
 
 GC_YOUNG_THRESHOLD = 10_000
@@ -88,24 +93,28 @@ def _collect_less():
     gc.set_threshold(GC_YOUNG_THRESHOLD, *gc.get_threshold()[1:])
 
 
-def _run(commands, argv) -> int:
+def _refused(e) -> int:
+    """Bad input (an :class:`InputError`), or an ``OSError`` writing the result (disk full, permissions changed
+    during the run): one line, exit status 2."""
+    if isinstance(e, InputError):
+        print(f"axial-jax: error: {e}", file=sys.stderr)
+    else:
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"axial-jax: error: {where}{e.strerror or e}", file=sys.stderr)
+    return 2
+
+
+def _run(run, args) -> int:
     """The command's exit status: 0, 2 for bad input, 130 for SIGINT (also one an exception handler dropped)."""
     try:
-        args = commands.parse_args(argv)
-        outputs.check(args)
         if args.distributed:
             _distributed()
         compile_cache()
-        status = args.func(args) or 0
+        status = run(args) or 0
         interrupt.check()
         return status
-    except InputError as e:
-        print(f"axial-jax: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:  # writing the result: disk full, permissions changed during the run
-        where = f"{e.filename}: " if e.filename else ""
-        print(f"axial-jax: error: {where}{e.strerror or e}", file=sys.stderr)
-        return 2
+    except (InputError, OSError) as e:
+        return _refused(e)
     except KeyboardInterrupt:
         print(interrupt.LINE.decode().strip(), file=sys.stderr)
         return interrupt.STATUS

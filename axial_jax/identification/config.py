@@ -5,6 +5,8 @@ from dataclasses import dataclass, field
 
 from axial_jax.errors import InputError
 from axial_jax.identification import detected
+from axial_jax.identification.defaults import (RECORDING_OBJECTIVE, RECORDING_PRESLIDING_MM, RECORDING_SWARMS,
+                                               REFINE_ROUNDS, RESTART_FACTOR)
 from axial_jax.model import parameters as params_lib
 from axial_jax.model.fitness import KINDS, Objective
 from axial_jax.optim import pattern
@@ -40,24 +42,6 @@ class Bounds:
 
     def to_dict(self):
         return {n: list(b) for n, b in self._boxes}
-
-
-RECORDING_SWARMS = 4
-"""Independent swarms of an identification from recordings, by default: the best is reported, and how many agree."""
-
-RESTART_FACTOR = 3.0
-"""On recordings, a swarm that stalls above this factor of its noise floor starts afresh (by default)."""
-
-RECORDING_OBJECTIVE = "iae"
-"""The fitness on recordings of the force alone, by default: every sample's error counts alike (the paper's ITAE,
-kept where a deformation channel is recorded, weighs an error by its time, so an insertion curve's onset and
-first rupture count least)."""
-
-RECORDING_PRESLIDING_MM = 0.1
-"""The friction's presliding travel on recordings of the force alone, by default, mm: the bristles of the scene's
-phantom yield over Fs/σ0 = 2.3 mm (a soft bristle for a twin stable at any tissue it searches), so on such a
-recording the fitted friction would build up over millimetres after each rupture, where a real needle's slides at
-once (docs/model.md §3.5). A recording with a deformation channel keeps the scene's: it is the twin's own setup."""
 
 
 @dataclass(frozen=True)
@@ -131,11 +115,11 @@ class IdentifyConfig:
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
         restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
         recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there, the best swarm refined by least
-        squares (``refine``), a joint fit's contacts anchored to the recordings' onsets (``anchor_contacts``);
+        squares (``refine``, :data:`REFINE_ROUNDS` rounds), a joint fit's contacts anchored to the recordings' onsets (``anchor_contacts``);
         ``fields`` as the constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
                       "force_only_objective": RECORDING_OBJECTIVE, "force_only_presliding_mm": RECORDING_PRESLIDING_MM,
-                      "refine": pattern.PatternConfig(), "anchor_contacts": True, **fields})
+                      "refine": pattern.PatternConfig(rounds=REFINE_ROUNDS), "anchor_contacts": True, **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:

@@ -47,22 +47,9 @@ import numpy as np
 from axial_jax import units
 from axial_jax.errors import InputError
 from axial_jax.model import interaction
+from axial_jax.model.names import DEFAULT_FIT, FIXED_BOXES, LAYER_NAMES
 from axial_jax.model.scene import Config
 from axial_jax.model.tissue import PAPER_C_NS_PER_MM, PAPER_K_N_PER_MM
-
-FIXED_BOXES = {
-    "k_N_per_mm": (1.612, 3.164),
-    "c_Ns_per_mm": (0.1, 2.0),
-    "puncture_force_N": (0.1, 10.0),
-    "cutting_force_N": (0.01, 3.0),
-    "tip_stiffness_N_per_mm": (0.05, 50.0),
-    "tip_stiffening_per_mm": (0.01, 2.0),
-    "friction_scale": (0.1, 10.0),
-    "friction_static_ratio": (1.0, 20.0),
-    "friction_viscous_Ns_per_mm2": (1e-5, 0.1),
-    "force_bias_N": (-0.5, 0.5),
-}
-"""Default boxes that do not depend on the value."""
 
 QUADRATIC_STIFFENING_BOX = (0.01, 20.0)
 """``tip_stiffening_per_mm``'s default box under the quadratic law: its force grows only as u², so a capsule that
@@ -104,14 +91,8 @@ LOG_RATIO = 100.0
 OFFSETS = ("contact_mm", "force_bias_N")
 """Parameters that are locations, not magnitudes: judged against their box, not their value."""
 
-DEFAULT_FIT = ("k_N_per_mm", "c_Ns_per_mm")
-"""The paper's identification: k and c."""
-
 PAPER_TRUTH = {"k_N_per_mm": PAPER_K_N_PER_MM, "c_Ns_per_mm": PAPER_C_NS_PER_MM}
 """The paper's identified tissue: the truth of the default twin reference and the compensation's default k, c."""
-
-LAYER_NAMES = ("depth_mm", "force_N", "stiffness_N_per_mm", "stiffening_per_mm", "rupture_mm")
-"""Each internal layer's parameters, ``layerI_`` + these (the :class:`~axial_jax.model.tissue.Layer` fields)."""
 
 _LAYER = re.compile(rf"^layer([1-9][0-9]*)_({'|'.join(LAYER_NAMES)})$")
 

@@ -12,15 +12,11 @@ import tempfile
 from pathlib import Path
 
 from axial_jax.errors import InputError
-from axial_jax.inputs import kind
+from axial_jax.inputs import FILES, kind
 from axial_jax.output.atomic import KEEP
 
 FILE_OUTPUTS = ("simulate", "report")
 """Commands whose ``--out`` is a file; every other command's is a result directory."""
-
-INPUTS = ("reference", "config", "scene", "identified", "data")
-"""Parsed arguments that name input files (a list where the flag repeats); ``report``'s result directory is
-guarded by the rule on a result's own files."""
 
 OWN = ("result.json", "report.html", "fit.csv", "summary.md", "*.png", "*.npz")
 """Names of the files a result directory holds (its report, a benchmark's summary.md among them); any other file there is the user's,
@@ -41,9 +37,10 @@ def check(args):
 
 
 def _not_an_input(out, args, whole_directory):
-    """Refuse an output that would replace (or, a result directory, hold) an input of the same run."""
+    """Refuse an output that would replace (or, a result directory, hold) an input of the same run (``report``'s
+    result directory is guarded by the rule on a result's own files)."""
     target = os.path.realpath(out)
-    for name in INPUTS:
+    for name in FILES:
         given = getattr(args, name, None)
         for path in given if isinstance(given, list) else [given]:
             if path is None or not os.path.exists(path):
