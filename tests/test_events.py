@@ -118,6 +118,36 @@ def test_no_false_ruptures_without_internal_layers():
         assert len(found) == 1 and abs(found[0].x_mm - truth["capsule"]["x_mm"]) < 0.5
 
 
+def held_then_withdrawn(ref, hold_s=2.0, withdraw_mm=0.0, rate_hz=500.0):
+    """The recording, then the needle held at its deepest x while the force relaxes by a third (a tissue's stress
+    relaxation), then withdrawn ``withdraw_mm`` at the insertion's speed with the friction reversed."""
+    t_hold = np.arange(1, int(hold_s * rate_hz) + 1) / rate_hz
+    f_hold = ref.force_N[-1] * (2 / 3 + np.exp(-t_hold / 0.4) / 3)
+    speed = events.speed_mm_s(ref)
+    t_back = np.arange(1, int(withdraw_mm / speed * rate_hz) + 1) / rate_hz
+    x_back = ref.x_mm[-1] - speed * t_back
+    noise = np.random.default_rng(1).normal(0.0, 0.01, t_hold.size + t_back.size)
+    return Reference(np.r_[ref.t_s, ref.t_s[-1] + t_hold, ref.t_s[-1] + hold_s + t_back],
+                     np.r_[ref.x_mm, np.full(t_hold.size, ref.x_mm[-1]), x_back],
+                     np.r_[ref.force_N, f_hold, -0.3 * np.ones_like(t_back)] + np.r_[np.zeros(ref.t_s.size), noise])
+
+
+@pytest.mark.parametrize("withdraw_mm", [0.0, 20.0], ids=["held", "withdrawn"])
+def test_a_hold_or_a_withdrawal_after_the_insertion_is_no_rupture_and_is_left_out(withdraw_mm):
+    for seed in SEEDS[:3]:
+        ref, _ = generated(seed, 2)
+        longer = held_then_withdrawn(ref, withdraw_mm=withdraw_mm)
+        assert events.insertion_end(ref) == len(ref.t_s)  # nothing follows the deepest point
+        assert len(ref.t_s) - 3 <= events.insertion_end(longer) <= len(ref.t_s)  # within END_MM of it
+        assert [r.x_mm for r in events.ruptures(longer)] == pytest.approx([r.x_mm for r in events.ruptures(ref)],
+                                                                          abs=0.05)
+        assert events.contact_mm(longer) == pytest.approx(events.contact_mm(ref), abs=0.05)
+        (cut,), (note,) = detected.insertions([longer])
+        assert len(cut.t_s) == events.insertion_end(longer) and np.array_equal(cut.force_N, longer.force_N[:len(cut.t_s)])
+        assert ("withdrawn by 20" if withdraw_mm else "where it is held") in note and "--whole-recording" in note
+        assert detected.insertions([ref]) == ([ref], [])
+
+
 @pytest.fixture(scope="module")
 def insertion_csv(tmp_path_factory):
     """A short generated insertion with two internal layers, as a rig file, and its truth."""
@@ -157,6 +187,27 @@ def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     anchors = result["parameter_set"]["anchors"]  # the layers' depths searched in the recording's x
     assert anchors == {f"layer{i}_{what}": {"anchor": "contact_mm", "at": result["contact_detected_mm"]}
                        for i in (1, 2) for what in ("depth_mm", "rupture_mm")}
+
+
+@pytest.mark.slow
+def test_a_recording_of_the_force_alone_is_fitted_over_its_insertion_unless_told():
+    from axial_jax.optim import pso
+
+    ref = generator.record(generator.draw(3, 2, velocity_mm_s=8.0), 3)[0]
+    longer = held_then_withdrawn(ref, hold_s=1.0)
+    longer = Reference(longer.t_s + 1.766e9, longer.x_mm, longer.force_N)  # a log on the epoch's clock
+    scene = Scene()
+    quick = dict(pso=pso.PSOConfig(n_particles=4, max_iterations=2), repeats=1, refine=None, diagnostics=False,
+                 fit=("k_N_per_mm", "contact_mm"))
+    with pytest.warns(UserWarning, match="are left out"):
+        result = axial_jax.identify(longer, scene, scene.default_config(), axial_jax.IdentifyConfig.recording(**quick),
+                                    progress=False)
+    assert len(result.references[0].t_s) == events.insertion_end(longer) < len(longer.t_s)
+    written = np.array([float(line.split(",")[0]) for line in result.fit_csv().splitlines()[1:]])
+    np.testing.assert_allclose(written - 1.766e9, result.references[0].t_s - 1.766e9, atol=1e-5)
+    whole = axial_jax.identify(longer, scene, scene.default_config(),
+                               axial_jax.IdentifyConfig.recording(force_only_insertion=False, **quick), progress=False)
+    assert whole.references[0] is longer and not any("left out" in w for w in whole.warnings)
 
 
 def test_a_layers_depth_searched_in_the_recordings_frame_stays_where_the_recording_has_it():

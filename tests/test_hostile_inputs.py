@@ -98,7 +98,6 @@ def test_output_paths(argv, message, area, capsys):
 # --- implausible input -------------------------------------------------------------------------------
 
 RECORDINGS = {
-    "negative_times": (lambda: recording(t=np.arange(-4.0, -0.5, 0.001)), "times must not be negative"),
     "huge_force": (lambda: recording(force=np.full(4000, 1e300)), "recording force reaches 1e+300 N"),
     "milliseconds": (lambda: recording(t=np.arange(0.0, 4000.0, 1.0), x=np.minimum(np.arange(4000) * 0.0123, 30)),
                      "times look like milliseconds"),

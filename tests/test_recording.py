@@ -309,19 +309,19 @@ def test_plausible_recording_passes():
     assert check_plausible(puncture()) == []
 
 
-def test_negative_times_refused():
-    ref = puncture()
-    refuses(shifted(ref, t_s=ref.t_s - 5.0), "negative")
+def test_a_clock_of_the_rigs_own_is_fine_its_span_capped():
+    """Time counts from the first sample: a log's clock may start anywhere (a trigger's negative time, the epoch)."""
+    ref = puncture(rate_hz=100.0, seconds=10.0, velocity=1.0)
+    for offset in (-5.0, 1.766e9):
+        assert check_plausible(shifted(ref, t_s=ref.t_s + offset)) == []
+    longer = puncture(rate_hz=10.0, seconds=MAX_SIMULATED_S + 1.0, velocity=0.1)
+    refuses(shifted(longer, t_s=longer.t_s + 1e3), f"spans {longer.t_s[-1] - longer.t_s[0]:.6g} s",
+            f"{MAX_SIMULATED_S:g} s simulation cap")
 
 
 def test_milliseconds_read_as_seconds_refused():
     ref = puncture()
     refuses(shifted(ref, t_s=ref.t_s * 1e3), "--time-unit ms")
-
-
-def test_simulated_time_cap():
-    ref = puncture(rate_hz=100.0, seconds=10.0, velocity=1.0)
-    refuses(shifted(ref, t_s=ref.t_s + MAX_SIMULATED_S), f"{MAX_SIMULATED_S:g} s", "shift its times")
 
 
 @pytest.mark.parametrize("rate_hz", [20.0, 200_000.0])

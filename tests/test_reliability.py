@@ -297,15 +297,16 @@ def test_report_of_any_field_of_any_type_is_a_page_or_one_line(command, tmp_path
 # --- SIGINT: exit 130, one line, never swallowed, the old result intact --------------------------------
 
 def test_sigint_at_any_moment_is_one_line_130_and_the_old_result_stays(area):
-    """Delays from inside the imports (under a second) to the swarm's compile; a console script and -m."""
+    """Delays from inside the imports (under a second) to the swarm's compile and search, which never stops by
+    itself (no stall rule, the largest iteration cap), however fast the machine; a console script and -m."""
     old = (area / "res" / "result.json").read_bytes()
     script = Path(sys.executable).with_name("axial-jax")
     heads = [[sys.executable, "-m", "axial_jax"]] + ([[str(script)]] if script.is_file() else [])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     for delay, head in zip((0.3, 1.5, 4.0), heads * 3):
         proc = subprocess.Popen(head + ["identify", "--reference", str(area / "rec.csv"), "--engine", "reduced",
-                                        "--particles", "8", "--iterations", "30", "--quiet", "--out",
-                                        str(area / "res")],
+                                        "--particles", "8", "--iterations", "100000", "--stall", "0", "--quiet",
+                                        "--out", str(area / "res")],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)

@@ -96,6 +96,8 @@ def configure(args, toml) -> IdentifyConfig:
     top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
     top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed", "noise_floor_factor": "noise_floor_factor",
                                        "restart_factor": "restart_factor", "per_recording": "per_recording"}))
+    if getattr(args, "whole_recording", False):
+        top["force_only_insertion"] = False
     if top.get("restart_factor") == 0:
         top["restart_factor"] = None
     if "kind" in toml.get("objective", {}) or getattr(args, "objective", None) is not None:

@@ -50,6 +50,9 @@ RISE_FRACTION = 0.9
 HINGES = 100
 """Bins tried as a hinge in the first, coarse pass of an onset fit."""
 
+END_MM = 0.02
+"""The insertion ends at the first sample within this of the deepest x recorded (:func:`insertion_end`)."""
+
 PRE_CONTACT_MARGIN_MM = 0.5
 """The pre-contact window ends this far before the detected contact, mm."""
 
@@ -162,6 +165,17 @@ def speed_mm_s(reference: Reference) -> float:
     start, end = (int(np.argmax(reach >= reach[0] + q * span)) for q in (0.1, 0.9))
     took = float(reference.t_s[end] - reference.t_s[start])
     return 0.8 * span / took if took > 0 else math.inf
+
+
+@_per_recording
+def insertion_end(reference: Reference) -> int:
+    """How many samples the forward insertion spans: up to the first within :data:`END_MM` of the deepest x, where
+    the samples after it last longer than twice the time that travel takes at the insertion's speed (they are the
+    needle held there or withdrawn: no rupture, no rise of the insertion's law); else all of them."""
+    x, t = reference.x_mm, reference.t_s
+    end = int(np.argmax(x >= x.max() - END_MM)) + 1
+    speed = speed_mm_s(reference)
+    return end if speed > 0 and t[-1] - t[end - 1] > 2 * END_MM / speed else len(t)
 
 
 @_per_recording
@@ -305,9 +319,10 @@ def _segment_scatter(values) -> float:
 
 
 def _binned(reference: Reference) -> tuple:
-    """The force of the forward insertion averaged in x bins of :data:`BIN_MM` (wider where more than
-    :data:`MAX_BINS` would be needed; empty bins interpolated)."""
-    x, f = reference.x_mm, reference.force_N
+    """The force of the forward insertion (:func:`insertion_end`) averaged in x bins of :data:`BIN_MM` (wider where
+    more than :data:`MAX_BINS` would be needed; empty bins interpolated)."""
+    end = insertion_end(reference)
+    x, f = reference.x_mm[:end], reference.force_N[:end]
     forward = x >= np.maximum.accumulate(x)
     x, f = x[forward], f[forward]
     width = max(BIN_MM, float(x.max() - x.min()) / MAX_BINS)

@@ -38,7 +38,7 @@ DELIMITERS = {",": ",", ";": ";", "\t": "\t", "whitespace": None}
 """Field separators (``whitespace``: any run of spaces or tabs); ``auto`` picks one from the first row."""
 
 MAX_SIMULATED_S = 600.0
-"""Longest simulated time accepted (the grid runs from t = 0 to the last sample), s."""
+"""Longest simulated time accepted (the grid runs from the first sample to the last), s."""
 
 MS_SLIP_STEP_S = 0.5
 """A median sample interval this long, s, over a span of MS_SLIP_SPAN_S or more, is milliseconds read as s."""
@@ -177,17 +177,13 @@ def check_plausible(reference: Reference, feed_range_mm=(0.0, 140.0)) -> list[st
     """Warnings about an unusual recording; :class:`InputError` for one absurd for this rig in mm·s·N."""
     t, x, force = reference.t_s, reference.x_mm, reference.force_N
     notes = []
-    if t[0] < 0:
-        raise InputError(f"recording times start at {t[0]:.6g} s: times must not be negative")
     step = reference.sample_interval_s  # between distinct times: a log may repeat its timestamps
     span = t[-1] - t[0]
     if step >= MS_SLIP_STEP_S and span >= MS_SLIP_SPAN_S:
         raise InputError(f"recording samples every {step:.6g} s over {span:.6g} s: "
                          f"times look like milliseconds, give --time-unit ms")
-    if t[-1] > MAX_SIMULATED_S:
-        late = f" (it starts at {t[0]:.6g} s: shift its times to start near 0)" if t[0] > 1 else ""
-        raise InputError(f"recording ends at t = {t[-1]:.6g} s, "
-                         f"beyond the {MAX_SIMULATED_S:g} s simulation cap{late}")
+    if span > MAX_SIMULATED_S:
+        raise InputError(f"recording spans {span:.6g} s, beyond the {MAX_SIMULATED_S:g} s simulation cap")
     rate = 1.0 / step
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
         notes.append(f"recording sampled at {rate:.6g} Hz, outside {MIN_RATE_HZ:g} Hz to {MAX_RATE_HZ:g} Hz")

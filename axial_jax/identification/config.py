@@ -85,6 +85,9 @@ class IdentifyConfig:
       refine: the least-squares finish: each reference's best swarm (a joint fit's best) refined by a pattern
         search (:mod:`axial_jax.optim.pattern`) on the objective's squared errors, the estimate's fits and
         intervals then at the refined values; None: the best swarm's estimate as it is.
+      force_only_insertion: with ``detect``, on recordings of the force alone: each fitted up to the end of its
+        forward insertion; what follows (the needle held at its deepest point, or withdrawn) is left out, said in
+        a warning (:func:`axial_jax.identification.detected.insertions`). False: the whole recording.
       anchor_contacts: with ``detect`` and ``refine``, in a joint fit whose every recording's contact is free and
         boxed by the recordings: the finish moves the contacts alike until the median of their distances to the
         detected onsets is zero, then holds them there (their differences stay the swarms') and refines the rest.
@@ -107,6 +110,7 @@ class IdentifyConfig:
     held: tuple = ()
     force_only_presliding_mm: float | None = None
     refine: pattern.PatternConfig | None = None
+    force_only_insertion: bool = False
     anchor_contacts: bool = False
 
     @classmethod
@@ -114,12 +118,14 @@ class IdentifyConfig:
         """The defaults of an identification from recordings (the command line's with ``--reference``): the
         start read from the recordings (``detect``), :data:`RECORDING_SWARMS` swarms whose stalled members
         restart above :data:`RESTART_FACTOR` × the noise floor, the :data:`RECORDING_OBJECTIVE` on a force-only
-        recording and a presliding travel of :data:`RECORDING_PRESLIDING_MM` there, the best swarm refined by least
-        squares (``refine``, :data:`REFINE_ROUNDS` rounds), a joint fit's contacts anchored to the recordings' onsets (``anchor_contacts``);
-        ``fields`` as the constructor's."""
+        recording, fitted over its insertion (``force_only_insertion``) with a presliding travel of
+        :data:`RECORDING_PRESLIDING_MM`, the best swarm refined by least squares (``refine``, :data:`REFINE_ROUNDS`
+        rounds), a joint fit's contacts anchored to the recordings' onsets (``anchor_contacts``); ``fields`` as the
+        constructor's."""
         return cls(**{"repeats": RECORDING_SWARMS, "restart_factor": RESTART_FACTOR, "detect": True,
                       "force_only_objective": RECORDING_OBJECTIVE, "force_only_presliding_mm": RECORDING_PRESLIDING_MM,
-                      "refine": pattern.PatternConfig(rounds=REFINE_ROUNDS), "anchor_contacts": True, **fields})
+                      "refine": pattern.PatternConfig(rounds=REFINE_ROUNDS), "force_only_insertion": True,
+                      "anchor_contacts": True, **fields})
 
     def __post_init__(self):
         if not isinstance(self.repeats, int) or isinstance(self.repeats, bool) or self.repeats < 1:
@@ -156,5 +162,8 @@ class IdentifyConfig:
                 raise InputError(f"{name} must be a number >= 1 (or none), got {f!r}")
         if self.refine is not None and not isinstance(self.refine, pattern.PatternConfig):
             raise InputError(f"refine must be a PatternConfig (or none), got {self.refine!r}")
-        if not isinstance(self.anchor_contacts, bool):
-            raise InputError(f"anchor_contacts must be true or false, got {self.anchor_contacts!r}")
+        for name in ("force_only_insertion", "anchor_contacts"):
+            if not isinstance(getattr(self, name), bool):
+                raise InputError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if self.force_only_insertion and not self.detect:
+            raise InputError("force_only_insertion cuts recordings at their insertion's end: set detect=True")

@@ -102,6 +102,33 @@ class Setup:
     start: dict = None  # {name: value} where a search starts that the configuration does not hold (friction_scale)
 
 
+WITHDRAWN_MM = 0.2
+"""A needle that ends this far or farther short of its deepest x was withdrawn after the insertion, not held."""
+
+
+def insertions(references) -> tuple:
+    """Each recording up to the end of its forward insertion (:func:`axial_jax.data.events.insertion_end`), and a
+    note for each one whose samples after it (the needle held at its deepest point, or withdrawn) are left out.
+
+    Past its deepest point the twin's force is not a tissue's: stopped, its tip force vanishes and the relaxing
+    tissue drags the shaft on (the force climbs back), where a tissue's stress relaxes (the force decays), and its
+    friction reverses on a withdrawal. A recording of the force alone is fitted over what the twin draws."""
+    out, notes = [], []
+    for i, ref in enumerate(references):
+        end = events.insertion_end(ref)
+        out.append(ref if end == len(ref.t_s) else ref.head(end))
+        if end == len(ref.t_s):
+            continue
+        deepest, back = float(ref.x_mm[end - 1]), float(ref.x_mm[end - 1] - ref.x_mm[-1])
+        how = f"withdrawn by {back:.3g} mm" if back >= WITHDRAWN_MM else "held"
+        which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
+        notes.append(f"{which}the {len(ref.t_s) - end} sample(s) ({float(ref.t_s[-1] - ref.t_s[end - 1]):.3g} s) "
+                     f"after the needle's deepest x = {deepest:.2f} mm, where it is {how}, are left out: a recording "
+                     "of the force alone is fitted over its insertion (force_only_insertion; the command line's "
+                     "--whole-recording keeps them)")
+    return out, notes
+
+
 SPEEDS_DIFFER = 1.2
 """Recordings whose speeds span this ratio or more see the friction's velocity dependence."""
 
@@ -272,9 +299,7 @@ def _friction(config, fit, bounds, held, reference, baseline) -> dict:
     name = "friction_scale"
     if name not in fit or name in held or baseline is None:
         return {}
-    moving = reference.x_mm > reference.x_mm[0] + events.MERGE_MM
-    x, t = reference.x_mm[moving], reference.t_s[moving]
-    speed = (x[-1] - x[0]) / (t[-1] - t[0]) if x.size > 1 and t[-1] > t[0] else 0.0
+    speed = events.speed_mm_s(reference)
     per_mm = config.friction.per_length_N_per_mm(speed) if speed > 0 else 0.0
     if baseline[1] <= 0 or per_mm <= 0:
         return {}

@@ -201,7 +201,9 @@ class Result:
                 columns.update(deformation_mm=ref.deformation_mm, deformation_fit_mm=fit["deformation_fit_mm"])
             lead = [self.names_of_recordings()[r]] if self.layout else []
             lines = lines or [",".join((["recording"] if self.layout else []) + list(columns))]
-            lines += [",".join(lead + [f"{v:.9g}" for v in values]) for values in zip(*columns.values())]
+            # t to 15 digits: a log's clock may run in 1e9 s, whose samples 9 digits would merge
+            lines += [",".join(lead + [f"{t:.15g}"] + [f"{v:.9g}" for v in values])
+                      for t, *values in zip(*columns.values())]
         return "\n".join(lines) + "\n"
 
     def save(self, out_dir, context: dict = None, truth: dict = None):
