@@ -299,7 +299,9 @@ def _friction(config, fit, bounds, held, reference, baseline) -> dict:
     name = "friction_scale"
     if name not in fit or name in held or baseline is None:
         return {}
-    speed = events.speed_mm_s(reference)
+    moving = reference.x_mm > reference.x_mm[0] + events.MERGE_MM
+    x, t = reference.x_mm[moving], reference.t_s[moving]
+    speed = (x[-1] - x[0]) / (t[-1] - t[0]) if x.size > 1 and t[-1] > t[0] else 0.0
     per_mm = config.friction.per_length_N_per_mm(speed) if speed > 0 else 0.0
     if baseline[1] <= 0 or per_mm <= 0:
         return {}
