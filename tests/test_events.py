@@ -200,8 +200,8 @@ def test_a_recording_of_the_force_alone_is_fitted_over_its_insertion_unless_told
     quick = dict(pso=pso.PSOConfig(n_particles=4, max_iterations=2), repeats=1, refine=None, diagnostics=False,
                  fit=("k_N_per_mm", "contact_mm"))
     with pytest.warns(UserWarning, match="are left out"):
-        result = axial_jax.identify(longer, scene, scene.default_config(), axial_jax.IdentifyConfig.recording(**quick),
-                                    progress=False)
+        result = axial_jax.identify(longer, scene, scene.default_config(),  # its fit, for fit.csv
+                                    axial_jax.IdentifyConfig.recording(**dict(quick, diagnostics=True)), progress=False)
     assert len(result.references[0].t_s) == events.insertion_end(longer) < len(longer.t_s)
     written = np.array([float(line.split(",")[0]) for line in result.fit_csv().splitlines()[1:]])
     np.testing.assert_allclose(written - 1.766e9, result.references[0].t_s - 1.766e9, atol=1e-5)
