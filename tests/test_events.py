@@ -148,6 +148,32 @@ def test_a_hold_or_a_withdrawal_after_the_insertion_is_no_rupture_and_is_left_ou
         assert detected.insertions([ref]) == ([ref], [])
 
 
+@pytest.mark.parametrize("kind", ["5 µm noise", "20 µm noise", "10 µm quantum"])
+def test_the_positions_noise_is_read_in_time_and_the_twin_follows_it_smoothed(kind):
+    for seed in SEEDS[:3]:
+        ref, _ = generated(seed, 2)
+        rng = np.random.default_rng(seed)
+        if "quantum" in kind:
+            x, sigma = np.round(ref.x_mm / 0.01) * 0.01, 0.01 / np.sqrt(12)
+        else:
+            sigma = float(kind.split()[0]) * 1e-3
+            x = ref.x_mm + rng.normal(0.0, sigma, ref.x_mm.size)
+        noisy = Reference(ref.t_s, x, ref.force_N)
+        assert events.motion_noise(ref) < 0.05 * sigma  # the generator's irregular samples of an exact motion
+        assert 0.8 < events.motion_noise(noisy) / sigma < 1.3
+        (smooth,), (note,) = detected.steady_motion([noisy])
+        assert "µm of noise" in note and "smoothed over" in note
+        moving = ref.x_mm > ref.x_mm[0] + 2.0  # past the start, whose acceleration the moving mean rounds off
+        error = np.sqrt(np.mean((smooth.x_mm - ref.x_mm)[moving] ** 2))
+        assert error < sigma / 3, (seed, kind, error)
+        speed = np.diff(smooth.x_mm[moving]) / np.diff(smooth.t_s[moving])
+        window = int(0.05 / ref.sample_interval_s)  # the speed over 50 ms, as the twin's friction sees it
+        over = (smooth.x_mm[moving][window:] - smooth.x_mm[moving][:-window]) / (
+            smooth.t_s[moving][window:] - smooth.t_s[moving][:-window])
+        assert np.percentile(np.abs(over / events.speed_mm_s(ref) - 1), 95) < 0.02 and speed.min() > 0
+        assert detected.steady_motion([ref]) == ([ref], [])
+
+
 @pytest.fixture(scope="module")
 def insertion_csv(tmp_path_factory):
     """A short generated insertion with two internal layers, as a rig file, and its truth."""
@@ -208,6 +234,21 @@ def test_a_recording_of_the_force_alone_is_fitted_over_its_insertion_unless_told
     whole = axial_jax.identify(longer, scene, scene.default_config(),
                                axial_jax.IdentifyConfig.recording(force_only_insertion=False, **quick), progress=False)
     assert whole.references[0] is longer and not any("left out" in w for w in whole.warnings)
+
+
+@pytest.mark.slow
+def test_a_recording_whose_position_is_noisy_is_followed_smoothed():
+    from axial_jax.optim import pso
+
+    ref = generator.record(generator.draw(3, 2, velocity_mm_s=8.0), 3)[0]
+    noisy = Reference(ref.t_s, ref.x_mm + np.random.default_rng(0).normal(0.0, 0.005, ref.x_mm.size), ref.force_N)
+    scene = Scene()
+    quick = dict(pso=pso.PSOConfig(n_particles=4, max_iterations=2), repeats=1, refine=None, diagnostics=False,
+                 fit=("k_N_per_mm", "contact_mm"))
+    with pytest.warns(UserWarning, match="µm of noise: the twin follows it smoothed"):
+        result = axial_jax.identify(noisy, scene, scene.default_config(), axial_jax.IdentifyConfig.recording(**quick),
+                                    progress=False)
+    assert np.array_equal(result.references[0].x_mm, detected.steady_motion([noisy])[0][0].x_mm)
 
 
 def test_a_layers_depth_searched_in_the_recordings_frame_stays_where_the_recording_has_it():

@@ -80,6 +80,9 @@ MIN_STRIDED = 128
 UNCORRELATED = 1.5
 """... and every sample where that is at most this many (white noise's autocorrelation halves within one)."""
 
+MOTION_SEGMENT = 32
+"""Samples of each segment over which the recorded position's own noise is read (:func:`motion_noise`)."""
+
 
 @dataclass(frozen=True)
 class Rupture:
@@ -152,6 +155,25 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
         trend = np.polyval(np.polyfit(t - t[0], v, 1), t - t[0])
         sigma = max(sigma, _robust_std(v - trend))
     return max(sigma, quantum(values) / math.sqrt(12.0))
+
+
+@_per_recording
+def motion_noise(reference: Reference) -> float:
+    """The recorded needle position's own noise σ, mm: the median over consecutive segments of
+    :data:`MOTION_SEGMENT` samples of its robust scatter about a quadratic in time (not in the sample index: the
+    needle moves between irregular samples), never below its quantisation q/√12."""
+    floor = quantum(reference.x_mm) / math.sqrt(12.0)
+    n = len(reference.t_s) // MOTION_SEGMENT * MOTION_SEGMENT
+    if n < MOTION_SEGMENT:
+        return floor
+    t = (reference.t_s[:n] - reference.t_s[0]).reshape(-1, MOTION_SEGMENT)
+    x = reference.x_mm[:n].reshape(-1, MOTION_SEGMENT)
+    t = t - t.mean(axis=1, keepdims=True)
+    t = t / np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-300)
+    basis = np.stack([np.ones_like(t), t, t * t], axis=-1)
+    residuals = x - (basis @ (np.linalg.pinv(basis) @ x[..., None]))[..., 0]
+    spread = np.median(np.abs(residuals - np.median(residuals, axis=1, keepdims=True)), axis=1)
+    return max(floor, float(MAD_TO_STD * np.median(spread) * math.sqrt(MOTION_SEGMENT / (MOTION_SEGMENT - 3))))
 
 
 @_per_recording

@@ -18,6 +18,7 @@ it, where the recording has a pre-contact window. A free ``friction_scale`` sear
 (:func:`timestep_s`).
 """
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -127,6 +128,50 @@ def insertions(references) -> tuple:
                      "of the force alone is fitted over its insertion (force_only_insertion; the command line's "
                      "--whole-recording keeps them)")
     return out, notes
+
+
+SPEED_TOLERANCE = 0.003
+"""Where a recording's position carries noise, the twin's needle follows it smoothed so that its speed errs by at
+most about this share of the insertion's (:func:`steady_motion`)."""
+
+SMOOTHED_SAMPLES = 5
+"""A smoothing window shorter than this many sample intervals is none: the position is followed as recorded (its
+speed's noise from one sample to the next is then below 1.4 %)."""
+
+
+def steady_motion(references) -> tuple:
+    """Each recording with its position smoothed where its noise would make the twin's needle speed err by more
+    than :data:`SPEED_TOLERANCE`, and a note for each one smoothed.
+
+    The twin's needle follows the recorded x from sample to sample, and the friction depends on its speed: 5 µm of
+    noise on a 7.2 mm/s insertion sampled every 3 ms makes that speed err by a third, and the fit misses by ten
+    times the force's noise (generator seed 9: R² 0.976 against 0.9995; smoothed, 0.9995). A moving mean over a window W averages
+    the noise σ (:func:`axial_jax.data.events.motion_noise`) to a speed error of about σ·√(12·Δt)/W^(3/2) at the
+    sample interval Δt, so W is the shortest that keeps it within the tolerance."""
+    out, notes = [], []
+    for i, ref in enumerate(references):
+        sigma, speed, step = events.motion_noise(ref), events.speed_mm_s(ref), ref.sample_interval_s
+        window = (sigma * math.sqrt(12.0 * step) / (SPEED_TOLERANCE * speed)) ** (2 / 3) if speed > 0 else 0.0
+        half = int(round(window / step / 2))
+        if window < SMOOTHED_SAMPLES * step or 2 * half + 2 > (ref.t_s[-1] - ref.t_s[0]) / step:
+            out.append(ref)
+            continue
+        out.append(replace(ref, x_mm=_moving_mean(ref.t_s, ref.x_mm, half, step)))
+        which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
+        notes.append(f"{which}the needle's x carries {sigma * 1e3:.3g} µm of noise: the twin follows it smoothed over "
+                     f"{(2 * half + 1) * step * 1e3:.3g} ms (a moving mean), so that its speed, on which the friction "
+                     f"depends, errs by about {SPEED_TOLERANCE:.1%} at most")
+    return out, notes
+
+
+def _moving_mean(t, x, half: int, step: float):
+    """``x`` at the times ``t`` averaged over ±``half`` samples of a uniform grid of ``step`` (irregular samples
+    interpolated onto it), each end continued by its point reflection, so a straight motion stays straight."""
+    since = t - t[0]
+    grid = np.arange(int(since[-1] / step) + 2) * step
+    on = np.interp(grid, since, x)
+    padded = np.concatenate([2 * on[0] - on[half:0:-1], on, 2 * on[-1] - on[-2:-half - 2:-1]])
+    return np.interp(since, grid, np.convolve(padded, np.full(2 * half + 1, 1.0 / (2 * half + 1)), mode="valid"))
 
 
 SPEEDS_DIFFER = 1.2

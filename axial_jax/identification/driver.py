@@ -433,9 +433,12 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     one it would have had there (the loop runs until the last group's swarms stop; a stopped swarm
     stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
-    refs, cut = _references(references, config, groups), []
+    refs, read = _references(references, config, groups), []
     if config.force_only_insertion and not any(r.has_deformation for r in refs):
-        refs, cut = detected.insertions(refs)
+        refs, read = detected.insertions(refs)
+    if config.detect:
+        refs, smoothed = detected.steady_motion(refs)
+        read += smoothed
     config = _speeds_seen(refs, scene_config, config, progress)
     found, given = {}, (scene_config, config)
     if config.detect:
@@ -444,7 +447,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
                      len(refs))
     pset = replace(pset, values=tuple(sorted({**dict(pset.values), **found.pop("start", {})}.items())))
     force_only = _force_only(refs, scene, pset)
-    objective, notes = _objective(config, force_only), cut + ([FORCE_ONLY_NOTE] if force_only else [])
+    objective, notes = _objective(config, force_only), read + ([FORCE_ONLY_NOTE] if force_only else [])
     unsupported, spanned = _too_few_particles(config.pso.n_particles, pset.size)
     notes += spanned
     engine = engine or choice.engine("auto", scene, scene_config.drive)
