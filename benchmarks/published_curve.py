@@ -55,11 +55,12 @@ def _plain_r2(recorded, fitted) -> float:
 
 def fit(ref, scene, cfg, seed, args) -> dict:
     result, wall = _identify([ref], scene, cfg, args, layers="auto", seed=seed)
-    one = result.fits[0]
+    one, used = result.fits[0], result.references[0]  # the points fitted: a digitiser's stray ones left out
     found = [r["x_mm"] for r in result.context["layers_detected"]]
     return {"seed": seed, "force_r2": one["force_r2"], "force_rms_N": one["force_rms_N"],
-            "force_r2_per_point": _plain_r2(ref.force_N, one["force_fit_N"]),
-            "force_rms_per_point_N": float(np.sqrt(np.mean((ref.force_N - one["force_fit_N"]) ** 2))),
+            "points_fitted": len(used.t_s),
+            "force_r2_per_point": _plain_r2(used.force_N, one["force_fit_N"]),
+            "force_rms_per_point_N": float(np.sqrt(np.mean((used.force_N - one["force_fit_N"]) ** 2))),
             "contact_detected_mm": result.context["contact_detected_mm"], "ruptures_detected_x_mm": found,
             "swarm_fitness": [float(f) for f in result.fitness], "agreement": result.agreement(0),
             "stop_reasons": result.stop_counts(), "wall_s": wall}
@@ -68,7 +69,8 @@ def fit(ref, scene, cfg, seed, args) -> dict:
 def summary_table(out) -> str:
     lines = [f"device: {out['device']}", f"published ruptures at x = {out['published_ruptures_mm']} mm", ""]
     for row in out["fits"]:
-        lines.append(f"seed {row['seed']}: R² {row['force_r2']:.4f} (per point {row['force_r2_per_point']:.4f}), "
+        lines.append(f"seed {row['seed']}: R² {row['force_r2']:.4f} (per point {row['force_r2_per_point']:.4f} over "
+                     f"{row['points_fitted']} of {out['samples']}), "
                      f"RMS {row['force_rms_N']:.3f} N (per point {row['force_rms_per_point_N']:.3f}), ruptures "
                      f"at {', '.join(f'{x:.1f}' for x in row['ruptures_detected_x_mm'])} mm after the capsule, "
                      f"{row['agreement']['agreed']} of {row['agreement']['swarms']} swarms agree, {row['wall_s']:.1f} s")

@@ -148,6 +148,25 @@ def test_a_hold_or_a_withdrawal_after_the_insertion_is_no_rupture_and_is_left_ou
         assert detected.insertions([ref]) == ([ref], [])
 
 
+def test_a_sensors_glitches_are_found_and_no_tissue_event_is_one():
+    for seed in SEEDS:
+        for digitise in (None, 0.1, 0.3):
+            ref, _ = generated(seed, 2 + seed % 2, digitise_mm=digitise)
+            assert events.glitches(ref).size == 0, (seed, digitise)  # ruptures, peaks and drops are no glitches
+        ref, _ = generated(seed, 2 + seed % 2)
+        rng = np.random.default_rng(seed)
+        at = np.sort(rng.choice(np.arange(1, len(ref.t_s) - 1, 3), 4, replace=False))  # apart
+        force = ref.force_N.copy()
+        force[at] += rng.choice([-1.0, 1.0], 4) * rng.uniform(0.3, 3.0, 4)  # 30-300 × the noise, either way
+        spiky = Reference(ref.t_s, ref.x_mm, force)
+        assert list(events.glitches(spiky)) == list(at), seed
+        (clean,), (note,) = detected.without_glitches([spiky])
+        assert len(clean.t_s) == len(ref.t_s) - 4 and "4 force sample(s)" in note
+        assert [r.x_mm for r in events.ruptures(clean)] == pytest.approx([r.x_mm for r in events.ruptures(ref)],
+                                                                         abs=0.1)
+        assert detected.without_glitches([ref]) == ([ref], [])
+
+
 @pytest.mark.parametrize("kind", ["5 µm noise", "20 µm noise", "10 µm quantum"])
 def test_the_positions_noise_is_read_in_time_and_the_twin_follows_it_smoothed(kind):
     for seed in SEEDS[:3]:
@@ -237,18 +256,23 @@ def test_a_recording_of_the_force_alone_is_fitted_over_its_insertion_unless_told
 
 
 @pytest.mark.slow
-def test_a_recording_whose_position_is_noisy_is_followed_smoothed():
+def test_a_recording_whose_position_is_noisy_is_followed_smoothed_and_its_glitches_left_out():
     from axial_jax.optim import pso
 
     ref = generator.record(generator.draw(3, 2, velocity_mm_s=8.0), 3)[0]
-    noisy = Reference(ref.t_s, ref.x_mm + np.random.default_rng(0).normal(0.0, 0.005, ref.x_mm.size), ref.force_N)
+    force = ref.force_N.copy()
+    force[len(force) // 2] += 2.0  # and a glitch
+    noisy = Reference(ref.t_s, ref.x_mm + np.random.default_rng(0).normal(0.0, 0.005, ref.x_mm.size), force)
     scene = Scene()
     quick = dict(pso=pso.PSOConfig(n_particles=4, max_iterations=2), repeats=1, refine=None, diagnostics=False,
                  fit=("k_N_per_mm", "contact_mm"))
     with pytest.warns(UserWarning, match="µm of noise: the twin follows it smoothed"):
         result = axial_jax.identify(noisy, scene, scene.default_config(), axial_jax.IdentifyConfig.recording(**quick),
                                     progress=False)
-    assert np.array_equal(result.references[0].x_mm, detected.steady_motion([noisy])[0][0].x_mm)
+    despiked = detected.without_glitches([noisy])[0][0]
+    assert np.array_equal(result.references[0].x_mm, detected.steady_motion([despiked])[0][0].x_mm)
+    assert len(result.references[0].t_s) == len(noisy.t_s) - 1
+    assert any("1 force sample(s) leave the level" in w for w in result.warnings)
 
 
 def test_a_layers_depth_searched_in_the_recordings_frame_stays_where_the_recording_has_it():

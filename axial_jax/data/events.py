@@ -80,6 +80,10 @@ MIN_STRIDED = 128
 UNCORRELATED = 1.5
 """... and every sample where that is at most this many (white noise's autocorrelation halves within one)."""
 
+GLITCH_NOISE_FACTOR = 8.0
+"""A force sample further than this many noise standard deviations from both its neighbours is a glitch
+(:func:`glitches`)."""
+
 MOTION_SEGMENT = 32
 """Samples of each segment over which the recorded position's own noise is read (:func:`motion_noise`)."""
 
@@ -155,6 +159,22 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
         trend = np.polyval(np.polyfit(t - t[0], v, 1), t - t[0])
         sigma = max(sigma, _robust_std(v - trend))
     return max(sigma, quantum(values) / math.sqrt(12.0))
+
+
+@_per_recording
+def glitches(reference: Reference) -> np.ndarray:
+    """The force samples that leave the level of their two neighbours alone and in one direction: further than
+    :data:`GLITCH_NOISE_FACTOR` noise standard deviations from each, which lie closer to each other than half that.
+    A sensor's single spike is one (or a digitiser's stray point); no tissue makes it: a rupture's peak has its
+    rise on one side and its drop on the other, the two neighbours a drop apart. A spike of several samples is not
+    found."""
+    f = reference.force_N
+    if len(f) < 3:
+        return np.zeros(0, int)
+    mid, left, right = f[1:-1], f[:-2], f[2:]
+    departure = np.maximum(mid - np.maximum(left, right), np.minimum(left, right) - mid)  # > 0 beyond both
+    spike = (departure > GLITCH_NOISE_FACTOR * noise_std(reference)) & (np.abs(left - right) < departure / 2)
+    return np.flatnonzero(spike) + 1
 
 
 @_per_recording

@@ -110,10 +110,10 @@ class Reference:
         return Signals(t, units.mm_to_m(at(self.x_mm)), np.deg2rad(at(self.theta_deg)), mean(self.force_N),
                        units.mm_to_m(mean(self.deformation_mm)), weight)
 
-    def head(self, n: int) -> "Reference":
-        """The recording's first ``n`` samples, every channel."""
+    def subset(self, keep) -> "Reference":
+        """The recording's samples ``keep`` (a slice, a boolean mask or indices in order), every channel."""
         cut = {name: getattr(self, name) for name in REQUIRED + OPTIONAL}
-        return Reference(**{name: None if a is None else a[:n] for name, a in cut.items()})
+        return Reference(**{name: None if a is None else a[keep] for name, a in cut.items()})
 
     def at_samples(self, values, dt: float) -> np.ndarray:
         """Per-step values of a simulation (…, T) at the recording's samples (…, N): each sample's nearest step's,

@@ -103,6 +103,23 @@ class Setup:
     start: dict = None  # {name: value} where a search starts that the configuration does not hold (friction_scale)
 
 
+def without_glitches(references) -> tuple:
+    """Each recording without its force's glitches (:func:`axial_jax.data.events.glitches`: a sensor's spike, which
+    a rupture's detection would take for one and the fit would miss by its height), and a note for each one that
+    had some."""
+    out, notes = [], []
+    for i, ref in enumerate(references):
+        spikes = events.glitches(ref)
+        out.append(ref.subset(np.setdiff1d(np.arange(len(ref.t_s)), spikes)) if spikes.size else ref)
+        if spikes.size:
+            which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
+            at = ", ".join(f"{x:.2f}" for x in ref.x_mm[spikes[:5]]) + (", ..." if spikes.size > 5 else "")
+            notes.append(f"{which}{spikes.size} force sample(s) leave the level around them and come back (a "
+                         f"sensor's glitch, beyond {events.GLITCH_NOISE_FACTOR:g} × the noise; at x = {at} mm): left "
+                         "out")
+    return out, notes
+
+
 WITHDRAWN_MM = 0.2
 """A needle that ends this far or farther short of its deepest x was withdrawn after the insertion, not held."""
 
@@ -117,7 +134,7 @@ def insertions(references) -> tuple:
     out, notes = [], []
     for i, ref in enumerate(references):
         end = events.insertion_end(ref)
-        out.append(ref if end == len(ref.t_s) else ref.head(end))
+        out.append(ref if end == len(ref.t_s) else ref.subset(slice(0, end)))
         if end == len(ref.t_s):
             continue
         deepest, back = float(ref.x_mm[end - 1]), float(ref.x_mm[end - 1] - ref.x_mm[-1])

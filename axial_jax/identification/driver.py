@@ -434,8 +434,11 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     stays as it is). Not with a joint fit or restarts (their swarms are shared or reseeded batch-wide).
     """
     refs, read = _references(references, config, groups), []
+    if config.detect:
+        refs, read = detected.without_glitches(refs)
     if config.force_only_insertion and not any(r.has_deformation for r in refs):
-        refs, read = detected.insertions(refs)
+        refs, cut = detected.insertions(refs)
+        read += cut
     if config.detect:
         refs, smoothed = detected.steady_motion(refs)
         read += smoothed
