@@ -76,7 +76,9 @@ class IdentifyConfig:
         (:func:`axial_jax.identification.detected.from_recordings`): ``contact_mm``'s value and box (unless the
         scene's rig sets it), the capsule's puncture force and tip stiffness boxes, and with ``layers`` one
         internal layer per rupture after the capsule; what was found goes into the result
-        (``contact_detected_mm``, ``layers_detected``).
+        (``contact_detected_mm``, ``layers_detected``). The recordings are read as a rig records them first: a
+        force sensor's glitches left out (:func:`~axial_jax.identification.detected.without_glitches`), a noisy
+        position followed smoothed (:func:`~axial_jax.identification.detected.steady_motion`), each said.
       layers: with ``detect``: "auto" (every rupture after the capsule), N (the N largest) or None.
       held: with ``detect``: names whose configured values detection keeps (the command line's ``--set``).
       force_only_presliding_mm: with ``detect``, on recordings of the force alone: the friction's presliding
