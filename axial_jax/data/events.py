@@ -181,13 +181,17 @@ def glitches(reference: Reference) -> np.ndarray:
 def motion_noise(reference: Reference) -> float:
     """The recorded needle position's own noise σ, mm: the median over consecutive segments of
     :data:`MOTION_SEGMENT` samples of its robust scatter about a quadratic in time (not in the sample index: the
-    needle moves between irregular samples), never below its quantisation q/√12."""
-    floor = quantum(reference.x_mm) / math.sqrt(12.0)
+    needle moves between irregular samples), never below its quantisation q/√12 where its values are counts of q
+    (a smooth motion's smallest difference between values is no quantum)."""
+    x = reference.x_mm
+    q = quantum(x)
+    counts = (x - x[0]) / q if q > 0 else x
+    floor = q / math.sqrt(12.0) if q > 0 and np.all(np.abs(counts - np.round(counts)) < 0.01) else 0.0
     n = len(reference.t_s) // MOTION_SEGMENT * MOTION_SEGMENT
     if n < MOTION_SEGMENT:
         return floor
     t = (reference.t_s[:n] - reference.t_s[0]).reshape(-1, MOTION_SEGMENT)
-    x = reference.x_mm[:n].reshape(-1, MOTION_SEGMENT)
+    x = x[:n].reshape(-1, MOTION_SEGMENT)
     t = t - t.mean(axis=1, keepdims=True)
     t = t / np.maximum(np.abs(t).max(axis=1, keepdims=True), 1e-300)
     basis = np.stack([np.ones_like(t), t, t * t], axis=-1)
