@@ -103,6 +103,23 @@ class Setup:
     start: dict = None  # {name: value} where a search starts that the configuration does not hold (friction_scale)
 
 
+def as_recorded(references, insertion_only: bool) -> tuple:
+    """The recordings as the twin is fitted to them, and a note of each change: a force sensor's glitches left out
+    (:func:`without_glitches`); with ``insertion_only``, recordings of the force alone cut at their insertion's end
+    (:func:`insertions`); a noisy position followed smoothed (:func:`steady_motion`)."""
+    refs, notes = without_glitches(references)
+    if insertion_only and not any(r.has_deformation for r in refs):
+        refs, cut = insertions(refs)
+        notes += cut
+    refs, smoothed = steady_motion(refs)
+    return refs, notes + smoothed
+
+
+def _which(i: int, references) -> str:
+    """A note's lead naming the recording, where there are several."""
+    return f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
+
+
 def without_glitches(references) -> tuple:
     """Each recording without its force's glitches (:func:`axial_jax.data.events.glitches`: a sensor's spike, which
     a rupture's detection would take for one and the fit would miss by its height), and a note for each one that
@@ -112,9 +129,8 @@ def without_glitches(references) -> tuple:
         spikes = events.glitches(ref)
         out.append(ref.subset(np.setdiff1d(np.arange(len(ref.t_s)), spikes)) if spikes.size else ref)
         if spikes.size:
-            which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
             at = ", ".join(f"{x:.2f}" for x in ref.x_mm[spikes[:5]]) + (", ..." if spikes.size > 5 else "")
-            notes.append(f"{which}{spikes.size} force sample(s) leave the level around them and come back (a "
+            notes.append(f"{_which(i, references)}{spikes.size} force sample(s) leave the level around them and come back (a "
                          f"sensor's glitch, beyond {events.GLITCH_NOISE_FACTOR:g} × the noise; at x = {at} mm): left "
                          "out")
     return out, notes
@@ -139,8 +155,7 @@ def insertions(references) -> tuple:
             continue
         deepest, back = float(ref.x_mm[end - 1]), float(ref.x_mm[end - 1] - ref.x_mm[-1])
         how = f"withdrawn by {back:.3g} mm" if back >= WITHDRAWN_MM else "held"
-        which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
-        notes.append(f"{which}the {len(ref.t_s) - end} sample(s) ({float(ref.t_s[-1] - ref.t_s[end - 1]):.3g} s) "
+        notes.append(f"{_which(i, references)}the {len(ref.t_s) - end} sample(s) ({float(ref.t_s[-1] - ref.t_s[end - 1]):.3g} s) "
                      f"after the needle's deepest x = {deepest:.2f} mm, where it is {how}, are left out: a recording "
                      "of the force alone is fitted over its insertion (force_only_insertion; the command line's "
                      "--whole-recording keeps them)")
@@ -162,9 +177,9 @@ def steady_motion(references) -> tuple:
 
     The twin's needle follows the recorded x from sample to sample, and the friction depends on its speed: 5 µm of
     noise on a 7.2 mm/s insertion sampled every 3 ms makes that speed err by a third, and the fit misses by ten
-    times the force's noise (generator seed 9: R² 0.976 against 0.9995; smoothed, 0.9995). A moving mean over a window W averages
-    the noise σ (:func:`axial_jax.data.events.motion_noise`) to a speed error of about σ·√(12·Δt)/W^(3/2) at the
-    sample interval Δt, so W is the shortest that keeps it within the tolerance."""
+    times the force's noise (generator seed 9: R² 0.976 against 0.9995; smoothed, 0.9995). A moving mean over a
+    window W averages the noise σ (:func:`axial_jax.data.events.motion_noise`) to a speed error of about
+    σ·√(12·Δt)/W^(3/2) at the sample interval Δt, so W is the shortest that keeps it within the tolerance."""
     out, notes = [], []
     for i, ref in enumerate(references):
         sigma, speed, step = events.motion_noise(ref), events.speed_mm_s(ref), ref.sample_interval_s
@@ -174,8 +189,7 @@ def steady_motion(references) -> tuple:
             out.append(ref)
             continue
         out.append(replace(ref, x_mm=_moving_mean(ref.t_s, ref.x_mm, half, step)))
-        which = f"recording {i + 1} of {len(references)}: " if len(references) > 1 else ""
-        notes.append(f"{which}the needle's x carries {sigma * 1e3:.3g} µm of noise: the twin follows it smoothed over "
+        notes.append(f"{_which(i, references)}the needle's x carries {sigma * 1e3:.3g} µm of noise: the twin follows it smoothed over "
                      f"{(2 * half + 1) * step * 1e3:.3g} ms (a moving mean), so that its speed, on which the friction "
                      f"depends, errs by about {SPEED_TOLERANCE:.1%} at most")
     return out, notes

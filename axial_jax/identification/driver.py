@@ -435,13 +435,7 @@ def identify(references, scene: Scene, scene_config: Config, config: IdentifyCon
     """
     refs, read = _references(references, config, groups), []
     if config.detect:
-        refs, read = detected.without_glitches(refs)
-    if config.force_only_insertion and not any(r.has_deformation for r in refs):
-        refs, cut = detected.insertions(refs)
-        read += cut
-    if config.detect:
-        refs, smoothed = detected.steady_motion(refs)
-        read += smoothed
+        refs, read = detected.as_recorded(refs, config.force_only_insertion)
     config = _speeds_seen(refs, scene_config, config, progress)
     found, given = {}, (scene_config, config)
     if config.detect:
