@@ -27,14 +27,21 @@ FILES = {"reference": "reference file", "validate": "reference file", "config": 
 """The parsed arguments that name input files (a list where the flag repeats), and the words their readers use."""
 
 
-def present(args):
-    """Refuse an input file that does not exist, in its reader's words, before any library is imported (a glob
-    pattern is its command's to expand)."""
+def named_files(args):
+    """(argument name, its reader's words, path) of each input file the parsed arguments name (:data:`FILES`)."""
     for name, what in FILES.items():
         given = getattr(args, name, None)
         for path in given if isinstance(given, list) else [given]:
-            if path is not None and not glob.has_magic(path) and not os.path.lexists(path):
-                raise InputError(f"{what} not found: {path}")
+            if path is not None:
+                yield name, what, path
+
+
+def present(args):
+    """Refuse an input file that does not exist, in its reader's words, before any library is imported (a glob
+    pattern is its command's to expand)."""
+    for _, what, path in named_files(args):
+        if not glob.has_magic(path) and not os.path.lexists(path):
+            raise InputError(f"{what} not found: {path}")
 
 
 def kind(mode: int) -> str:

@@ -1,22 +1,24 @@
-"""The :class:`~axial_jax.data.recording.Format` the recording format flags give (:func:`~axial_jax.cli.flags.shared.add_recording_format`)."""
+"""The :class:`~axial_jax.data.recording.Format` the recording format flags give
+(:func:`~axial_jax.cli.flags.shared.add_recording_format`)."""
 
 from axial_jax.cli.flags.shared import DELIMITER_FLAGS
 from axial_jax.data.recording import NAMES, Format
 from axial_jax.errors import InputError
 
+FIELDS = ("x_unit", "x_sign", "time_unit", "force_unit", "force_sign")
+"""The Format fields a flag of the same name sets as it is given."""
+
+
 def given(args) -> bool:
     """Whether any recording format flag was given."""
     return bool(args.columns or args.no_header or getattr(args, "sort_x", False)) or any(
-        getattr(args, n) is not None for n in ("x_unit", "x_sign", "time_unit", "force_unit", "force_sign",
-                                              "delimiter"))
+        getattr(args, n) is not None for n in FIELDS + ("delimiter",))
 
 
 def from_args(args) -> Format:
     """The Format the flags describe; with ``args.velocity`` (mm/s, when the command has it) for time."""
-    given = {"x_unit": args.x_unit, "x_sign": args.x_sign, "time_unit": args.time_unit,
-             "force_unit": args.force_unit, "force_sign": args.force_sign,
-             "delimiter": DELIMITER_FLAGS.get(args.delimiter),
-             "velocity_mm_s": getattr(args, "velocity", None)}
+    given = {n: getattr(args, n) for n in FIELDS}
+    given.update(delimiter=DELIMITER_FLAGS.get(args.delimiter), velocity_mm_s=getattr(args, "velocity", None))
     return Format(columns=parse_columns(args.columns), header=False if args.no_header else "auto",
                   sort_x=bool(getattr(args, "sort_x", False)), **{k: v for k, v in given.items() if v is not None})
 

@@ -130,9 +130,9 @@ def without_glitches(references) -> tuple:
         out.append(ref.subset(np.setdiff1d(np.arange(len(ref.t_s)), spikes)) if spikes.size else ref)
         if spikes.size:
             at = ", ".join(f"{x:.2f}" for x in ref.x_mm[spikes[:5]]) + (", ..." if spikes.size > 5 else "")
-            notes.append(f"{_which(i, references)}{spikes.size} force sample(s) leave the level around them and come back (a "
-                         f"sensor's glitch, beyond {events.GLITCH_NOISE_FACTOR:g} × the noise; at x = {at} mm): left "
-                         "out")
+            notes.append(f"{_which(i, references)}{spikes.size} force sample(s) leave the level around them and come "
+                         f"back (a sensor's glitch, beyond {events.GLITCH_NOISE_FACTOR:g} × the noise; at x = {at} mm): "
+                         "left out")
     return out, notes
 
 

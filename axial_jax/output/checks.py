@@ -12,7 +12,7 @@ import tempfile
 from pathlib import Path
 
 from axial_jax.errors import InputError
-from axial_jax.inputs import FILES, kind
+from axial_jax.inputs import kind, named_files
 from axial_jax.output.atomic import KEEP
 
 FILE_OUTPUTS = ("simulate", "report")
@@ -40,11 +40,8 @@ def _not_an_input(out, args, whole_directory):
     """Refuse an output that would replace (or, a result directory, hold) an input of the same run (``report``'s
     result directory is guarded by the rule on a result's own files)."""
     target = os.path.realpath(out)
-    for name in FILES:
-        given = getattr(args, name, None)
-        for path in given if isinstance(given, list) else [given]:
-            if path is None or not os.path.exists(path):
-                continue
+    for name, _, path in named_files(args):
+        if os.path.exists(path):
             source = os.path.realpath(path)
             if source == target or (whole_directory and source.startswith(target.rstrip(os.sep) + os.sep)):
                 raise InputError(f"--out {out} would replace --{name} {path}, an input of this run; "
