@@ -3,9 +3,11 @@
 Outside a run (while the command line imports JAX and MuJoCo, or exits) the handler ends the
 process at once: nothing is being written. During a run (:func:`during_run`) the first SIGINT
 raises ``KeyboardInterrupt``, so the run unwinds and removes what it staged; a second one ends
-the process at once. Python drops an exception raised inside a ``__del__`` or a callback, so
-the interrupt is also remembered: a result's final rename checks it first (:func:`check`), and
-the command line returns 130 for a run that went on; such a dropped interrupt is not printed as an
+the process at once. Python drops an exception raised inside a ``__del__`` or a callback, and a
+library may catch it (trimesh wraps any exception of its optional imports, which MJX loads during
+a run), so the interrupt is also remembered: each step of a long loop (:mod:`axial_jax.progress`)
+and a result's final rename check it (:func:`check`), and the command line returns 130 for a run
+that went on or failed after it; such a dropped interrupt is not printed as an
 "Exception ignored" traceback (``sys.unraisablehook``), since it is remembered. Python runs the handler
 between bytecodes, so inside a long compiled call it takes effect when that call returns.
 """
@@ -68,7 +70,12 @@ class during_run:
             self.hook(unraisable)
 
 
+def requested() -> bool:
+    """Whether a SIGINT came during the run."""
+    return _state["running"] and _state["requested"]
+
+
 def check():
     """Raise ``KeyboardInterrupt`` if a SIGINT came during the run (one an exception handler may have dropped)."""
-    if _state["running"] and _state["requested"]:
+    if requested():
         raise KeyboardInterrupt

@@ -6,7 +6,9 @@ writes a line when the work starts, one per phase, one every ``LINE_EVERY_S`` wh
 it advances (the count and the time left) and one when it ends, so a log holds no
 ``\r`` updates. Nothing shows before the work has run for ``DELAY_S``:
 input refused at once stays a one-line error. Plain ``tqdm.tqdm``: ``tqdm.auto``
-warns in a notebook without ipywidgets.
+warns in a notebook without ipywidgets. Each step that advances is also where a
+command line's SIGINT takes effect that a library's exception handler swallowed
+(:func:`axial_jax.interrupt.check`): a run never searches on past it.
 """
 
 import sys
@@ -14,6 +16,8 @@ import threading
 import time
 
 from tqdm import tqdm
+
+from axial_jax import interrupt
 
 TICK_S = 1.0
 """How often a terminal bar redraws while nothing advances it (its elapsed time keeps moving)."""
@@ -95,6 +99,7 @@ class Progress:
             self._bar.set_postfix_str(text, refresh=False)
 
     def update(self, n: int = 1, text: str = None):
+        interrupt.check()
         self.n += n
         if self._bar is not None:
             if text is not None:

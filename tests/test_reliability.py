@@ -334,6 +334,51 @@ def test_an_interrupt_an_exception_handler_dropped_still_stops_the_run(area, cap
     assert _tree(area) == before and not interrupt._state["running"]
 
 
+def _swallowed_sigint():
+    """What a library that wraps every exception of its imports does (trimesh, which MJX imports in a run)."""
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1)  # the handler runs here
+    except BaseException:
+        pass
+
+
+def test_an_interrupt_a_library_swallowed_stops_the_search_at_its_next_step(area, capsys, monkeypatch):
+    """The search must not run on to its iteration cap (forever, with no stall rule) after such an interrupt."""
+    from axial_jax import progress
+    from axial_jax.identification import driver
+
+    started, steps, update = driver._started, [], progress.Progress.update
+
+    def swallowing(*args, **kwargs):
+        _swallowed_sigint()
+        return started(*args, **kwargs)
+
+    def counted(self, *args, **kwargs):
+        steps.append(self.desc)
+        return update(self, *args, **kwargs)
+    monkeypatch.setattr(driver, "_started", swallowing)
+    monkeypatch.setattr(progress.Progress, "update", counted)
+    before = _tree(area)
+    assert main(["identify", "--reference", str(area / "rec.csv"), "--engine", "reduced", "--particles", "4",
+                 "--iterations", "30", "--stall", "0", "--quiet", "--out", str(area / "res")]) == 130
+    assert capsys.readouterr().err == "axial-jax: interrupted\n"
+    assert steps == ["identify"]  # the first step's report is where it stopped
+    assert _tree(area) == before and not interrupt._state["running"]
+
+
+def test_an_interrupt_a_library_turned_into_another_error_is_the_interrupt(area, capsys, monkeypatch):
+    """An import broken off by the SIGINT and swallowed fails later with another error: still one line, 130."""
+    def broken(*args):
+        _swallowed_sigint()
+        raise ImportError("cannot import name 'ndimage' from partially initialized module 'scipy'")
+    monkeypatch.setattr(report, "render", broken)
+    before = _tree(area)
+    assert main(["report", str(area / "res")]) == 130
+    assert capsys.readouterr().err == "axial-jax: interrupted\n"
+    assert _tree(area) == before and not interrupt._state["running"]
+
+
 def test_an_interrupt_a_garbage_collection_callback_dropped_prints_no_traceback(area, capsys, monkeypatch):
     """SIGINT while a gc callback runs (as JAX's does) is dropped by Python with an "Exception ignored" report;
     the run still stops with the one line, and nothing else reaches stderr."""

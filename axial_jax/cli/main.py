@@ -105,7 +105,8 @@ def _refused(e) -> int:
 
 
 def _run(run, args) -> int:
-    """The command's exit status: 0, 2 for bad input, 130 for SIGINT (also one an exception handler dropped)."""
+    """The command's exit status: 0, 2 for bad input, 130 for SIGINT (also one an exception handler dropped, or
+    turned into another error: an import it broke off, say)."""
     try:
         if args.distributed:
             _distributed()
@@ -113,11 +114,19 @@ def _run(run, args) -> int:
         status = run(args) or 0
         interrupt.check()
         return status
-    except (InputError, OSError) as e:
-        return _refused(e)
     except KeyboardInterrupt:
-        print(interrupt.LINE.decode().strip(), file=sys.stderr)
-        return interrupt.STATUS
+        return _interrupted()
+    except (InputError, OSError) as e:
+        return _interrupted() if interrupt.requested() else _refused(e)
+    except Exception:
+        if interrupt.requested():
+            return _interrupted()
+        raise
+
+
+def _interrupted() -> int:
+    print(interrupt.LINE.decode().strip(), file=sys.stderr)
+    return interrupt.STATUS
 
 
 def console():
