@@ -161,6 +161,28 @@ def record(ins: Insertion, seed: int = 0) -> tuple:
     return Reference(t, x, force), truth(ins, clean, force)
 
 
+def stopped(ref: Reference, at_fraction: float = 0.6, stop_s: float = 2.0, rate_hz: float = 500.0) -> tuple:
+    """(the recording with the needle stopped ``stop_s`` where it has come ``at_fraction`` of its way, the force
+    relaxing by a third meanwhile (a tissue's stress relaxation, time constant 0.3 s) and going on as before after
+    it, the first stopped sample's index, how many samples the stop adds)."""
+    i = int(np.searchsorted(ref.x_mm, ref.x_mm[0] + at_fraction * (ref.x_mm[-1] - ref.x_mm[0])))
+    t_stop = np.arange(1, int(stop_s * rate_hz) + 1) / rate_hz
+    f_stop = ref.force_N[i - 1] * (2 / 3 + np.exp(-t_stop / 0.3) / 3)
+    return Reference(np.r_[ref.t_s[:i], ref.t_s[i - 1] + t_stop, ref.t_s[i:] + stop_s],
+                     np.r_[ref.x_mm[:i], np.full(t_stop.size, ref.x_mm[i - 1]), ref.x_mm[i:]],
+                     np.r_[ref.force_N[:i], f_stop, ref.force_N[i:]]), i, t_stop.size
+
+
+def spiked(ref: Reference, seed: int = 1) -> Reference:
+    """The recording with a force sensor's three spikes of 1-3 samples each, 2-3 N up or down, at a fifth, half and
+    three quarters of its samples."""
+    rng, force = np.random.default_rng(seed), ref.force_N.copy()
+    for fraction, length, height in ((0.2, 3, 3.0), (0.5, 2, -2.0), (0.75, 1, 2.5)):
+        start = int(fraction * force.size)
+        force[start:start + length] += height * rng.uniform(0.8, 1.2, length)
+    return Reference(ref.t_s, ref.x_mm, force)
+
+
 def truth(ins: Insertion, clean, force) -> dict:
     """Contact, every rupture (the capsule first) and the true total noise of a recording."""
     friction = lambda depth: depth * (ins.coulomb_N_per_mm + ins.viscous_Ns_per_mm2 * ins.velocity_mm_s)

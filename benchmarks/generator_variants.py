@@ -1,5 +1,6 @@
 """Recordings unlike real_tissue.py's draws, fitted as a user would: slow and fast insertions, more and less noise,
-one layer, coarse and fine sampling (benchmarks/generator.py's model, one field overridden each).
+one layer, coarse and fine sampling (benchmarks/generator.py's model, one field overridden each), a stop during the
+insertion and a force sensor's spikes.
 
 Each variant's recording is written as a CSV and fitted by the README's layered command (``axial-jax identify
 --set tip_law=exponential --layers auto`` and the issue's free set, ``--quiet``) in its own process: force R², RMS
@@ -30,8 +31,14 @@ VARIANTS = {
     "onelayer": dict(seed=44, layers=1),
     "rate100": dict(seed=45, layers=2, rate_hz=(100.0, 120.0)),
     "rate5k": dict(seed=46, layers=2, rate_hz=(4000.0, 6000.0)),
+    "stop": dict(seed=9, layers=3, edit="stop"),
+    "spikes": dict(seed=9, layers=3, edit="spikes"),
 }
-"""Each variant: the generator's seed and layers, and the :class:`generator.Insertion` fields it overrides."""
+"""Each variant: the generator's seed and layers, the :class:`generator.Insertion` fields it overrides, and the
+edit of its recording (:data:`EDITS`) where it has one."""
+
+EDITS = {"stop": lambda ref: generator.stopped(ref)[0], "spikes": generator.spiked}
+"""What a rig adds to a recording: the needle stopped 2 s during the insertion, a force sensor's spikes."""
 
 
 def variant_list(text) -> list:
@@ -54,8 +61,9 @@ def parser():
 
 def one(name, folder) -> dict:
     fields = dict(VARIANTS[name])
-    seed, layers = fields.pop("seed"), fields.pop("layers")
+    seed, layers, edit = fields.pop("seed"), fields.pop("layers"), fields.pop("edit", None)
     ref, truth = generator.record(generator.draw(seed, layers, **fields), seed)
+    ref = EDITS[edit](ref) if edit else ref
     csv = folder / f"{name}.csv"
     csv.write_text(ref.to_csv())
     started = time.perf_counter()

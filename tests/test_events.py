@@ -1,6 +1,7 @@
 """What a recording says by itself: its noise, its contact and its ruptures, against generators with known truth
 (benchmarks/generator.py: a model that is not ours)."""
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -148,6 +149,31 @@ def test_a_hold_or_a_withdrawal_after_the_insertion_is_no_rupture_and_is_left_ou
         assert detected.insertions([ref]) == ([ref], [])
 
 
+def test_a_stop_during_the_insertion_is_no_rupture_and_is_left_out():
+    for seed in SEEDS[:3]:
+        ref, _ = generated(seed, 2)
+        longer, i, n = generator.stopped(ref, stop_s=1.5)
+        found = events.pauses(longer)
+        assert set(range(i, i + n)) <= set(found) and len(found) <= n + 6  # the stop, and a sample or two beside it
+        assert [r.x_mm for r in events.ruptures(longer)] == pytest.approx([r.x_mm for r in events.ruptures(ref)],
+                                                                          abs=0.05)
+        assert events.contact_mm(longer) == pytest.approx(events.contact_mm(ref), abs=0.05)
+        (cut,), (note,) = detected.insertions([longer])
+        assert len(cut.t_s) == len(longer.t_s) - len(found) and "stands during the insertion" in note
+        assert cut.t_s[-1] == longer.t_s[-1]  # the stop's time stays: the twin stands as long as the needle did
+        keep = np.setdiff1d(np.arange(len(longer.t_s)), found)  # and no sample beside it stands for it in the fit
+        assert np.array_equal(cut.sample_weights_s(), longer.sample_weights_s()[keep])
+        assert cut.sample_weights_s().max() < 0.02 and np.sum(cut.sample_weights_s()) < longer.t_s[-1] - 1.4
+    rng = np.random.default_rng(0)
+    for seed in SEEDS:  # no stop where the needle moves on: slowly, sampled coarsely, speeding up, its x noisy
+        for fields in ({}, dict(velocity_mm_s=1.0), dict(rate_hz=(100.0, 120.0)), dict(digitise_mm=0.3)):
+            ref, _ = generated(seed, 2, **fields)
+            assert events.pauses(ref).size == 0, (seed, fields)
+        ramp = Reference(ref.t_s, ref.x_mm[0] + (ref.x_mm - ref.x_mm[0]) ** 2 / (ref.x_mm[-1] - ref.x_mm[0]), ref.force_N)
+        noisy = Reference(ref.t_s, ref.x_mm + rng.normal(0.0, 0.02, ref.t_s.size), ref.force_N)
+        assert events.pauses(ramp).size == 0 and events.pauses(noisy).size == 0, seed
+
+
 def test_a_sensors_glitches_are_found_and_no_tissue_event_is_one():
     for seed in SEEDS:
         for digitise in (None, 0.1, 0.3):
@@ -155,13 +181,17 @@ def test_a_sensors_glitches_are_found_and_no_tissue_event_is_one():
             assert events.glitches(ref).size == 0, (seed, digitise)  # ruptures, peaks and drops are no glitches
         ref, _ = generated(seed, 2 + seed % 2)
         rng = np.random.default_rng(seed)
-        at = np.sort(rng.choice(np.arange(1, len(ref.t_s) - 1, 3), 4, replace=False))  # apart
+        starts = np.sort(rng.choice(np.arange(1, len(ref.t_s) - 4, 5), 4, replace=False))  # apart
+        lengths = (1, 2, 3, 1) if seed % 2 else (3, 1, 2, 2)  # spikes of 1 to 3 samples
+        runs = [start + np.arange(n) for start, n in zip(starts, lengths)]
         force = ref.force_N.copy()
-        force[at] += rng.choice([-1.0, 1.0], 4) * rng.uniform(0.3, 3.0, 4)  # 30-300 × the noise, either way
+        for run in runs:  # 30-300 × the noise, either way, each sample of a run its own height
+            force[run] += rng.choice([-1.0, 1.0]) * rng.uniform(0.3, 3.0, len(run))
         spiky = Reference(ref.t_s, ref.x_mm, force)
+        at = np.concatenate(runs)
         assert list(events.glitches(spiky)) == list(at), seed
         (clean,), (note,) = detected.without_glitches([spiky])
-        assert len(clean.t_s) == len(ref.t_s) - 4 and "4 force sample(s)" in note
+        assert len(clean.t_s) == len(ref.t_s) - len(at) and f"{len(at)} force sample(s)" in note
         assert [r.x_mm for r in events.ruptures(clean)] == pytest.approx([r.x_mm for r in events.ruptures(ref)],
                                                                          abs=0.1)
         assert detected.without_glitches([ref]) == ([ref], [])
@@ -208,12 +238,17 @@ def test_layers_auto_end_to_end(insertion_csv, tmp_path, capsys):
     from axial_jax.cli import main as cli
 
     path, truth = insertion_csv
-    out = tmp_path / "run"
+    out, other = tmp_path / "run", tmp_path / "other.csv"  # another insertion of the tissue, predicted by its layers
+    ins = generator.draw(3, 2, velocity_mm_s=8.0)
+    other.write_text(generator.record(dataclasses.replace(ins, contact_mm=ins.contact_mm + 1.5), 4)[0].to_csv())
     argv = ["identify", "--reference", str(path), "--layers", "auto", "--fit", "k_N_per_mm,contact_mm",
-            "--particles", "4", "--iterations", "2", "--engine", "reduced", "--out", str(out)]
+            "--particles", "4", "--iterations", "2", "--engine", "reduced", "--validate", str(other), "--out", str(out)]
     assert cli.main(argv) == 0
     assert "2 layer(s) found" in capsys.readouterr().err
     result = json.loads((out / "result.json").read_text())
+    (predicted,) = result["validation"]
+    assert {f"layer{i}_{n}" for i in (1, 2) for n in ("depth_mm", "rupture_mm", "force_N")} <= set(predicted["tissue"])
+    assert np.isfinite(predicted["force_r2"]) and predicted["parameters"]["contact_mm"] > truth["contact_mm"]
     found = result["layers_detected"]
     assert [abs(f["x_mm"] - t["x_mm"]) < 0.5 for f, t in zip(found, truth["layers"])] == [True, True]
     assert set(found[0]) == {"depth_mm", "x_mm", "force_N", "drop_N"}

@@ -53,6 +53,12 @@ HINGES = 100
 END_MM = 0.02
 """The insertion ends at the first sample within this of the deepest x recorded (:func:`insertion_end`)."""
 
+PAUSE_MM = 0.1
+"""A pause is read over ±this much of the insertion's travel (:func:`pauses`)."""
+
+PAUSE_SPEED_FRACTION = 0.05
+"""The needle stands where its mean speed over that travel's time is below this share of the insertion's."""
+
 PRE_CONTACT_MARGIN_MM = 0.5
 """The pre-contact window ends this far before the detected contact, mm."""
 
@@ -81,8 +87,11 @@ UNCORRELATED = 1.5
 """... and every sample where that is at most this many (white noise's autocorrelation halves within one)."""
 
 GLITCH_NOISE_FACTOR = 8.0
-"""A force sample further than this many noise standard deviations from both its neighbours is a glitch
-(:func:`glitches`)."""
+"""A run of force samples further than this many noise standard deviations from both samples beside it is a
+glitch (:func:`glitches`)."""
+
+GLITCH_SAMPLES = 3
+"""The longest run of samples a glitch may span (a sensor's spike, a dropped reading held for a few samples)."""
 
 MOTION_SEGMENT = 32
 """Samples of each segment over which the recorded position's own noise is read (:func:`motion_noise`)."""
@@ -163,18 +172,23 @@ def noise_std(reference: Reference, channel: str = "force_N") -> float:
 
 @_per_recording
 def glitches(reference: Reference) -> np.ndarray:
-    """The force samples that leave the level of their two neighbours alone and in one direction: further than
-    :data:`GLITCH_NOISE_FACTOR` noise standard deviations from each, which lie closer to each other than half that.
-    A sensor's single spike is one (or a digitiser's stray point); no tissue makes it: a rupture's peak has its
-    rise on one side and its drop on the other, the two neighbours a drop apart. A spike of several samples is not
-    found."""
+    """The force samples that leave the level of the samples beside them, alone or in a run of up to
+    :data:`GLITCH_SAMPLES`, and in one direction: each further than :data:`GLITCH_NOISE_FACTOR` noise standard
+    deviations from both samples beside the run, which lie closer to each other than half that. A sensor's spike is
+    one (or a digitiser's stray point); no tissue makes it: a rupture's peak has its rise on one side and its drop on
+    the other, the samples beside it a drop apart."""
     f = reference.force_N
-    if len(f) < 3:
-        return np.zeros(0, int)
-    mid, left, right = f[1:-1], f[:-2], f[2:]
-    departure = np.maximum(mid - np.maximum(left, right), np.minimum(left, right) - mid)  # > 0 beyond both
-    spike = (departure > GLITCH_NOISE_FACTOR * noise_std(reference)) & (np.abs(left - right) < departure / 2)
-    return np.flatnonzero(spike) + 1
+    found = np.zeros(len(f), bool)
+    threshold = GLITCH_NOISE_FACTOR * noise_std(reference) if len(f) >= 3 else math.inf
+    for run in range(1, min(GLITCH_SAMPLES, len(f) - 2) + 1):
+        left, right = f[: len(f) - run - 1], f[run + 1:]
+        inside = np.stack([f[k: len(f) - run - 1 + k] for k in range(1, run + 1)])
+        departure = np.maximum(inside.min(axis=0) - np.maximum(left, right),
+                               np.minimum(left, right) - inside.max(axis=0))  # > 0: the whole run beyond both
+        spike = (departure > threshold) & (np.abs(left - right) < departure / 2)
+        for k in range(1, run + 1):
+            found[k: len(f) - run - 1 + k] |= spike
+    return np.flatnonzero(found)
 
 
 @_per_recording
@@ -202,15 +216,27 @@ def motion_noise(reference: Reference) -> float:
 
 @_per_recording
 def speed_mm_s(reference: Reference) -> float:
-    """The insertion's speed: the forward travel from 10 % to 90 % of its reach over the time it took (mm/s; 0 for a
-    recording that does not advance)."""
+    """The insertion's speed: the forward travel from 10 % to 90 % of its reach over the time it took, less the time
+    the needle stood still within it (:func:`pauses`) (mm/s; 0 for a recording that does not advance)."""
+    start, end, speed = _travel(reference)
+    t, stood = reference.t_s, pauses(reference)
+    stood = stood[(stood > start) & (stood <= end)]
+    if not stood.size:
+        return speed
+    took = float(t[end] - t[start])
+    return speed * took / (took - float(np.sum(t[stood] - t[stood - 1])))
+
+
+def _travel(reference: Reference) -> tuple:
+    """(the samples where the forward travel passes 10 % and 90 % of its reach, the speed between them: mm/s, 0 for
+    a recording that does not advance, a stop within it counted as travel time)."""
     reach = np.maximum.accumulate(reference.x_mm)
     span = float(reach[-1] - reach[0])
     if not span > 0:
-        return 0.0
+        return 0, 0, 0.0
     start, end = (int(np.argmax(reach >= reach[0] + q * span)) for q in (0.1, 0.9))
     took = float(reference.t_s[end] - reference.t_s[start])
-    return 0.8 * span / took if took > 0 else math.inf
+    return start, end, 0.8 * span / took if took > 0 else math.inf
 
 
 @_per_recording
@@ -220,8 +246,31 @@ def insertion_end(reference: Reference) -> int:
     needle held there or withdrawn: no rupture, no rise of the insertion's law); else all of them."""
     x, t = reference.x_mm, reference.t_s
     end = int(np.argmax(x >= x.max() - END_MM)) + 1
-    speed = speed_mm_s(reference)
+    speed = _travel(reference)[2]
     return end if speed > 0 and t[-1] - t[end - 1] > 2 * END_MM / speed else len(t)
+
+
+@_per_recording
+def pauses(reference: Reference) -> np.ndarray:
+    """The samples of the forward insertion (:func:`insertion_end`) at which the needle stands: its mean speed over
+    the time ±:data:`PAUSE_MM` takes at the insertion's speed is below :data:`PAUSE_SPEED_FRACTION` of it (a stop
+    between two strokes; a slower stretch is none, nor the start from rest: the needle's first 2 × PAUSE_MM), each
+    stop out to the samples within :data:`END_MM` of where the needle stood. Read on the running maximum of x, so a
+    noisy position stands only where it truly does."""
+    end, speed = insertion_end(reference), _travel(reference)[2]  # a stop slows it: only a longer window, a lower bar
+    if not 0 < speed < math.inf:
+        return np.zeros(0, int)
+    t, reach = reference.t_s[:end], np.maximum.accumulate(reference.x_mm[:end])
+    half = PAUSE_MM / speed
+    ahead, behind = (np.interp(t + sign * half, t, reach) for sign in (1.0, -1.0))
+    span = np.minimum(t + half, t[-1]) - np.maximum(t - half, t[0])  # shorter at the ends
+    stands = (ahead - behind) < PAUSE_SPEED_FRACTION * speed * span
+    going = ~stands & (reach >= reach[0] + 2 * PAUSE_MM)  # past the start from rest (and any noise at it)
+    stands[: int(np.argmax(going)) if going.any() else end] = False
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], stands.astype(np.int8), [0]])))
+    for first, last in zip(edges[::2], edges[1::2] - 1):  # each stop out to where the needle reached it and left
+        stands[np.searchsorted(reach, reach[first] - END_MM):np.searchsorted(reach, reach[last] + END_MM, "right")] = True
+    return np.flatnonzero(stands)
 
 
 @_per_recording
@@ -365,11 +414,12 @@ def _segment_scatter(values) -> float:
 
 
 def _binned(reference: Reference) -> tuple:
-    """The force of the forward insertion (:func:`insertion_end`) averaged in x bins of :data:`BIN_MM` (wider where
+    """The force of the forward insertion (:func:`insertion_end`, its :func:`pauses` left out) averaged in x bins of :data:`BIN_MM` (wider where
     more than :data:`MAX_BINS` would be needed; empty bins interpolated)."""
     end = insertion_end(reference)
     x, f = reference.x_mm[:end], reference.force_N[:end]
     forward = x >= np.maximum.accumulate(x)
+    forward[pauses(reference)] = False  # the force of a needle that stands is no point of the insertion's curve
     x, f = x[forward], f[forward]
     width = max(BIN_MM, float(x.max() - x.min()) / MAX_BINS)
     edges = np.arange(x.min(), x.max() + width, width)

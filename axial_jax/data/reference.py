@@ -27,7 +27,9 @@ MAX_BYTES = 1024 * inputs.MIB
 
 @dataclass(frozen=True)
 class Reference:
-    """A puncture recording in mm·s·N; optional channels are None when not measured."""
+    """A puncture recording in mm·s·N; optional channels are None when not measured. ``weights_s``: the time each
+    sample stands for where that is not what its times say (the samples of a recording some were left out of,
+    :meth:`subset`); None: from its times (:meth:`sample_weights_s`)."""
 
     t_s: np.ndarray
     x_mm: np.ndarray
@@ -35,11 +37,14 @@ class Reference:
     deformation_mm: Optional[np.ndarray] = None
     theta_deg: Optional[np.ndarray] = None
     target_mm: Optional[np.ndarray] = None
+    weights_s: Optional[np.ndarray] = None
 
     def __post_init__(self):
         n = len(self.t_s)
         if n < 2:
             raise InputError(f"reference needs at least two samples, got {n}")
+        if self.weights_s is not None and len(self.weights_s) != n:
+            raise InputError(f"reference weights_s has {len(self.weights_s)} samples, t_s has {n}")
         for name in REQUIRED + OPTIONAL:
             a = getattr(self, name)
             if a is None:
@@ -71,7 +76,10 @@ class Reference:
 
     def sample_weights_s(self) -> np.ndarray:
         """The time each sample stands for: half the span to each neighbour (every sample of a regular
-        recording its interval; the inner samples of a repeated time, as a digitised vertical drop has, none)."""
+        recording its interval; the inner samples of a repeated time, as a digitised vertical drop has, none), or
+        ``weights_s`` where given."""
+        if self.weights_s is not None:
+            return self.weights_s
         gaps = np.diff(self.t_s)
         return (np.r_[gaps[0], gaps] + np.r_[gaps, gaps[-1]]) / 2
 
@@ -111,9 +119,11 @@ class Reference:
                        units.mm_to_m(mean(self.deformation_mm)), weight)
 
     def subset(self, keep) -> "Reference":
-        """The recording's samples ``keep`` (a slice, a boolean mask or indices in order), every channel."""
+        """The recording's samples ``keep`` (a slice, a boolean mask or indices in order), every channel, each
+        standing for the time it stood for in the whole (the samples beside a stop left out do not stand for it)."""
         cut = {name: getattr(self, name) for name in REQUIRED + OPTIONAL}
-        return Reference(**{name: None if a is None else a[keep] for name, a in cut.items()})
+        return Reference(**{name: None if a is None else a[keep] for name, a in cut.items()},
+                         weights_s=self.sample_weights_s()[keep])
 
     def at_samples(self, values, dt: float) -> np.ndarray:
         """Per-step values of a simulation (…, T) at the recording's samples (…, N): each sample's nearest step's,

@@ -87,9 +87,10 @@ class IdentifyConfig:
       refine: the least-squares finish: each reference's best swarm (a joint fit's best) refined by a pattern
         search (:mod:`axial_jax.optim.pattern`) on the objective's squared errors, the estimate's fits and
         intervals then at the refined values; None: the best swarm's estimate as it is.
-      force_only_insertion: with ``detect``, on recordings of the force alone: each fitted up to the end of its
-        forward insertion; what follows (the needle held at its deepest point, or withdrawn) is left out, said in
-        a warning (:func:`axial_jax.identification.detected.insertions`). False: the whole recording.
+      force_only_insertion: with ``detect``, on recordings of the force alone: each fitted where its forward
+        insertion advances; what follows it (the needle held at its deepest point, or withdrawn) and the stops
+        within it are left out, said in a warning (:func:`axial_jax.identification.detected.insertions`). False:
+        the whole recording.
       anchor_contacts: with ``detect`` and ``refine``, in a joint fit whose every recording's contact is free and
         boxed by the recordings: the finish moves the contacts alike until the median of their distances to the
         detected onsets is zero, then holds them there (their differences stay the swarms') and refines the rest.

@@ -141,21 +141,31 @@ WITHDRAWN_MM = 0.2
 
 
 def insertions(references) -> tuple:
-    """Each recording up to the end of its forward insertion (:func:`axial_jax.data.events.insertion_end`), and a
-    note for each one whose samples after it (the needle held at its deepest point, or withdrawn) are left out.
+    """Each recording's forward insertion: up to its end (:func:`axial_jax.data.events.insertion_end`) and without
+    the stops within it (:func:`axial_jax.data.events.pauses`), and a note for each recording with samples left out.
 
-    Past its deepest point the twin's force is not a tissue's: stopped, its tip force vanishes and the relaxing
+    Where the needle stands the twin's force is not a tissue's: stopped, its tip force vanishes and the relaxing
     tissue drags the shaft on (the force climbs back), where a tissue's stress relaxes (the force decays), and its
-    friction reverses on a withdrawal. A recording of the force alone is fitted over what the twin draws."""
+    friction reverses on a withdrawal. A recording of the force alone is fitted over what the twin draws; through a
+    stop the twin still stands as long as the needle did (it follows x between the samples kept)."""
     out, notes = [], []
     for i, ref in enumerate(references):
-        end = events.insertion_end(ref)
-        out.append(ref if end == len(ref.t_s) else ref.subset(slice(0, end)))
+        end, stood = events.insertion_end(ref), events.pauses(ref)
+        keep = np.setdiff1d(np.arange(end), stood)
+        out.append(ref if len(keep) == len(ref.t_s) else ref.subset(keep))
+        which = _which(i, references)
+        if stood.size:
+            runs = np.split(stood, np.flatnonzero(np.diff(stood) > 1) + 1)
+            took = sum(float(ref.t_s[run[-1]] - ref.t_s[run[0]]) for run in runs)
+            at = ", ".join(f"{float(ref.x_mm[run[0]]):.2f}" for run in runs[:3]) + (", ..." if len(runs) > 3 else "")
+            notes.append(f"{which}the {stood.size} sample(s) ({took:.3g} s) where the needle stands during the "
+                         f"insertion (at x = {at} mm) are left out: a recording of the force alone is fitted where "
+                         "the needle advances (force_only_insertion; the command line's --whole-recording keeps them)")
         if end == len(ref.t_s):
             continue
         deepest, back = float(ref.x_mm[end - 1]), float(ref.x_mm[end - 1] - ref.x_mm[-1])
         how = f"withdrawn by {back:.3g} mm" if back >= WITHDRAWN_MM else "held"
-        notes.append(f"{_which(i, references)}the {len(ref.t_s) - end} sample(s) ({float(ref.t_s[-1] - ref.t_s[end - 1]):.3g} s) "
+        notes.append(f"{which}the {len(ref.t_s) - end} sample(s) ({float(ref.t_s[-1] - ref.t_s[end - 1]):.3g} s) "
                      f"after the needle's deepest x = {deepest:.2f} mm, where it is {how}, are left out: a recording "
                      "of the force alone is fitted over its insertion (force_only_insertion; the command line's "
                      "--whole-recording keeps them)")

@@ -37,7 +37,7 @@ def validate(result: Result, reference, scene, scene_config, config: IdentifyCon
     boxes = {params_lib.base_name(n): (lo, hi) for n, lo, hi in zip(pset.free, pset.lower, pset.upper)
              if params_lib.base_name(n) == "contact_mm"}  # the identification's contact box (each copy has it)
     offsets = replace(config, fit=params_lib.OFFSETS, bounds=Bounds(**boxes), pso=SWARM, joint=False,
-                      per_recording=(), repeats=2, diagnostics=True)
+                      per_recording=(), repeats=2, diagnostics=True, layers=None)  # the identified layers held
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         fitted = driver.identify(reference, scene, held, offsets, engine=engine, progress=False)

@@ -27,9 +27,9 @@ def register(p):
                         "its own loading stiffness (N/mm), and narrows puncture_force_N's box (N) around the "
                         "capsule's; TOML [tissue] layers = \"auto\"")
     p.add_argument("--whole-recording", action="store_true",
-                   help="with --reference of the force alone: fit the samples after the needle's deepest x too (mm; "
-                        "a hold there, a withdrawal), which the twin does not draw as a tissue does (default: left "
-                        "out, said in a warning)")
+                   help="with --reference of the force alone: fit the samples where the needle stands or goes "
+                        "back too (a stop during the insertion, a hold at its deepest x in mm, a withdrawal), which "
+                        "the twin does not draw as a tissue does (default: left out, said in a warning)")
     p.add_argument("--timestep-ms", metavar="auto|MS", default="auto",
                    type=positive_or("auto", "a positive number of ms", "auto"),
                    help="simulation step of the fit, ms: auto (default) is the scene's (1 ms bundled), coarsened "
