@@ -136,6 +136,21 @@ def test_a_reference_pattern_that_matches_nothing_is_one_line(tmp_path, capsys):
     assert code == 2 and err.count("\n") == 1 and "needs several recordings" in err
 
 
+def test_per_recording_names_from_the_command_line_are_a_joint_fits_own(tmp_path, capsys):
+    from axial_jax.cli import identify
+
+    t = np.arange(0.0, 3.0, 0.002)
+    for name, contact in (("a.csv", 5.0), ("b.csv", 6.0)):
+        force = 0.05 * np.maximum(10 * t - contact, 0.0) ** 1.5 + np.random.default_rng(1).normal(0, 0.005, t.size)
+        (tmp_path / name).write_text(Reference(t, 10 * t, force).to_csv())
+    given = ["identify", "--reference", str(tmp_path / "*.csv"), "--fit", "k_N_per_mm,friction_scale,contact_mm"]
+    config = identify.configure(cli.parser().parse_args(given + ["--per-recording", " friction_scale, "]), {})
+    assert config.joint and config.per_recording == ("friction_scale",)
+    code = cli.main(given[:-1] + ["k_N_per_mm", "--per-recording", "friction_scale", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "'friction_scale', which is not identified (add it to --fit)" in err
+
+
 @pytest.mark.slow
 def test_several_references_from_the_command_line(tmp_path, capsys, recordings):
     for i, ref in enumerate(recordings[:3]):

@@ -95,7 +95,9 @@ def configure(args, toml) -> IdentifyConfig:
     fit, _, boxes = settings(args, toml)
     top = {k: v for k, v in toml.items() if not isinstance(v, dict) and k != "fit"}
     top.update(common.overrides(args, {"repeats": "repeats", "seed": "seed", "noise_floor_factor": "noise_floor_factor",
-                                       "restart_factor": "restart_factor", "per_recording": "per_recording"}))
+                                       "restart_factor": "restart_factor"}))
+    if getattr(args, "per_recording", None) is not None:
+        top["per_recording"] = [n.strip() for n in args.per_recording.split(",") if n.strip()]
     if getattr(args, "whole_recording", False):
         top["force_only_insertion"] = False
     if top.get("restart_factor") == 0:
