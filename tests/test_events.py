@@ -425,6 +425,24 @@ def test_tare_and_cutting_force_searched_in_narrow_boxes_that_hold_the_truth():
         assert "force_bias_N" not in alone.bounds  # no pre-contact window: the default box
 
 
+def test_a_capsule_weaker_than_the_scenes_cutting_force_starts_below_it():
+    """A capsule rupturing at 0.2 N under the scene's 0.25 N cutting force: the start the recording gives is a
+    tissue (cutting below puncture), whether the cutting force is fitted or not; a user's own is kept."""
+    config = Scene().default_config()
+    assert config.tissue.cutting_force_N > 0.2
+    ref, truth = generated(0, 0, capsule_force_N=0.2, cutting_force_N=0.05, capsule_linear_N_per_mm=0.01,
+                           capsule_quadratic_N_per_mm2=0.004, coulomb_N_per_mm=0.005, coloured_noise_N=0.004,
+                           white_noise_N=0.002)
+    assert truth["capsule"]["force_N"] - truth["tare_N"] == pytest.approx(0.2)
+    for fit in (FREE, ("k_N_per_mm", "puncture_force_N", "contact_mm")):
+        tissue = detected.from_recording(ref, config, fit, {}, (), None).config.tissue
+        assert tissue.puncture_force_N == pytest.approx(0.2, rel=0.3)
+        assert 0 < tissue.cutting_force_N < tissue.puncture_force_N
+    held = dataclasses.replace(config, tissue=dataclasses.replace(config.tissue, cutting_force_N=0.04))
+    tissue = detected.from_recording(ref, held, ("k_N_per_mm",), {}, ("cutting_force_N",), None).config.tissue
+    assert tissue.cutting_force_N == 0.04 and tissue.puncture_force_N > 0.04
+
+
 def test_each_recording_of_a_joint_fit_searches_its_own_tare():
     pairs = [generated(seed, 0, tare_N=tare) for seed, tare in ((0, 0.1), (1, -0.05), (2, 0.3))]
     setup = detected.from_recordings([ref for ref, _ in pairs], Scene().default_config(), FREE, {}, ())

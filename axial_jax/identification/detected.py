@@ -287,7 +287,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         baseline = _baseline(reference, found, contact, tare) if found else None
         if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
             config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
-                                           found[0], tare, reference, contact, baseline)
+                                           found[0], tare, reference, contact, baseline, given=held)
         return Setup(config, fit, bounds, contact, (), start=_friction(config, fit, bounds, held, reference, baseline))
     if not found:
         raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
@@ -347,10 +347,12 @@ CAPSULE = ("puncture_force_N", "tip_stiffness_N_per_mm", "cutting_force_N")
 """What the capsule's rupture boxes: its peak, its rise's mean slope, the level after its drop."""
 
 
-def _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline):
+def _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline, given=None):
     """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture, the tip
-    law's start fitted to its rise (:func:`_rise_law`) and the cutting force's at the ``baseline``'s level."""
-    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare)
+    law's start fitted to its rise (:func:`_rise_law`) and the cutting force's at the ``baseline``'s level;
+    ``given``: what the user holds of ``held`` (default all of it)."""
+    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare,
+                                    held if given is None else given)
     config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
     config = _rise_law(config, fit, bounds, held, reference, contact, capsule, tare)
     return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare,
@@ -427,12 +429,17 @@ def _rise_law(config, fit, bounds, held, reference, contact, capsule, tare):
     return params_lib.with_values(config, {n: seed[n] for n in names})
 
 
-def _puncture(config, fit, bounds, held, peak):
-    """The puncture force at the capsule's peak above the tare, boxed within :data:`PUNCTURE_FACTOR`."""
+def _puncture(config, fit, bounds, held, peak, given):
+    """The puncture force at the capsule's peak above the tare, boxed within :data:`PUNCTURE_FACTOR`; a cutting
+    force the user did not give (not in ``given``) that would reach that peak (a weak capsule under the scene's
+    cutting force) at the scene's ratio to it."""
     name = "puncture_force_N"
     if name in held or name in bounds or peak <= 0:
         return config, fit, bounds
-    config = params_lib.with_values(config, {name: peak})
+    tissue, values = config.tissue, {name: peak}
+    if "cutting_force_N" not in given and tissue.cutting_force_N >= peak:
+        values["cutting_force_N"] = tissue.cutting_force_N * peak / tissue.puncture_force_N
+    config = params_lib.with_values(config, values)
     if name in fit:
         bounds[name] = (peak / PUNCTURE_FACTOR, peak * PUNCTURE_FACTOR)
     return config, fit, bounds
