@@ -169,7 +169,8 @@ def test_a_stop_during_the_insertion_is_no_rupture_and_is_left_out():
         for fields in ({}, dict(velocity_mm_s=1.0), dict(rate_hz=(100.0, 120.0)), dict(digitise_mm=0.3)):
             ref, _ = generated(seed, 2, **fields)
             assert events.pauses(ref).size == 0, (seed, fields)
-        ramp = Reference(ref.t_s, ref.x_mm[0] + (ref.x_mm - ref.x_mm[0]) ** 2 / (ref.x_mm[-1] - ref.x_mm[0]), ref.force_N)
+        travel = ref.x_mm - ref.x_mm[0]
+        ramp = Reference(ref.t_s, ref.x_mm[0] + travel ** 2 / travel[-1], ref.force_N)
         noisy = Reference(ref.t_s, ref.x_mm + rng.normal(0.0, 0.02, ref.t_s.size), ref.force_N)
         assert events.pauses(ramp).size == 0 and events.pauses(noisy).size == 0, seed
 

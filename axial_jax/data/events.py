@@ -269,7 +269,8 @@ def pauses(reference: Reference) -> np.ndarray:
     stands[: int(np.argmax(going)) if going.any() else end] = False
     edges = np.flatnonzero(np.diff(np.concatenate([[0], stands.astype(np.int8), [0]])))
     for first, last in zip(edges[::2], edges[1::2] - 1):  # each stop out to where the needle reached it and left
-        stands[np.searchsorted(reach, reach[first] - END_MM):np.searchsorted(reach, reach[last] + END_MM, "right")] = True
+        stands[np.searchsorted(reach, reach[first] - END_MM):
+               np.searchsorted(reach, reach[last] + END_MM, "right")] = True
     return np.flatnonzero(stands)
 
 
@@ -414,8 +415,8 @@ def _segment_scatter(values) -> float:
 
 
 def _binned(reference: Reference) -> tuple:
-    """The force of the forward insertion (:func:`insertion_end`, its :func:`pauses` left out) averaged in x bins of :data:`BIN_MM` (wider where
-    more than :data:`MAX_BINS` would be needed; empty bins interpolated)."""
+    """The force of the forward insertion (:func:`insertion_end`, its :func:`pauses` left out) averaged in x bins of
+    :data:`BIN_MM` (wider where more than :data:`MAX_BINS` would be needed; empty bins interpolated)."""
     end = insertion_end(reference)
     x, f = reference.x_mm[:end], reference.force_N[:end]
     forward = x >= np.maximum.accumulate(x)

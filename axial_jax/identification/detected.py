@@ -287,7 +287,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
         baseline = _baseline(reference, found, contact, tare) if found else None
         if found:  # the capsule's boxes for what is free; the scene's values stay where nothing is
             config, fit, bounds = _capsule(config, fit, bounds, held + tuple(n for n in CAPSULE if n not in fit),
-                                           found[0], tare, reference, contact, baseline, given=held)
+                                           found[0], tare, reference, contact, baseline, held)
         return Setup(config, fit, bounds, contact, (), start=_friction(config, fit, bounds, held, reference, baseline))
     if not found:
         raise InputError("--layers: the recording's force never drops above its noise: no capsule rupture found")
@@ -298,7 +298,7 @@ def from_recording(reference: Reference, config: Config, fit, bounds: dict, held
                              f"capsule (force drops above its noise)")
         internal = sorted(sorted(internal, key=lambda r: -r.drop_N)[:layers], key=lambda r: r.x_mm)
     baseline = _baseline(reference, [capsule, *internal], contact, tare)
-    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline)
+    config, fit, bounds = _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline, held)
     config, fit, bounds = _layers(config, fit, bounds, capsule, internal, contact, tare, baseline)
     return Setup(config, fit, bounds, contact, tuple(internal),
                  start=_friction(config, fit, bounds, held, reference, baseline))
@@ -347,12 +347,11 @@ CAPSULE = ("puncture_force_N", "tip_stiffness_N_per_mm", "cutting_force_N")
 """What the capsule's rupture boxes: its peak, its rise's mean slope, the level after its drop."""
 
 
-def _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline, given=None):
+def _capsule(config, fit, bounds, held, capsule, tare, reference, contact, baseline, given):
     """The puncture force's, tip stiffness's and cutting force's boxes from the capsule's rupture, the tip
     law's start fitted to its rise (:func:`_rise_law`) and the cutting force's at the ``baseline``'s level;
-    ``given``: what the user holds of ``held`` (default all of it)."""
-    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare,
-                                    held if given is None else given)
+    ``given``: what of ``held`` the user holds."""
+    config, fit, bounds = _puncture(config, fit, bounds, held, capsule.force_N - tare, given)
     config, fit, bounds = _tip(config, fit, bounds, held, (capsule.force_N - tare) / max(capsule.depth_mm, 1e-3))
     config = _rise_law(config, fit, bounds, held, reference, contact, capsule, tare)
     return _cutting(config, fit, bounds, held, capsule.force_N - capsule.drop_N - tare,
