@@ -227,6 +227,7 @@ def speed_mm_s(reference: Reference) -> float:
     return speed * took / (took - float(np.sum(t[stood] - t[stood - 1])))
 
 
+@_per_recording
 def _travel(reference: Reference) -> tuple:
     """(the samples where the forward travel passes 10 % and 90 % of its reach, the speed between them: mm/s, 0 for
     a recording that does not advance, a stop within it counted as travel time)."""
